@@ -123,33 +123,51 @@ impl ArmPass {
         }
     }
 
-    /// Updates the arm forces `f` (N; the block of one column or link)
-    /// whose stretch grew by `ds` (m) at strain scale `s` (`inv_s` = 1/s);
-    /// returns (dissipation J, sum_i a_i f_i of the new forces N, sum of the
-    /// new forces N).
+    /// Updates the arm forces `f` (N; the block of one column or link) whose stretch grew by `ds` (m) at strain
+    /// scale `s` (`inv_s` = 1/s); returns (dissipation J, sum_i a_i f_i of
+    /// the new forces N, sum of the new forces N).
     ///
     /// `D = s ds^2 sum c da + ds sum db f + (1/s) sum (dc/c) f^2` with the old
-    /// forces. Four lanes of fixed-size chunks keep the loop vectorisable.
+    /// forces.
     #[inline]
     pub fn update(&self, f: &mut [f64], ds: f64, s: f64, inv_s: f64) -> (f64, f64, f64) {
-        let (fc, rem) = f.as_chunks_mut::<4>();
+        // SAFETY: the portable kernel has no requirement.
+        unsafe { self.kernel::<false, true>(f, ds, s, inv_s) }
+    }
+
+    /// [`ArmPass::update`] with the kernel chosen at compile time: `SIMD`
+    /// uses 256-bit AVX registers, one chunk per instruction, and gives
+    /// bitwise the portable kernel's numbers (the same operations in the
+    /// same order per lane, no fused multiply-add); without `SUM` the third
+    /// result is 0.
+    ///
+    /// # Safety
+    /// With `SIMD` the CPU must have AVX.
+    #[inline(always)]
+    pub(crate) unsafe fn kernel<const SIMD: bool, const SUM: bool>(
+        &self,
+        f: &mut [f64],
+        ds: f64,
+        s: f64,
+        inv_s: f64,
+    ) -> (f64, f64, f64) {
+        let (fc, rem) = f.as_chunks_mut::<LANES>();
         let k = fc.len();
-        let co = &self.chunks[..k + (!rem.is_empty()) as usize];
+        debug_assert!(self.chunks.len() == k + (!rem.is_empty()) as usize);
+        let co = &self.chunks[..k];
         let sds = s * ds;
-        let (mut s_db, mut s_dc, mut s_h, mut s_f) =
-            ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
-        for (fk, [a, cg, db, dc]) in fc.iter_mut().zip(co) {
-            for l in 0..4 {
-                let fo = fk[l];
-                s_db[l] += db[l] * fo;
-                s_dc[l] += dc[l] * fo * fo;
-                let fnew = a[l] * fo + cg[l] * sds;
-                fk[l] = fnew;
-                s_h[l] += a[l] * fnew;
-                s_f[l] += fnew;
-            }
-        }
-        if let Some([a, cg, db, dc]) = co.get(k) {
+        #[cfg(target_arch = "x86_64")]
+        let mut sums = if SIMD {
+            // SAFETY: the caller guarantees AVX.
+            unsafe { chunks_avx::<SUM>(fc, co, sds) }
+        } else {
+            chunks_portable::<SUM>(fc, co, sds)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let mut sums = chunks_portable::<SUM>(fc, co, sds);
+        if let Some([a, cg, db, dc]) = self.chunks.get(k) {
+            // The arms past the last whole chunk, in their lanes.
+            let [s_db, s_dc, s_h, s_f] = &mut sums;
             for (l, fo_ref) in rem.iter_mut().enumerate() {
                 let fo = *fo_ref;
                 s_db[l] += db[l] * fo;
@@ -157,12 +175,102 @@ impl ArmPass {
                 let fnew = a[l] * fo + cg[l] * sds;
                 *fo_ref = fnew;
                 s_h[l] += a[l] * fnew;
+                if SUM {
+                    s_f[l] += fnew;
+                }
+            }
+        }
+        let [s_db, s_dc, s_h, s_f] = sums;
+        let sum = |v: [f64; 4]| (v[0] + v[1]) + (v[2] + v[3]);
+        let d = sds * ds * self.ca_sum + ds * sum(s_db) + inv_s * sum(s_dc);
+        (d, sum(s_h), if SUM { sum(s_f) } else { 0.0 })
+    }
+}
+
+/// Lanes per chunk of arms.
+pub const LANES: usize = 4;
+
+/// The lane sums of [`ArmPass::kernel`]: (db f, dc/c f^2, a f', f') per lane.
+#[inline(always)]
+fn chunks_portable<const SUM: bool>(
+    fc: &mut [[f64; LANES]],
+    co: &[[[f64; LANES]; 4]],
+    sds: f64,
+) -> [[f64; LANES]; 4] {
+    let (mut s_db, mut s_dc, mut s_h, mut s_f) =
+        ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
+    for (fk, [a, cg, db, dc]) in fc.iter_mut().zip(co) {
+        for l in 0..LANES {
+            let fo = fk[l];
+            s_db[l] += db[l] * fo;
+            s_dc[l] += dc[l] * fo * fo;
+            let fnew = a[l] * fo + cg[l] * sds;
+            fk[l] = fnew;
+            s_h[l] += a[l] * fnew;
+            if SUM {
                 s_f[l] += fnew;
             }
         }
-        let sum = |v: [f64; 4]| (v[0] + v[1]) + (v[2] + v[3]);
-        let d = sds * ds * self.ca_sum + ds * sum(s_db) + inv_s * sum(s_dc);
-        (d, sum(s_h), sum(s_f))
+    }
+    [s_db, s_dc, s_h, s_f]
+}
+
+/// [`chunks_portable`] in AVX registers.
+///
+/// # Safety
+/// The CPU must have AVX.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn chunks_avx<const SUM: bool>(
+    fc: &mut [[f64; LANES]],
+    co: &[[[f64; LANES]; 4]],
+    sds: f64,
+) -> [[f64; LANES]; 4] {
+    use std::arch::x86_64::*;
+    // SAFETY: AVX is present (the caller's contract); every pointer is to a
+    // whole [f64; 4] in bounds, and the loads and stores are unaligned ones.
+    unsafe {
+        let vs = _mm256_set1_pd(sds);
+        let (mut s_db, mut s_dc, mut s_h, mut s_f) = (
+            _mm256_setzero_pd(),
+            _mm256_setzero_pd(),
+            _mm256_setzero_pd(),
+            _mm256_setzero_pd(),
+        );
+        for (fk, [a, cg, db, dc]) in fc.iter_mut().zip(co) {
+            let fo = _mm256_loadu_pd(fk.as_ptr());
+            let a = _mm256_loadu_pd(a.as_ptr());
+            let cg = _mm256_loadu_pd(cg.as_ptr());
+            let db = _mm256_loadu_pd(db.as_ptr());
+            let dc = _mm256_loadu_pd(dc.as_ptr());
+            s_db = _mm256_add_pd(s_db, _mm256_mul_pd(db, fo));
+            s_dc = _mm256_add_pd(s_dc, _mm256_mul_pd(_mm256_mul_pd(dc, fo), fo));
+            let fnew = _mm256_add_pd(_mm256_mul_pd(a, fo), _mm256_mul_pd(cg, vs));
+            _mm256_storeu_pd(fk.as_mut_ptr(), fnew);
+            s_h = _mm256_add_pd(s_h, _mm256_mul_pd(a, fnew));
+            if SUM {
+                s_f = _mm256_add_pd(s_f, fnew);
+            }
+        }
+        let mut out = [[0.0f64; LANES]; 4];
+        _mm256_storeu_pd(out[0].as_mut_ptr(), s_db);
+        _mm256_storeu_pd(out[1].as_mut_ptr(), s_dc);
+        _mm256_storeu_pd(out[2].as_mut_ptr(), s_h);
+        _mm256_storeu_pd(out[3].as_mut_ptr(), s_f);
+        out
+    }
+}
+
+/// Whether this CPU runs the AVX kernel (checked once, then cached by std).
+#[inline]
+pub fn simd_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
 
@@ -280,6 +388,43 @@ mod tests {
         // The exact update gives the same end force.
         let f_end = step.a * f0 + c * step.g * ds;
         assert!((f_end / f - 1.0).abs() < 1e-10);
+    }
+
+    #[test]
+    fn avx_kernel_is_bitwise_the_portable_kernel() {
+        if !simd_available() {
+            eprintln!("no AVX on this CPU: nothing to compare");
+            return;
+        }
+        let material = crate::material::Material::builtin();
+        let model = crate::chain::model::ChainModel::new(
+            &material,
+            &crate::chain::ChainSettings::default(),
+        );
+        let mut rng = crate::texture::synth::SplitMix64::new(3);
+        for (dt, t_k) in [(1.65e-6, 293.15), (5.5e-8, 310.0), (5e-4, 280.0)] {
+            let row = model.arm_row(t_k, dt);
+            for pass in [&row.column, &row.link] {
+                for _ in 0..500 {
+                    let f: Vec<f64> = (0..model.arms())
+                        .map(|_| (rng.next_f64() - 0.5) * 10f64.powf(4.0 * rng.next_f64()))
+                        .collect();
+                    let ds = (rng.next_f64() - 0.5) * 1e-6;
+                    let s = 0.5 + rng.next_f64();
+                    let (mut fa, mut fb) = (f.clone(), f.clone());
+                    // SAFETY: AVX was detected above.
+                    let a = unsafe { pass.kernel::<true, true>(&mut fa, ds, s, 1.0 / s) };
+                    // SAFETY: the portable kernel has no requirement.
+                    let b = unsafe { pass.kernel::<false, true>(&mut fb, ds, s, 1.0 / s) };
+                    assert_eq!(
+                        [a.0.to_bits(), a.1.to_bits(), a.2.to_bits()],
+                        [b.0.to_bits(), b.1.to_bits(), b.2.to_bits()]
+                    );
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&fa), bits(&fb));
+                }
+            }
+        }
     }
 
     #[test]

@@ -208,7 +208,8 @@ impl FullSystem {
                 put(1.0);
                 put(-cg);
                 put(cg);
-                rhs[lay.if_(j, i)] = st.a * chain.f_col[j * na + i] + cg * (l0 - chain.u[j]);
+                rhs[lay.if_(j, i)] =
+                    st.a * chain.f_col[j * chain.stride + i] + cg * (l0 - chain.u[j]);
             }
             for i in 0..na {
                 put(1.0);
@@ -217,7 +218,8 @@ impl FullSystem {
                     let cg = link_scale(j) * model.ck_arm[i] * st.g;
                     put(cg);
                     put(-cg);
-                    rhs[lay.ig(j, i)] = st.a * chain.f_link[j * na + i] - cg * chain.stretch(j);
+                    rhs[lay.ig(j, i)] =
+                        st.a * chain.f_link[j * chain.stride + i] - cg * chain.stretch(j);
                 }
             }
             // Node row: column, links, contact, mass.

@@ -86,7 +86,8 @@ impl Road {
         } else {
             for (j, w) in out.iter_mut().enumerate() {
                 let pos = j as f64 * self.stride + shift_steps as f64;
-                let k = pos.floor() as usize;
+                // pos >= 0: truncation is floor, without a libm call per node.
+                let k = pos as usize;
                 let f = pos - k as f64;
                 let a = self.grid[k.min(n - 1)];
                 let b = self.grid[(k + 1).min(n - 1)];

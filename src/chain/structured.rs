@@ -3,7 +3,7 @@
 //! bordered by the one rim unknown, with the contact active set iterated to
 //! consistency. O(N x arms) per step, no allocation in the step.
 
-use super::arm::ArmTable;
+use super::arm::{self, ArmTable};
 use super::model::ChainModel;
 
 /// Generalized-alpha parameters (Chung & Hulbert) for spectral radius rho_inf.
@@ -78,15 +78,18 @@ pub struct Chain {
     pub n: usize,
     /// Arms per column and per link.
     pub na: usize,
+    /// Stride of the arm blocks in `f_col` and `f_link` (`na`: no padding,
+    /// the arm state is the step's main memory traffic).
+    pub stride: usize,
     /// Node heights y_j, m.
     pub y: Vec<f64>,
     /// Column compressions u_j = y_j - R + L0, m.
     pub u: Vec<f64>,
     /// Rim height R, m.
     pub rim: f64,
-    /// Column arm forces f_ij, N, row-major by ERE.
+    /// Column arm forces f_ij, N, row-major by ERE, `stride` per ERE.
     pub f_col: Vec<f64>,
-    /// Link arm forces g_ij, N, row-major by link (n - 1 links).
+    /// Link arm forces g_ij, N, row-major by link (n - 1 links), `stride` per link.
     pub f_link: Vec<f64>,
     /// Node velocities, m/s (inertia only).
     pub vel: Vec<f64>,
@@ -137,6 +140,8 @@ pub struct Chain {
     dprev: Vec<f64>,
     pf: Vec<f64>,
     qf: Vec<f64>,
+    kp_block: Vec<f64>,
+    kq_block: Vec<f64>,
     has_previous: bool,
 }
 
@@ -150,7 +155,7 @@ struct ColumnPass<'a> {
     bins: &'a [u32],
     scale: &'a [f64],
     inv_scale: &'a [f64],
-    na: usize,
+    stride: usize,
     u: &'a mut [f64],
     f: &'a mut [f64],
     diss: &'a mut [f64],
@@ -160,14 +165,36 @@ struct ColumnPass<'a> {
 
 impl ColumnPass<'_> {
     fn run(self) {
+        #[cfg(target_arch = "x86_64")]
+        if arm::simd_available() {
+            // SAFETY: AVX is present.
+            return unsafe { self.run_avx() };
+        }
+        // SAFETY: the portable kernel has no requirement.
+        unsafe { self.run_with::<false>() }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    unsafe fn run_avx(self) {
+        // SAFETY: this function's feature is the kernel's requirement.
+        unsafe { self.run_with::<true>() }
+    }
+
+    /// # Safety
+    /// With `SIMD` the CPU must have AVX.
+    #[inline(always)]
+    unsafe fn run_with<const SIMD: bool>(self) {
         let l0 = self.model.l0_m;
         let c0 = self.model.c0;
-        for (j, f) in self.f.chunks_exact_mut(self.na).enumerate() {
+        for (j, f) in self.f.chunks_exact_mut(self.stride).enumerate() {
             let u_new = self.y_new[j] - self.rim + l0;
             let du = u_new - self.u[j];
             let row = self.table.row(self.bins[j]);
             let s = self.scale[j];
-            let (d, h, fsum) = row.column.update(f, du, s, self.inv_scale[j]);
+            // SAFETY: passed on from the caller.
+            let (d, h, fsum) =
+                unsafe { row.column.kernel::<SIMD, true>(f, du, s, self.inv_scale[j]) };
             self.diss[j] = d;
             self.u[j] = u_new;
             self.history[j] = h - s * row.column_stiffness * u_new;
@@ -185,7 +212,7 @@ struct LinkPass<'a> {
     bins: &'a [u32],
     scale: &'a [f64],
     inv_scale: &'a [f64],
-    na: usize,
+    stride: usize,
     f: &'a mut [f64],
     diss: &'a mut [f64],
     history: &'a mut [f64],
@@ -196,12 +223,36 @@ impl LinkPass<'_> {
         if !self.model.has_links() {
             return;
         }
-        for (j, g) in self.f.chunks_exact_mut(self.na).enumerate() {
+        #[cfg(target_arch = "x86_64")]
+        if arm::simd_available() {
+            // SAFETY: AVX is present.
+            return unsafe { self.run_avx() };
+        }
+        // SAFETY: the portable kernel has no requirement.
+        unsafe { self.run_with::<false>() }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    unsafe fn run_avx(self) {
+        // SAFETY: this function's feature is the kernel's requirement.
+        unsafe { self.run_with::<true>() }
+    }
+
+    /// # Safety
+    /// With `SIMD` the CPU must have AVX.
+    #[inline(always)]
+    unsafe fn run_with<const SIMD: bool>(self) {
+        for (j, g) in self.f.chunks_exact_mut(self.stride).enumerate() {
             let d_old = self.y[j + 1] - self.y[j];
             let d_new = self.y_new[j + 1] - self.y_new[j];
             let row = self.table.row(self.bins[j]);
             let s = self.scale[j];
-            let (d, h, _) = row.link.update(g, d_new - d_old, s, self.inv_scale[j]);
+            // SAFETY: passed on from the caller.
+            let (d, h, _) = unsafe {
+                row.link
+                    .kernel::<SIMD, false>(g, d_new - d_old, s, self.inv_scale[j])
+            };
             self.diss[j] = d;
             self.history[j] = h - s * row.link_stiffness * d_new;
         }
@@ -236,8 +287,21 @@ struct Sweep<'a> {
 /// and factor are reused, so the division chain runs only where the contact
 /// set or the stiffnesses changed (and until its effect has died out to the
 /// last bit). The results are bitwise those of a full sweep.
+///
+/// In the same way, when only the contact set changed since the last sweep
+/// and rows from `until` on have their old inputs, the sweep stops at the
+/// first such row whose outputs come out bitwise as before: every later row
+/// would too. Returns that row (`n` when the sweep ran to the end).
 #[inline(never)]
-fn forward(start: usize, c_asp: f64, w: &[f64], active: &[bool], r: Rows<'_>, s: Sweep<'_>) {
+fn forward(
+    start: usize,
+    until: usize,
+    c_asp: f64,
+    w: &[f64],
+    active: &[bool],
+    r: Rows<'_>,
+    s: Sweep<'_>,
+) -> usize {
     let n = r.diag.len();
     let (diag, rhs, kc, kl) = (
         r.diag,
@@ -278,22 +342,49 @@ fn forward(start: usize, c_asp: f64, w: &[f64], active: &[bool], r: Rows<'_>, s:
         cp_prev = cp[j];
         pf_prev = (rhs[j] + cj * w[j] + kl_prev * pf_prev) * i;
         qf_prev = (kc[j] + kl_prev * qf_prev) * i;
+        if j >= until
+            && !carry
+            && pf_prev.to_bits() == pf[j].to_bits()
+            && qf_prev.to_bits() == qf[j].to_bits()
+        {
+            return j;
+        }
         pf[j] = pf_prev;
         qf[j] = qf_prev;
         kl_prev = if j + 1 < n { kl[j] } else { 0.0 };
     }
+    n
+}
+
+/// Rows per block of the rim sums: a local re-solve recomputes only the
+/// blocks it touched, and the total adds the blocks in a fixed order.
+const SUM_BLOCK: usize = 512;
+
+/// The back substitution's state kept across solves: p, q and the rim sums
+/// per block.
+struct Back<'a> {
+    p: &'a mut [f64],
+    q: &'a mut [f64],
+    kp: &'a mut [f64],
+    kq: &'a mut [f64],
 }
 
 /// Back substitution into p and q; returns (sum kc p, sum kc (q - 1)) for the
 /// rim equation.
+///
+/// Rows from `stop` on are known unchanged (`stop` < n: the forward sweep
+/// ended early there); below `first` the forward outputs are the old ones, so
+/// the substitution ends at the first such row that comes out bitwise as
+/// before. Only the sums of blocks it rewrote are recomputed.
 #[inline(never)]
 fn backward(
+    stop: usize,
+    first: usize,
     kc: &[f64],
     cp: &[f64],
     pf: &[f64],
     qf: &[f64],
-    p: &mut [f64],
-    q: &mut [f64],
+    b: Back<'_>,
 ) -> (f64, f64) {
     let n = kc.len();
     let (kc, cp, pf, qf, p, q) = (
@@ -301,23 +392,47 @@ fn backward(
         &cp[..n],
         &pf[..n],
         &qf[..n],
-        &mut p[..n],
-        &mut q[..n],
+        &mut b.p[..n],
+        &mut b.q[..n],
     );
-    let (mut pn, mut qn) = (pf[n - 1], qf[n - 1]);
-    p[n - 1] = pn;
-    q[n - 1] = qn;
-    let mut kp = kc[n - 1] * pn;
-    let mut kq = kc[n - 1] * (qn - 1.0);
-    for j in (0..n - 1).rev() {
-        pn = pf[j] - cp[j] * pn;
-        qn = qf[j] - cp[j] * qn;
+    let top = stop.min(n);
+    let (mut pn, mut qn) = if top == n {
+        (pf[n - 1], qf[n - 1])
+    } else {
+        (p[top], q[top])
+    };
+    let mut hi = top;
+    if top == n {
+        p[n - 1] = pn;
+        q[n - 1] = qn;
+        hi = n - 1;
+    }
+    let mut lo = 0;
+    for j in (0..hi).rev() {
+        let pj = pf[j] - cp[j] * pn;
+        let qj = qf[j] - cp[j] * qn;
+        if j < first && pj.to_bits() == p[j].to_bits() && qj.to_bits() == q[j].to_bits() {
+            lo = j + 1;
+            break;
+        }
+        pn = pj;
+        qn = qj;
         p[j] = pn;
         q[j] = qn;
-        kp += kc[j] * pn;
-        kq += kc[j] * (qn - 1.0);
     }
-    (kp, kq)
+    // Blocks holding rows lo..top were rewritten.
+    let end = top.max(lo + 1).min(n);
+    for blk in lo / SUM_BLOCK..end.div_ceil(SUM_BLOCK) {
+        let range = blk * SUM_BLOCK..((blk + 1) * SUM_BLOCK).min(n);
+        let (mut sp, mut sq) = (0.0, 0.0);
+        for j in range {
+            sp += kc[j] * p[j];
+            sq += kc[j] * (q[j] - 1.0);
+        }
+        b.kp[blk] = sp;
+        b.kq[blk] = sq;
+    }
+    (b.kp.iter().sum(), b.kq.iter().sum())
 }
 
 impl Chain {
@@ -327,15 +442,17 @@ impl Chain {
         let rim_m = y0_m + model.l0_m;
         let n = model.n;
         let na = model.arms();
+        let stride = na;
         let nl = n.saturating_sub(1);
         Chain {
             n,
             na,
+            stride,
             y: vec![y0_m; n],
             u: vec![0.0; n],
             rim: rim_m,
-            f_col: vec![0.0; n * na],
-            f_link: vec![0.0; nl * na],
+            f_col: vec![0.0; n * stride],
+            f_link: vec![0.0; nl * stride],
             vel: vec![0.0; n],
             acc: vec![0.0; n],
             f_int: vec![0.0; n],
@@ -371,6 +488,8 @@ impl Chain {
             dprev: vec![f64::NAN; n],
             pf: vec![0.0; n],
             qf: vec![0.0; n],
+            kp_block: vec![0.0; n.div_ceil(SUM_BLOCK)],
+            kq_block: vec![0.0; n.div_ceil(SUM_BLOCK)],
             has_previous: false,
         }
     }
@@ -378,14 +497,22 @@ impl Chain {
     /// Column arm forces without the padding, N, row-major by ERE.
     pub fn column_arm_forces(&self) -> Vec<f64> {
         (0..self.n)
-            .flat_map(|j| self.f_col[j * self.na..(j + 1) * self.na].iter().copied())
+            .flat_map(|j| {
+                self.f_col[j * self.stride..j * self.stride + self.na]
+                    .iter()
+                    .copied()
+            })
             .collect()
     }
 
     /// Link arm forces without the padding, N, row-major by link.
     pub fn link_arm_forces(&self) -> Vec<f64> {
         (0..self.n.saturating_sub(1))
-            .flat_map(|j| self.f_link[j * self.na..(j + 1) * self.na].iter().copied())
+            .flat_map(|j| {
+                self.f_link[j * self.stride..j * self.stride + self.na]
+                    .iter()
+                    .copied()
+            })
             .collect()
     }
 
@@ -416,7 +543,7 @@ impl Chain {
     pub fn refresh_column(&mut self, model: &ChainModel, table: &ArmTable, j: usize) {
         let row = table.row(self.bin_col[j]);
         let s = self.scale[j];
-        let f = &self.f_col[j * self.na..(j + 1) * self.na];
+        let f = &self.f_col[j * self.stride..(j + 1) * self.stride];
         let h: f64 = row.arms.iter().zip(f).map(|(a, f)| a.a * f).sum();
         self.hc[j] = h - s * row.column_stiffness * self.u[j];
         self.kc[j] = s * (model.c0 + row.column_stiffness);
@@ -426,7 +553,7 @@ impl Chain {
     pub fn refresh_link(&mut self, model: &ChainModel, table: &ArmTable, j: usize) {
         let row = table.row(self.bin_link[j]);
         let s = self.link_scale(j);
-        let g = &self.f_link[j * self.na..(j + 1) * self.na];
+        let g = &self.f_link[j * self.stride..(j + 1) * self.stride];
         let h: f64 = row.arms.iter().zip(g).map(|(a, g)| a.a * g).sum();
         self.hl[j] = h - s * row.link_stiffness * self.stretch(j);
         self.kl[j] = s * (model.ck0 + row.link_stiffness);
@@ -445,7 +572,9 @@ impl Chain {
 
     /// Total column force of ERE j at the current state, N.
     pub fn column_force(&self, model: &ChainModel, j: usize) -> f64 {
-        let f: f64 = self.f_col[j * self.na..(j + 1) * self.na].iter().sum();
+        let f: f64 = self.f_col[j * self.stride..(j + 1) * self.stride]
+            .iter()
+            .sum();
         self.scale[j] * model.c0 * self.u[j] + f
     }
 
@@ -521,8 +650,11 @@ impl Chain {
             }
         }
         let mut iterations = 0;
-        // Rows before `first` kept their forward elimination from the last solve.
+        // Rows before `first` kept their forward elimination from the last
+        // solve; from `until` on, the inputs are those of the last solve in
+        // this step (the first solve of a step sees a new right side).
         let mut first = 0usize;
+        let mut until = n;
         loop {
             iterations += 1;
             if iterations > max_iterations {
@@ -543,9 +675,11 @@ impl Chain {
                     .ok_or(StepFailure::NoContact)?;
                 self.active[nearest] = true;
                 first = 0;
+                until = n;
             }
-            forward(
+            let stop = forward(
                 first,
+                until,
                 c_asp,
                 w_new,
                 &self.active,
@@ -564,12 +698,18 @@ impl Chain {
                 },
             );
             let (kp, kq) = backward(
+                stop,
+                first,
                 &self.kc,
                 &self.cp,
                 &self.pf,
                 &self.qf,
-                &mut self.p,
-                &mut self.q,
+                Back {
+                    p: &mut self.p,
+                    q: &mut self.q,
+                    kp: &mut self.kp_block,
+                    kq: &mut self.kq_block,
+                },
             );
             // The rim: y = p + R q; load control closes sum_j f_col_j = F.
             let rim = match drive {
@@ -580,6 +720,7 @@ impl Chain {
                 return Err(StepFailure::NonFinite);
             }
             first = usize::MAX;
+            let mut last = 0;
             let (p, q, y_new, active) = (
                 &self.p[..n],
                 &self.q[..n],
@@ -590,8 +731,9 @@ impl Chain {
                 let y = p[j] + rim * q[j];
                 y_new[j] = y;
                 let now = w_new[j] - y > 0.0;
-                if now != active[j] && first == usize::MAX {
-                    first = j;
+                if now != active[j] {
+                    first = first.min(j);
+                    last = j;
                 }
                 active[j] = now;
             }
@@ -599,6 +741,7 @@ impl Chain {
                 self.rim = rim;
                 break;
             }
+            until = last + 1;
         }
 
         // Inertia bookkeeping (Newmark relations).
@@ -624,7 +767,7 @@ impl Chain {
             bins: &self.bin_col,
             scale: &self.scale,
             inv_scale: &self.inv_scale,
-            na: self.na,
+            stride: self.stride,
             u: &mut self.u,
             f: &mut self.f_col,
             diss: &mut self.diss_col,
@@ -639,7 +782,7 @@ impl Chain {
             bins: &self.bin_link,
             scale: &self.link_s,
             inv_scale: &self.inv_link_s,
-            na: self.na,
+            stride: self.stride,
             f: &mut self.f_link,
             diss: &mut self.diss_link,
             history: &mut self.hl,
@@ -687,14 +830,14 @@ impl Chain {
     /// Net internal force per node, f_col - (g_j - g_(j-1)) - f_contact (inertia's history).
     pub fn update_internal_forces(&mut self, model: &ChainModel) {
         let n = self.n;
-        let na = self.na;
+        let lanes = self.stride;
         for j in 0..n {
-            let f: f64 = self.f_col[j * na..(j + 1) * na].iter().sum();
+            let f: f64 = self.f_col[j * lanes..(j + 1) * lanes].iter().sum();
             self.f_int[j] = self.scale[j] * model.c0 * self.u[j] + f - self.fc[j];
         }
         for j in 0..n.saturating_sub(1) {
             let s = self.link_scale(j);
-            let g: f64 = self.f_link[j * na..(j + 1) * na].iter().sum::<f64>()
+            let g: f64 = self.f_link[j * lanes..(j + 1) * lanes].iter().sum::<f64>()
                 + s * model.ck0 * self.stretch(j);
             self.f_int[j] -= g;
             self.f_int[j + 1] += g;
@@ -704,12 +847,15 @@ impl Chain {
     /// Energy stored in springs (equilibrium, arm, link, contact) and, with
     /// inertia, the nodes' kinetic energy, J.
     pub fn stored_energy(&self, model: &ChainModel) -> f64 {
-        let na = self.na;
+        let lanes = self.stride;
         let mut e = 0.0;
         for j in 0..self.n {
             let s = self.scale[j];
             e += 0.5 * s * model.c0 * self.u[j] * self.u[j];
-            for (f, c) in self.f_col[j * na..(j + 1) * na].iter().zip(&model.c_arm) {
+            for (f, c) in self.f_col[j * lanes..(j + 1) * lanes]
+                .iter()
+                .zip(&model.c_arm)
+            {
                 e += 0.5 * f * f / (s * c);
             }
             let pen = self.w[j] - self.y[j];
@@ -727,7 +873,10 @@ impl Chain {
             let s = self.link_scale(j);
             let d = self.stretch(j);
             e += 0.5 * s * model.ck0 * d * d;
-            for (g, c) in self.f_link[j * na..(j + 1) * na].iter().zip(&model.ck_arm) {
+            for (g, c) in self.f_link[j * lanes..(j + 1) * lanes]
+                .iter()
+                .zip(&model.ck_arm)
+            {
                 e += 0.5 * g * g / (s * c);
             }
         }
@@ -741,14 +890,14 @@ impl Chain {
     /// History terms must be refreshed afterwards.
     pub fn rescale(&mut self, model: &ChainModel, new_scale: &[f64], book: bool) -> f64 {
         let before = if book { self.stored_energy(model) } else { 0.0 };
-        let na = self.na;
+        let lanes = self.stride;
         let old_link: Vec<f64> = (0..self.n.saturating_sub(1))
             .map(|j| self.link_scale(j))
             .collect();
         for j in 0..self.n {
             let r = new_scale[j] / self.scale[j];
             if r != 1.0 {
-                self.f_col[j * na..(j + 1) * na]
+                self.f_col[j * lanes..(j + 1) * lanes]
                     .iter_mut()
                     .for_each(|f| *f *= r);
             }
@@ -764,7 +913,7 @@ impl Chain {
         for (j, old) in old_link.iter().enumerate() {
             let r = self.link_scale(j) / old;
             if r != 1.0 {
-                self.f_link[j * na..(j + 1) * na]
+                self.f_link[j * lanes..(j + 1) * lanes]
                     .iter_mut()
                     .for_each(|g| *g *= r);
             }
@@ -782,5 +931,138 @@ impl Chain {
         } else {
             0.0
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::chain::road::Road;
+    use crate::chain::ChainSettings;
+    use crate::material::Material;
+    use crate::texture::synth::SelfAffine;
+    use crate::texture::{PreparedProfile, Profile};
+
+    /// The local re-solves (forward sweep ending where its outputs repeat,
+    /// back substitution ending where they repeat, rim sums per block) give
+    /// bitwise the solution of a sweep from scratch, on a chain long enough
+    /// for many sum blocks and many contact changes per step.
+    #[test]
+    fn local_resolves_equal_a_solve_from_scratch() {
+        let material = Material::builtin();
+        let s = ChainSettings {
+            elements: 6000,
+            spacing_m: 5e-6,
+            ..ChainSettings::default()
+        };
+        let model = ChainModel::new(&material, &s);
+        let n = model.n;
+        let dx = 2.5e-6;
+        let count = (0.05 / dx) as usize;
+        let h = SelfAffine {
+            n: count,
+            dx_m: dx,
+            hurst: 0.8,
+            rolloff_wavelength_m: 5e-3,
+            rms_m: 0.5e-3,
+            seed: 5,
+        }
+        .generate();
+        let profile = Profile::from_pairs((0..count).map(|i| i as f64 * dx).collect(), h).unwrap();
+        let prepared = PreparedProfile::new(&profile, 0.1).unwrap();
+        let road = Road::new(&prepared, 0.0, 0.04, 2.5e-6, s.spacing_m, false).unwrap();
+        let mut w = vec![0.0; n];
+        road.fill(0, &mut w);
+        let w_max = w.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        let mut chain = Chain::new(&model, w_max, 293.15);
+        chain.set_road(&model, &w);
+        let mut table = ArmTable::new(293.15, 1e-6);
+        table.ensure(0, &model);
+        chain.refresh_history(&model, &table);
+        let ga = GenAlpha::new(0.8);
+        let f_n = 0.2e6 * s.contact_length_m();
+        let mut resolves = 0;
+        for k in 1..=80 {
+            if k > 40 {
+                road.fill(k - 40, &mut w);
+            }
+            let force = f_n * (k.min(40) as f64 / 40.0);
+            let out = chain
+                .step(
+                    &model,
+                    &table,
+                    &w,
+                    RimDrive::Load(force),
+                    1e-6,
+                    &ga,
+                    100,
+                    false,
+                )
+                .unwrap();
+            resolves += out.iterations - 1;
+            // The step's last system (its diagonal, right side and final
+            // contact set are still in the workspace), solved from scratch.
+            let mut fresh = chain.clone();
+            fresh.dprev.fill(f64::NAN);
+            let stop = forward(
+                0,
+                n,
+                model.c_asp,
+                &fresh.w,
+                &fresh.active,
+                Rows {
+                    diag: &fresh.diag,
+                    rhs: &fresh.rhs,
+                    kc: &chain.kc,
+                    kl: &chain.kl,
+                },
+                Sweep {
+                    cp: &mut fresh.cp,
+                    inv: &mut fresh.inv,
+                    dprev: &mut fresh.dprev,
+                    pf: &mut fresh.pf,
+                    qf: &mut fresh.qf,
+                },
+            );
+            assert_eq!(stop, n);
+            let sums = backward(
+                n,
+                0,
+                &chain.kc,
+                &fresh.cp,
+                &fresh.pf,
+                &fresh.qf,
+                Back {
+                    p: &mut fresh.p,
+                    q: &mut fresh.q,
+                    kp: &mut fresh.kp_block,
+                    kq: &mut fresh.kq_block,
+                },
+            );
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&fresh.p), bits(&chain.p), "p at step {k}");
+            assert_eq!(bits(&fresh.q), bits(&chain.q), "q at step {k}");
+            assert_eq!(
+                bits(&fresh.kp_block),
+                bits(&chain.kp_block),
+                "sums at step {k}"
+            );
+            let (kp, kq) = (
+                chain.kp_block.iter().sum::<f64>(),
+                chain.kq_block.iter().sum::<f64>(),
+            );
+            assert_eq!(
+                (sums.0.to_bits(), sums.1.to_bits()),
+                (kp.to_bits(), kq.to_bits())
+            );
+            for j in 0..n {
+                assert_eq!(
+                    chain.y[j].to_bits(),
+                    (chain.p[j] + chain.rim * chain.q[j]).to_bits()
+                );
+            }
+        }
+        // The test is only worth something if steps did re-solve.
+        assert!(resolves > 40, "only {resolves} re-solves in 80 steps");
     }
 }
