@@ -103,6 +103,7 @@ pub struct ArmPass {
     pub chunks: Vec<[[f64; 4]; 4]>,
     /// sum_i c_i phi(x_i) / x_i^2, N/m.
     pub ca_sum: f64,
+    arms: usize,
 }
 
 impl ArmPass {
@@ -120,99 +121,103 @@ impl ArmPass {
         ArmPass {
             chunks,
             ca_sum: arms.iter().zip(c).map(|(s, c)| c * s.da).sum(),
+            arms: arms.len(),
         }
     }
 
-    /// Updates the arm forces `f` (N; the block of one column or link) whose stretch grew by `ds` (m) at strain
-    /// scale `s` (`inv_s` = 1/s); returns (dissipation J, sum_i a_i f_i of
-    /// the new forces N, sum of the new forces N).
+    /// Arms in a block.
+    pub fn arms(&self) -> usize {
+        self.arms
+    }
+
+    /// Length a block's slice must have for [`ArmPass::update`]: the arms
+    /// rounded up to whole chunks. The last chunk reads (never writes) up to
+    /// three values past the block, which its zero coefficients cancel: an
+    /// array of blocks needs that many spare values at its end.
+    pub fn span(&self) -> usize {
+        LANES * self.chunks.len()
+    }
+
+    /// Updates the arm forces `f[..arms]` (N; the block of one column or
+    /// link, `f` at least [`ArmPass::span`] long, finite) whose stretch grew
+    /// by `ds` (m) at strain scale `s` (`inv_s` = 1/s); returns (dissipation
+    /// J, sum_i a_i f_i of the new forces N).
     ///
     /// `D = s ds^2 sum c da + ds sum db f + (1/s) sum (dc/c) f^2` with the old
     /// forces.
     #[inline]
-    pub fn update(&self, f: &mut [f64], ds: f64, s: f64, inv_s: f64) -> (f64, f64, f64) {
+    pub fn update(&self, f: &mut [f64], ds: f64, s: f64, inv_s: f64) -> (f64, f64) {
         // SAFETY: the portable kernel has no requirement.
-        unsafe { self.kernel::<false, true>(f, ds, s, inv_s) }
+        unsafe { self.kernel::<false>(f, ds, s, inv_s) }
     }
 
     /// [`ArmPass::update`] with the kernel chosen at compile time: `SIMD`
     /// uses 256-bit AVX registers, one chunk per instruction, and gives
     /// bitwise the portable kernel's numbers (the same operations in the
-    /// same order per lane, no fused multiply-add); without `SUM` the third
-    /// result is 0.
+    /// same order per lane, no fused multiply-add).
     ///
     /// # Safety
     /// With `SIMD` the CPU must have AVX.
     #[inline(always)]
-    pub(crate) unsafe fn kernel<const SIMD: bool, const SUM: bool>(
+    pub(crate) unsafe fn kernel<const SIMD: bool>(
         &self,
         f: &mut [f64],
         ds: f64,
         s: f64,
         inv_s: f64,
-    ) -> (f64, f64, f64) {
-        let (fc, rem) = f.as_chunks_mut::<LANES>();
-        let k = fc.len();
-        debug_assert!(self.chunks.len() == k + (!rem.is_empty()) as usize);
-        let co = &self.chunks[..k];
+    ) -> (f64, f64) {
+        let f = &mut f[..LANES * self.chunks.len()];
+        let tail = self.arms % LANES;
         let sds = s * ds;
         #[cfg(target_arch = "x86_64")]
-        let mut sums = if SIMD {
+        let [vd, vh] = if SIMD {
             // SAFETY: the caller guarantees AVX.
-            unsafe { chunks_avx::<SUM>(fc, co, sds) }
+            unsafe { chunks_avx(f, &self.chunks, tail, sds, ds, inv_s) }
         } else {
-            chunks_portable::<SUM>(fc, co, sds)
+            chunks_portable(f, &self.chunks, tail, sds, ds, inv_s)
         };
         #[cfg(not(target_arch = "x86_64"))]
-        let mut sums = chunks_portable::<SUM>(fc, co, sds);
-        if let Some([a, cg, db, dc]) = self.chunks.get(k) {
-            // The arms past the last whole chunk, in their lanes.
-            let [s_db, s_dc, s_h, s_f] = &mut sums;
-            for (l, fo_ref) in rem.iter_mut().enumerate() {
-                let fo = *fo_ref;
-                s_db[l] += db[l] * fo;
-                s_dc[l] += dc[l] * fo * fo;
-                let fnew = a[l] * fo + cg[l] * sds;
-                *fo_ref = fnew;
-                s_h[l] += a[l] * fnew;
-                if SUM {
-                    s_f[l] += fnew;
-                }
-            }
-        }
-        let [s_db, s_dc, s_h, s_f] = sums;
+        let [vd, vh] = chunks_portable(f, &self.chunks, tail, sds, ds, inv_s);
         let sum = |v: [f64; 4]| (v[0] + v[1]) + (v[2] + v[3]);
-        let d = sds * ds * self.ca_sum + ds * sum(s_db) + inv_s * sum(s_dc);
-        (d, sum(s_h), if SUM { sum(s_f) } else { 0.0 })
+        (sds * ds * self.ca_sum + sum(vd), sum(vh))
     }
 }
 
 /// Lanes per chunk of arms.
 pub const LANES: usize = 4;
 
-/// The lane sums of [`ArmPass::kernel`]: (db f, dc/c f^2, a f', f') per lane.
+/// The lane sums of [`ArmPass::kernel`]: `ds db f + inv_s (dc/c) f^2` and
+/// `a f'` per lane. `tail` (0 to 3) is how many lanes of the last chunk
+/// belong to the block (0: all four).
 #[inline(always)]
-fn chunks_portable<const SUM: bool>(
-    fc: &mut [[f64; LANES]],
+fn chunks_portable(
+    f: &mut [f64],
     co: &[[[f64; LANES]; 4]],
+    tail: usize,
     sds: f64,
-) -> [[f64; LANES]; 4] {
-    let (mut s_db, mut s_dc, mut s_h, mut s_f) =
-        ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
-    for (fk, [a, cg, db, dc]) in fc.iter_mut().zip(co) {
+    ds: f64,
+    inv_s: f64,
+) -> [[f64; LANES]; 2] {
+    let (mut s_db, mut s_dc, mut s_h) = ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
+    let (fc, _) = f.as_chunks_mut::<LANES>();
+    let last = co.len() - 1;
+    for (k, (fk, [a, cg, db, dc])) in fc.iter_mut().zip(co).enumerate() {
+        let mut new = [0.0f64; LANES];
         for l in 0..LANES {
             let fo = fk[l];
             s_db[l] += db[l] * fo;
             s_dc[l] += dc[l] * fo * fo;
-            let fnew = a[l] * fo + cg[l] * sds;
-            fk[l] = fnew;
-            s_h[l] += a[l] * fnew;
-            if SUM {
-                s_f[l] += fnew;
-            }
+            new[l] = a[l] * fo + cg[l] * sds;
+            s_h[l] += a[l] * new[l];
         }
+        let keep = if k == last && tail > 0 { tail } else { LANES };
+        fk[..keep].copy_from_slice(&new[..keep]);
     }
-    [s_db, s_dc, s_h, s_f]
+    let mut d = [0.0f64; LANES];
+    for l in 0..LANES {
+        d[l] = ds * s_db[l] + inv_s * s_dc[l];
+    }
+    [d, s_h]
 }
 
 /// [`chunks_portable`] in AVX registers.
@@ -221,23 +226,27 @@ fn chunks_portable<const SUM: bool>(
 /// The CPU must have AVX.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn chunks_avx<const SUM: bool>(
-    fc: &mut [[f64; LANES]],
+unsafe fn chunks_avx(
+    f: &mut [f64],
     co: &[[[f64; LANES]; 4]],
+    tail: usize,
     sds: f64,
-) -> [[f64; LANES]; 4] {
+    ds: f64,
+    inv_s: f64,
+) -> [[f64; LANES]; 2] {
     use std::arch::x86_64::*;
+    let (fc, _) = f.as_chunks_mut::<LANES>();
+    let last = co.len() - 1;
     // SAFETY: AVX is present (the caller's contract); every pointer is to a
     // whole [f64; 4] in bounds, and the loads and stores are unaligned ones.
     unsafe {
         let vs = _mm256_set1_pd(sds);
-        let (mut s_db, mut s_dc, mut s_h, mut s_f) = (
-            _mm256_setzero_pd(),
+        let (mut s_db, mut s_dc, mut s_h) = (
             _mm256_setzero_pd(),
             _mm256_setzero_pd(),
             _mm256_setzero_pd(),
         );
-        for (fk, [a, cg, db, dc]) in fc.iter_mut().zip(co) {
+        for (k, (fk, [a, cg, db, dc])) in fc.iter_mut().zip(co).enumerate() {
             let fo = _mm256_loadu_pd(fk.as_ptr());
             let a = _mm256_loadu_pd(a.as_ptr());
             let cg = _mm256_loadu_pd(cg.as_ptr());
@@ -246,17 +255,30 @@ unsafe fn chunks_avx<const SUM: bool>(
             s_db = _mm256_add_pd(s_db, _mm256_mul_pd(db, fo));
             s_dc = _mm256_add_pd(s_dc, _mm256_mul_pd(_mm256_mul_pd(dc, fo), fo));
             let fnew = _mm256_add_pd(_mm256_mul_pd(a, fo), _mm256_mul_pd(cg, vs));
-            _mm256_storeu_pd(fk.as_mut_ptr(), fnew);
             s_h = _mm256_add_pd(s_h, _mm256_mul_pd(a, fnew));
-            if SUM {
-                s_f = _mm256_add_pd(s_f, fnew);
+            let p = fk.as_mut_ptr();
+            if k < last || tail == 0 {
+                _mm256_storeu_pd(p, fnew);
+            } else {
+                // Only the block's lanes: the rest belong to the next block.
+                let lo = _mm256_castpd256_pd128(fnew);
+                match tail {
+                    1 => _mm_store_sd(p, lo),
+                    2 => _mm_storeu_pd(p, lo),
+                    _ => {
+                        _mm_storeu_pd(p, lo);
+                        _mm_store_sd(p.add(2), _mm256_extractf128_pd::<1>(fnew));
+                    }
+                }
             }
         }
-        let mut out = [[0.0f64; LANES]; 4];
-        _mm256_storeu_pd(out[0].as_mut_ptr(), s_db);
-        _mm256_storeu_pd(out[1].as_mut_ptr(), s_dc);
-        _mm256_storeu_pd(out[2].as_mut_ptr(), s_h);
-        _mm256_storeu_pd(out[3].as_mut_ptr(), s_f);
+        let d = _mm256_add_pd(
+            _mm256_mul_pd(_mm256_set1_pd(ds), s_db),
+            _mm256_mul_pd(_mm256_set1_pd(inv_s), s_dc),
+        );
+        let mut out = [[0.0f64; LANES]; 2];
+        _mm256_storeu_pd(out[0].as_mut_ptr(), d);
+        _mm256_storeu_pd(out[1].as_mut_ptr(), s_h);
         out
     }
 }
@@ -391,6 +413,39 @@ mod tests {
     }
 
     #[test]
+    fn pass_kernel_equals_the_arm_by_arm_update() {
+        let material = crate::material::Material::builtin();
+        let model = crate::chain::model::ChainModel::new(
+            &material,
+            &crate::chain::ChainSettings::default(),
+        );
+        let mut rng = crate::texture::synth::SplitMix64::new(8);
+        let row = model.arm_row(300.0, 1.65e-6);
+        for (pass, c) in [(&row.column, &model.c_arm), (&row.link, &model.ck_arm)] {
+            for _ in 0..200 {
+                let f: Vec<f64> = (0..pass.span() + 3)
+                    .map(|_| (rng.next_f64() - 0.5) * 100.0)
+                    .collect();
+                let (ds, s) = ((rng.next_f64() - 0.5) * 1e-6, 0.5 + rng.next_f64());
+                let mut g = f.clone();
+                let (d, h) = pass.update(&mut g, ds, s, 1.0 / s);
+                let (mut d_ref, mut h_ref) = (0.0, 0.0);
+                for (i, st) in row.arms.iter().enumerate() {
+                    d_ref += st.dissipation(s * c[i], f[i], ds);
+                    let f_new = st.a * f[i] + s * c[i] * st.g * ds;
+                    assert!((g[i] - f_new).abs() <= 1e-12 * f_new.abs().max(1e-9));
+                    h_ref += st.a * f_new;
+                }
+                assert!((d / d_ref - 1.0).abs() < 1e-10, "{d} vs {d_ref}");
+                assert!(
+                    (h - h_ref).abs() < 1e-10 * h_ref.abs().max(1e-6),
+                    "{h} vs {h_ref}"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn avx_kernel_is_bitwise_the_portable_kernel() {
         if !simd_available() {
             eprintln!("no AVX on this CPU: nothing to compare");
@@ -406,21 +461,25 @@ mod tests {
             let row = model.arm_row(t_k, dt);
             for pass in [&row.column, &row.link] {
                 for _ in 0..500 {
-                    let f: Vec<f64> = (0..model.arms())
+                    // The block and the values after it that its last chunk reads.
+                    let f: Vec<f64> = (0..pass.span() + 2)
                         .map(|_| (rng.next_f64() - 0.5) * 10f64.powf(4.0 * rng.next_f64()))
                         .collect();
                     let ds = (rng.next_f64() - 0.5) * 1e-6;
                     let s = 0.5 + rng.next_f64();
                     let (mut fa, mut fb) = (f.clone(), f.clone());
                     // SAFETY: AVX was detected above.
-                    let a = unsafe { pass.kernel::<true, true>(&mut fa, ds, s, 1.0 / s) };
+                    let a = unsafe { pass.kernel::<true>(&mut fa, ds, s, 1.0 / s) };
                     // SAFETY: the portable kernel has no requirement.
-                    let b = unsafe { pass.kernel::<false, true>(&mut fb, ds, s, 1.0 / s) };
+                    let b = unsafe { pass.kernel::<false>(&mut fb, ds, s, 1.0 / s) };
                     assert_eq!(
-                        [a.0.to_bits(), a.1.to_bits(), a.2.to_bits()],
-                        [b.0.to_bits(), b.1.to_bits(), b.2.to_bits()]
+                        [a.0.to_bits(), a.1.to_bits()],
+                        [b.0.to_bits(), b.1.to_bits()]
                     );
                     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    // Past the block nothing is written.
+                    assert_eq!(bits(&fa[pass.arms()..]), bits(&f[pass.arms()..]));
+                    assert_ne!(bits(&fa[..pass.arms()]), bits(&f[..pass.arms()]));
                     assert_eq!(bits(&fa), bits(&fb));
                 }
             }

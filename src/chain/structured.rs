@@ -3,7 +3,7 @@
 //! bordered by the one rim unknown, with the contact active set iterated to
 //! consistency. O(N x arms) per step, no allocation in the step.
 
-use super::arm::{self, ArmTable};
+use super::arm::{self, ArmTable, LANES};
 use super::model::ChainModel;
 
 /// Generalized-alpha parameters (Chung & Hulbert) for spectral radius rho_inf.
@@ -81,6 +81,8 @@ pub struct Chain {
     /// Stride of the arm blocks in `f_col` and `f_link` (`na`: no padding,
     /// the arm state is the step's main memory traffic).
     pub stride: usize,
+    /// The arm kernel's block span (`na` in whole chunks of four).
+    span: usize,
     /// Node heights y_j, m.
     pub y: Vec<f64>,
     /// Column compressions u_j = y_j - R + L0, m.
@@ -135,7 +137,6 @@ pub struct Chain {
     w_prev: Vec<f64>,
     fc_prev: Vec<f64>,
     mass_rhs: Vec<f64>,
-    col_force: Vec<f64>,
     inv: Vec<f64>,
     dprev: Vec<f64>,
     pf: Vec<f64>,
@@ -157,14 +158,16 @@ struct ColumnPass<'a> {
     inv_scale: &'a [f64],
     stride: usize,
     u: &'a mut [f64],
+    span: usize,
     f: &'a mut [f64],
     diss: &'a mut [f64],
+    stiffness: &'a [f64],
     history: &'a mut [f64],
-    force: &'a mut [f64],
 }
 
 impl ColumnPass<'_> {
-    fn run(self) {
+    /// Returns (dissipation, rim reaction): sums over the columns in order.
+    fn run(self) -> (f64, f64) {
         #[cfg(target_arch = "x86_64")]
         if arm::simd_available() {
             // SAFETY: AVX is present.
@@ -176,7 +179,7 @@ impl ColumnPass<'_> {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx")]
-    unsafe fn run_avx(self) {
+    unsafe fn run_avx(self) -> (f64, f64) {
         // SAFETY: this function's feature is the kernel's requirement.
         unsafe { self.run_with::<true>() }
     }
@@ -184,22 +187,29 @@ impl ColumnPass<'_> {
     /// # Safety
     /// With `SIMD` the CPU must have AVX.
     #[inline(always)]
-    unsafe fn run_with<const SIMD: bool>(self) {
+    unsafe fn run_with<const SIMD: bool>(self) -> (f64, f64) {
         let l0 = self.model.l0_m;
-        let c0 = self.model.c0;
-        for (j, f) in self.f.chunks_exact_mut(self.stride).enumerate() {
+        let (na, span) = (self.stride, self.span);
+        let f = &mut *self.f;
+        let (mut diss, mut force) = (0.0, 0.0);
+        for j in 0..self.u.len() {
             let u_new = self.y_new[j] - self.rim + l0;
             let du = u_new - self.u[j];
             let row = self.table.row(self.bins[j]);
             let s = self.scale[j];
             // SAFETY: passed on from the caller.
-            let (d, h, fsum) =
-                unsafe { row.column.kernel::<SIMD, true>(f, du, s, self.inv_scale[j]) };
+            let (d, h) = unsafe {
+                row.column
+                    .kernel::<SIMD>(&mut f[j * na..j * na + span], du, s, self.inv_scale[j])
+            };
             self.diss[j] = d;
+            diss += d;
             self.u[j] = u_new;
+            // The new forces sum to kc u' + hc with this step's kc and hc.
+            force += self.stiffness[j] * u_new + self.history[j];
             self.history[j] = h - s * row.column_stiffness * u_new;
-            self.force[j] = s * c0 * u_new + fsum;
         }
+        (diss, force)
     }
 }
 
@@ -213,15 +223,17 @@ struct LinkPass<'a> {
     scale: &'a [f64],
     inv_scale: &'a [f64],
     stride: usize,
+    span: usize,
     f: &'a mut [f64],
     diss: &'a mut [f64],
     history: &'a mut [f64],
 }
 
 impl LinkPass<'_> {
-    fn run(self) {
+    /// Returns the dissipation summed over the links in order.
+    fn run(self) -> f64 {
         if !self.model.has_links() {
-            return;
+            return 0.0;
         }
         #[cfg(target_arch = "x86_64")]
         if arm::simd_available() {
@@ -234,7 +246,7 @@ impl LinkPass<'_> {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx")]
-    unsafe fn run_avx(self) {
+    unsafe fn run_avx(self) -> f64 {
         // SAFETY: this function's feature is the kernel's requirement.
         unsafe { self.run_with::<true>() }
     }
@@ -242,20 +254,29 @@ impl LinkPass<'_> {
     /// # Safety
     /// With `SIMD` the CPU must have AVX.
     #[inline(always)]
-    unsafe fn run_with<const SIMD: bool>(self) {
-        for (j, g) in self.f.chunks_exact_mut(self.stride).enumerate() {
+    unsafe fn run_with<const SIMD: bool>(self) -> f64 {
+        let (na, span) = (self.stride, self.span);
+        let f = &mut *self.f;
+        let mut diss = 0.0;
+        for j in 0..self.history.len() {
             let d_old = self.y[j + 1] - self.y[j];
             let d_new = self.y_new[j + 1] - self.y_new[j];
             let row = self.table.row(self.bins[j]);
             let s = self.scale[j];
             // SAFETY: passed on from the caller.
-            let (d, h, _) = unsafe {
-                row.link
-                    .kernel::<SIMD, false>(g, d_new - d_old, s, self.inv_scale[j])
+            let (d, h) = unsafe {
+                row.link.kernel::<SIMD>(
+                    &mut f[j * na..j * na + span],
+                    d_new - d_old,
+                    s,
+                    self.inv_scale[j],
+                )
             };
             self.diss[j] = d;
+            diss += d;
             self.history[j] = h - s * row.link_stiffness * d_new;
         }
+        diss
     }
 }
 
@@ -340,8 +361,11 @@ fn forward(
             inv[j]
         };
         cp_prev = cp[j];
-        pf_prev = (rhs[j] + cj * w[j] + kl_prev * pf_prev) * i;
-        qf_prev = (kc[j] + kl_prev * qf_prev) * i;
+        // kl_prev i is off the dependency chain: one multiply and one add
+        // per row on it instead of two multiplies and an add.
+        let b = kl_prev * i;
+        pf_prev = (rhs[j] + cj * w[j]) * i + b * pf_prev;
+        qf_prev = kc[j] * i + b * qf_prev;
         if j >= until
             && !carry
             && pf_prev.to_bits() == pf[j].to_bits()
@@ -443,16 +467,19 @@ impl Chain {
         let n = model.n;
         let na = model.arms();
         let stride = na;
+        // A block's last chunk reads past it: the arrays end in that many spare zeros.
+        let span = na.div_ceil(LANES) * LANES;
         let nl = n.saturating_sub(1);
         Chain {
             n,
             na,
             stride,
+            span,
             y: vec![y0_m; n],
             u: vec![0.0; n],
             rim: rim_m,
-            f_col: vec![0.0; n * stride],
-            f_link: vec![0.0; nl * stride],
+            f_col: vec![0.0; n * stride + span - na],
+            f_link: vec![0.0; nl * stride + span - na],
             vel: vec![0.0; n],
             acc: vec![0.0; n],
             f_int: vec![0.0; n],
@@ -482,7 +509,6 @@ impl Chain {
             w_prev: vec![0.0; n],
             fc_prev: vec![0.0; n],
             mass_rhs: vec![0.0; n],
-            col_force: vec![0.0; n],
             inv: vec![0.0; n],
             // NaN never equals a diagonal: the first solve factorises every row.
             dprev: vec![f64::NAN; n],
@@ -757,7 +783,7 @@ impl Chain {
 
         // Arms: exact update, dissipation, and next step's history, fused in
         // one pass over the arm states; columns and links are independent
-        // and may run on two threads. Totals are summed afterwards in a fixed
+        // and may run on two threads. Each pass sums its own totals in ERE
         // order, so the numbers do not depend on that choice.
         let columns = ColumnPass {
             model,
@@ -768,11 +794,12 @@ impl Chain {
             scale: &self.scale,
             inv_scale: &self.inv_scale,
             stride: self.stride,
+            span: self.span,
             u: &mut self.u,
             f: &mut self.f_col,
             diss: &mut self.diss_col,
+            stiffness: &self.kc,
             history: &mut self.hc,
-            force: &mut self.col_force,
         };
         let links = LinkPass {
             model,
@@ -783,21 +810,21 @@ impl Chain {
             scale: &self.link_s,
             inv_scale: &self.inv_link_s,
             stride: self.stride,
+            span: self.span,
             f: &mut self.f_link,
             diss: &mut self.diss_link,
             history: &mut self.hl,
         };
-        if two_threads {
+        let ((diss_col, rim_force), diss_link) = if two_threads {
             std::thread::scope(|sc| {
-                sc.spawn(move || links.run());
-                columns.run();
-            });
+                let l = sc.spawn(move || links.run());
+                let c = columns.run();
+                (c, l.join().expect("the link pass does not panic"))
+            })
         } else {
-            columns.run();
-            links.run();
-        }
-        let dissipation = self.diss_col.iter().sum::<f64>() + self.diss_link.iter().sum::<f64>();
-        let rim_force = self.col_force.iter().sum::<f64>();
+            (columns.run(), links.run())
+        };
+        let dissipation = diss_col + diss_link;
 
         // Contact forces and the road's work (trapezoid in the road's rise).
         std::mem::swap(&mut self.w_prev, &mut self.w);
