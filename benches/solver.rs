@@ -68,7 +68,8 @@ fn main() {
     chain.set_road(&model, &w);
     let t_load = settings.contact_length_m() / v;
     let dt_p = t_load / settings.penetration_steps as f64;
-    let mut table = ArmTable::new(293.15, dt_p);
+    let mut table = ArmTable::new(&model, 293.15, dt_p, usize::MAX);
+    chain.relayout(&model, table.fast());
     table.ensure(0, &model);
     chain.refresh_history(&model, &table);
     for k in 1..=settings.penetration_steps {
@@ -87,7 +88,8 @@ fn main() {
             .unwrap();
     }
     let dt = shift / v;
-    let mut table = ArmTable::new(293.15, dt);
+    let mut table = ArmTable::new(&model, 293.15, dt, chain.fast);
+    chain.relayout(&model, table.fast());
     table.ensure(0, &model);
     chain.refresh_history(&model, &table);
     let steps = 400;

@@ -85,10 +85,53 @@ pub struct ArmRow {
     pub column_stiffness: f64,
     /// sum_i c_ki g_i of a link at unit strain scale, N/m.
     pub link_stiffness: f64,
-    /// Column and link pass coefficients.
+    /// Column pass coefficients (the arms after the table's fast ones).
     pub column: ArmPass,
     /// Link pass coefficients.
     pub link: ArmPass,
+    /// The fast column arms, lumped.
+    pub column_fast: FastLump,
+    /// The fast link arms, lumped.
+    pub link_fast: FastLump,
+    /// a_T / dt, 1/s: a fast arm's force after a step with stretch
+    /// increment ds at strain scale s is c_i tau_ref_i W, W = (a_T / dt) s ds.
+    pub fast_rate: f64,
+}
+
+/// The value below which exp(-dt/tau) makes an arm a pure damper.
+///
+/// Such an arm forgets its force within the step: its new force is
+/// a f + c g s ds with a f below 1e-20 of the force the step's stretch gives,
+/// and g = (1 - a) tau / dt. Dropping terms of that relative size leaves
+/// f = c tau_ref (a_T / dt) s ds, the same shape c_i tau_ref_i for every
+/// fast arm: one value W per column or link carries them all, whatever
+/// the temperature bin or step size. They need no state of their own.
+pub const FAST_A: f64 = 1e-20;
+
+/// The sums over the fast arms (forces c_i tau_ref_i W) that the step, the
+/// history and the dissipation need, for one temperature bin.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FastLump {
+    /// sum db_i c_i tau_i, N s/m: times W ds, the f ds db dissipation term.
+    pub q_db: f64,
+    /// sum dc_i c_i tau_i^2, N s^2/m: times W^2 / s, the f^2 dc / c term.
+    pub q_dc: f64,
+    /// sum a_i c_i tau_i, N s/m: times the new W, the history sum a f.
+    pub q_a: f64,
+}
+
+impl FastLump {
+    /// The sums for step coefficients `arms`, springs `c` (N/m) and
+    /// reference relaxation times `tau_ref` (s) of the fast arms.
+    pub fn new(arms: &[ArmStep], c: &[f64], tau_ref: &[f64]) -> FastLump {
+        let mut l = FastLump::default();
+        for ((st, c), t) in arms.iter().zip(c).zip(tau_ref) {
+            l.q_db += st.db * c * t;
+            l.q_dc += st.dc * c * t * t;
+            l.q_a += st.a * c * t;
+        }
+        l
+    }
 }
 
 /// The coefficients of one pass (columns or links) over the arms, for
@@ -107,8 +150,9 @@ pub struct ArmPass {
 }
 
 impl ArmPass {
-    /// Folds the step coefficients with springs `c` (N/m, all > 0).
-    pub fn new(arms: &[ArmStep], c: &[f64]) -> ArmPass {
+    /// Folds the step coefficients with springs `c` (N/m, all > 0);
+    /// `ca_sum` is sum c da over every arm of the block, lumped ones too.
+    pub fn new(arms: &[ArmStep], c: &[f64], ca_sum: f64) -> ArmPass {
         let mut chunks = vec![[[0.0; 4]; 4]; arms.len().div_ceil(4)];
         for (i, (st, c)) in arms.iter().zip(c).enumerate() {
             let ch = &mut chunks[i / 4];
@@ -120,7 +164,7 @@ impl ArmPass {
         }
         ArmPass {
             chunks,
-            ca_sum: arms.iter().zip(c).map(|(s, c)| c * s.da).sum(),
+            ca_sum,
             arms: arms.len(),
         }
     }
@@ -166,9 +210,12 @@ impl ArmPass {
         s: f64,
         inv_s: f64,
     ) -> (f64, f64) {
+        let sds = s * ds;
+        if self.chunks.is_empty() {
+            return (sds * ds * self.ca_sum, 0.0);
+        }
         let f = &mut f[..LANES * self.chunks.len()];
         let tail = self.arms % LANES;
-        let sds = s * ds;
         #[cfg(target_arch = "x86_64")]
         let [vd, vh] = if SIMD {
             // SAFETY: the caller guarantees AVX.
@@ -304,6 +351,7 @@ pub struct ArmTable {
     bin_k: f64,
     inv_bin_k: f64,
     dt_s: f64,
+    fast: usize,
     rows: Vec<Option<ArmRow>>,
 }
 
@@ -312,15 +360,27 @@ impl ArmTable {
     /// most 0.05 K off anywhere (MODEL.md 3 allows 0.1 K of staleness).
     pub const BIN_K: f64 = 0.1;
 
-    /// An empty table for step `dt_s` (s) around `t0_k` (K).
-    pub fn new(t0_k: f64, dt_s: f64) -> ArmTable {
+    /// An empty table for step `dt_s` (s) from `t0_k` (K) up, lumping the
+    /// arms that are pure dampers at `t0_k`, at most `max_fast` of them.
+    pub fn new(
+        model: &super::model::ChainModel,
+        t0_k: f64,
+        dt_s: f64,
+        max_fast: usize,
+    ) -> ArmTable {
         ArmTable {
             t0_k,
             bin_k: Self::BIN_K,
             inv_bin_k: 1.0 / Self::BIN_K,
             dt_s,
+            fast: model.fast_arms(t0_k, dt_s).min(max_fast),
             rows: Vec::new(),
         }
+    }
+
+    /// How many arms (fastest first) the rows lump as pure dampers.
+    pub fn fast(&self) -> usize {
+        self.fast
     }
 
     /// The step this table is for, s.
@@ -350,7 +410,7 @@ impl ArmTable {
         }
         if self.rows[b].is_none() {
             let t = self.bin_temperature_k(bin);
-            self.rows[b] = Some(model.arm_row(t, self.dt_s));
+            self.rows[b] = Some(model.arm_row(t, self.dt_s, self.fast));
         }
     }
 
@@ -420,7 +480,7 @@ mod tests {
             &crate::chain::ChainSettings::default(),
         );
         let mut rng = crate::texture::synth::SplitMix64::new(8);
-        let row = model.arm_row(300.0, 1.65e-6);
+        let row = model.arm_row(300.0, 1.65e-6, 0);
         for (pass, c) in [(&row.column, &model.c_arm), (&row.link, &model.ck_arm)] {
             for _ in 0..200 {
                 let f: Vec<f64> = (0..pass.span() + 3)
@@ -458,7 +518,7 @@ mod tests {
         );
         let mut rng = crate::texture::synth::SplitMix64::new(3);
         for (dt, t_k) in [(1.65e-6, 293.15), (5.5e-8, 310.0), (5e-4, 280.0)] {
-            let row = model.arm_row(t_k, dt);
+            let row = model.arm_row(t_k, dt, 0);
             for pass in [&row.column, &row.link] {
                 for _ in 0..500 {
                     // The block and the values after it that its last chunk reads.

@@ -209,7 +209,7 @@ impl FullSystem {
                 put(-cg);
                 put(cg);
                 rhs[lay.if_(j, i)] =
-                    st.a * chain.f_col[j * chain.stride + i] + cg * (l0 - chain.u[j]);
+                    st.a * chain.column_arm_force(model, j, i) + cg * (l0 - chain.u[j]);
             }
             for i in 0..na {
                 put(1.0);
@@ -219,7 +219,7 @@ impl FullSystem {
                     put(cg);
                     put(-cg);
                     rhs[lay.ig(j, i)] =
-                        st.a * chain.f_link[j * chain.stride + i] - cg * chain.stretch(j);
+                        st.a * chain.link_arm_force(model, j, i) - cg * chain.stretch(j);
                 }
             }
             // Node row: column, links, contact, mass.

@@ -1,6 +1,6 @@
 //! The constants of the ERE chain (MODEL.md 3), per unit width b = 1 m.
 
-use super::arm::{ArmRow, ArmStep};
+use super::arm::{ArmPass, ArmRow, ArmStep, FastLump, FAST_A};
 use super::ChainSettings;
 use crate::material::Material;
 
@@ -38,8 +38,10 @@ impl ChainModel {
         let l0 = s.tread_height_m;
         let lc2 = s.coupling_length_m * s.coupling_length_m;
         // A zero-modulus term carries no force and no energy; dropping it
-        // keeps 1 / c finite in the dissipation.
-        let terms: Vec<_> = material.terms().iter().filter(|t| t.e_pa > 0.0).collect();
+        // keeps 1 / c finite in the dissipation. Fastest arm first: the arms
+        // a table treats as pure dampers are then a prefix.
+        let mut terms: Vec<_> = material.terms().iter().filter(|t| t.e_pa > 0.0).collect();
+        terms.sort_by(|a, b| a.tau_s.total_cmp(&b.tau_s));
         ChainModel {
             n: s.elements,
             dx_m: dx,
@@ -69,8 +71,9 @@ impl ChainModel {
         self.c_arm.len()
     }
 
-    /// Arm coefficients at temperature `t_k` (K) for step `dt_s` (s).
-    pub fn arm_row(&self, t_k: f64, dt_s: f64) -> ArmRow {
+    /// Arm coefficients at temperature `t_k` (K) for step `dt_s` (s), the
+    /// first `fast` arms lumped as pure dampers (see [`super::arm::FastLump`]).
+    pub fn arm_row(&self, t_k: f64, dt_s: f64, fast: usize) -> ArmRow {
         let shift = self.material.wlf_shift(t_k);
         let arms: Vec<ArmStep> = self
             .tau_ref_s
@@ -79,15 +82,51 @@ impl ChainModel {
             .collect();
         let column_stiffness = arms.iter().zip(&self.c_arm).map(|(a, c)| c * a.g).sum();
         let link_stiffness = arms.iter().zip(&self.ck_arm).map(|(a, c)| c * a.g).sum();
-        let column = super::arm::ArmPass::new(&arms, &self.c_arm);
-        let link = super::arm::ArmPass::new(&arms, &self.ck_arm);
+        let ca = |c: &[f64]| arms.iter().zip(c).map(|(s, c)| c * s.da).sum::<f64>();
+        let column = ArmPass::new(&arms[fast..], &self.c_arm[fast..], ca(&self.c_arm));
+        let link = ArmPass::new(&arms[fast..], &self.ck_arm[fast..], ca(&self.ck_arm));
+        let lump = |c: &[f64]| FastLump::new(&arms[..fast], &c[..fast], &self.tau_ref_s[..fast]);
         ArmRow {
+            column_fast: lump(&self.c_arm),
+            link_fast: lump(&self.ck_arm),
+            fast_rate: shift / dt_s,
             arms,
             column_stiffness,
             link_stiffness,
             column,
             link,
         }
+    }
+
+    /// The number of arms, fastest first, that are pure dampers at step
+    /// `dt_s` (s) from temperature `t0_k` (K) up: exp(-dt/tau) <= [`FAST_A`].
+    pub fn fast_arms(&self, t0_k: f64, dt_s: f64) -> usize {
+        let shift = self.material.wlf_shift(t0_k);
+        self.tau_ref_s
+            .iter()
+            .take_while(|&&tau| ArmStep::new(tau * shift, dt_s).a <= FAST_A)
+            .count()
+    }
+
+    /// (sum c_i tau_i, sum c_i tau_i^2) of the first `fast` column arms, then
+    /// of the link arms, at the reference temperature: N s/m and N s^2/m.
+    pub fn fast_sums(&self, fast: usize) -> [f64; 4] {
+        let sums = |c: &[f64]| {
+            let k = c[..fast]
+                .iter()
+                .zip(&self.tau_ref_s)
+                .map(|(c, t)| c * t)
+                .sum::<f64>();
+            let e = c[..fast]
+                .iter()
+                .zip(&self.tau_ref_s)
+                .map(|(c, t)| c * t * t)
+                .sum::<f64>();
+            (k, e)
+        };
+        let (kc, ec) = sums(&self.c_arm);
+        let (kl, el) = sums(&self.ck_arm);
+        [kc, ec, kl, el]
     }
 
     /// Highest node frequency with glassy stiffnesses, rad/s (MODEL.md 3):

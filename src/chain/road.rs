@@ -12,6 +12,7 @@ pub struct Road {
     /// ERE spacing in grid steps.
     stride: f64,
     periodic: bool,
+    base: std::sync::OnceLock<Vec<(u32, f64)>>,
 }
 
 impl Road {
@@ -59,6 +60,7 @@ impl Road {
             step_m,
             stride: dx_m / step_m,
             periodic,
+            base: std::sync::OnceLock::new(),
         })
     }
 
@@ -84,16 +86,42 @@ impl Road {
                 *w = self.grid[if self.periodic { k % n } else { k.min(n - 1) }];
             }
         } else {
-            for (j, w) in out.iter_mut().enumerate() {
-                let pos = j as f64 * self.stride + shift_steps as f64;
-                // pos >= 0: truncation is floor, without a libm call per node.
-                let k = pos as usize;
-                let f = pos - k as f64;
+            // Node j sits at grid position j stride + k: its cell is
+            // floor(j stride) + k and its weight in the cell the fraction
+            // of j stride, the same for every step.
+            let base = self.base(out.len());
+            let last = base.last().map_or(0, |b| b.0 as usize) + shift_steps + 1;
+            if !self.periodic && last < n {
+                let g = &self.grid[shift_steps..];
+                for (w, &(k, f)) in out.iter_mut().zip(base.iter()) {
+                    let (a, b) = (g[k as usize], g[k as usize + 1]);
+                    *w = a + f * (b - a);
+                }
+                return;
+            }
+            for (w, &(k, f)) in out.iter_mut().zip(base.iter()) {
+                let k = k as usize + shift_steps;
                 let a = self.grid[k.min(n - 1)];
                 let b = self.grid[(k + 1).min(n - 1)];
                 *w = a + f * (b - a);
             }
         }
+    }
+
+    /// Cell and weight of the first `nodes` nodes at shift 0 (computed once).
+    fn base(&self, nodes: usize) -> &[(u32, f64)] {
+        let base = self.base.get_or_init(|| {
+            (0..nodes)
+                .map(|j| {
+                    let pos = j as f64 * self.stride;
+                    // pos >= 0: truncation is floor.
+                    let k = pos as usize;
+                    (k as u32, pos - k as f64)
+                })
+                .collect()
+        });
+        assert!(base.len() >= nodes, "one road serves one chain");
+        &base[..nodes]
     }
 
     /// Grid step, m.

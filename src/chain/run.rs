@@ -402,7 +402,8 @@ pub fn run_velocity_on(
     let thermal = Thermal::new(&model, s, c);
     let t_load = s.loading_time_s.unwrap_or(l / v);
     let dt_p = t_load / pen_steps as f64;
-    let mut table = ArmTable::new(c.temperature_k, dt_p);
+    let mut table = ArmTable::new(&model, c.temperature_k, dt_p, usize::MAX);
+    chain.relayout(&model, table.fast());
     table.ensure(0, &model);
     chain.refresh_history(&model, &table);
     let mut scales = vec![1.0; n];
@@ -450,7 +451,10 @@ pub fn run_velocity_on(
 
     // Friction (MODEL.md 5): the texture slides under the loaded rubber.
     let dt = s.slide_m / (n_s as f64 * v);
-    let mut table = ArmTable::new(c.temperature_k, dt);
+    // The friction step is the shorter: its pure dampers are among the
+    // penetration's, whose lumped forces carry over.
+    let mut table = ArmTable::new(&model, c.temperature_k, dt, chain.fast);
+    chain.relayout(&model, table.fast());
     for j in 0..n {
         table.ensure(chain.bin_col[j], &model);
     }

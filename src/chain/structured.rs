@@ -78,8 +78,11 @@ pub struct Chain {
     pub n: usize,
     /// Arms per column and per link.
     pub na: usize,
-    /// Stride of the arm blocks in `f_col` and `f_link` (`na`: no padding,
-    /// the arm state is the step's main memory traffic).
+    /// Arms lumped as pure dampers (fastest first; see [`arm::FAST_A`]):
+    /// their forces are c_i tau_ref_i times `w_col` or `w_link`.
+    pub fast: usize,
+    /// Stride of the arm blocks in `f_col` and `f_link`: the arms after the
+    /// fast ones, no padding (the arm state is the step's main memory traffic).
     pub stride: usize,
     /// The arm kernel's block span (`na` in whole chunks of four).
     span: usize,
@@ -89,10 +92,17 @@ pub struct Chain {
     pub u: Vec<f64>,
     /// Rim height R, m.
     pub rim: f64,
-    /// Column arm forces f_ij, N, row-major by ERE, `stride` per ERE.
+    /// Column arm forces f_ij of the arms after the fast ones, N, row-major
+    /// by ERE, `stride` per ERE.
     pub f_col: Vec<f64>,
-    /// Link arm forces g_ij, N, row-major by link (n - 1 links), `stride` per link.
+    /// Link arm forces g_ij likewise, N, row-major by link (n - 1 links).
     pub f_link: Vec<f64>,
+    /// The fast column arms' common factor W (force c_i tau_ref_i W), m/s.
+    pub w_col: Vec<f64>,
+    /// The fast link arms' common factor, m/s.
+    pub w_link: Vec<f64>,
+    /// `ChainModel::fast_sums` of the fast arms.
+    fast_sums: [f64; 4],
     /// Node velocities, m/s (inertia only).
     pub vel: Vec<f64>,
     /// Node accelerations, m/s^2 (inertia only).
@@ -143,6 +153,9 @@ pub struct Chain {
     qf: Vec<f64>,
     kp_block: Vec<f64>,
     kq_block: Vec<f64>,
+    dirty_block: Vec<bool>,
+    changes: Vec<usize>,
+    windows: Vec<(usize, usize)>,
     has_previous: bool,
 }
 
@@ -160,6 +173,7 @@ struct ColumnPass<'a> {
     u: &'a mut [f64],
     span: usize,
     f: &'a mut [f64],
+    w: &'a mut [f64],
     diss: &'a mut [f64],
     stiffness: &'a [f64],
     history: &'a mut [f64],
@@ -198,10 +212,17 @@ impl ColumnPass<'_> {
             let row = self.table.row(self.bins[j]);
             let s = self.scale[j];
             // SAFETY: passed on from the caller.
+            let inv_s = self.inv_scale[j];
             let (d, h) = unsafe {
                 row.column
-                    .kernel::<SIMD>(&mut f[j * na..j * na + span], du, s, self.inv_scale[j])
+                    .kernel::<SIMD>(&mut f[j * na..j * na + span], du, s, inv_s)
             };
+            // The fast arms: old forces c_i tau_i W, new ones c_i tau_i W'.
+            let (lump, w_old) = (&row.column_fast, self.w[j]);
+            let d = d + (du * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
+            let w_new = row.fast_rate * (s * du);
+            self.w[j] = w_new;
+            let h = h + w_new * lump.q_a;
             self.diss[j] = d;
             diss += d;
             self.u[j] = u_new;
@@ -225,6 +246,7 @@ struct LinkPass<'a> {
     stride: usize,
     span: usize,
     f: &'a mut [f64],
+    w: &'a mut [f64],
     diss: &'a mut [f64],
     history: &'a mut [f64],
 }
@@ -264,14 +286,16 @@ impl LinkPass<'_> {
             let row = self.table.row(self.bins[j]);
             let s = self.scale[j];
             // SAFETY: passed on from the caller.
+            let (dd, inv_s) = (d_new - d_old, self.inv_scale[j]);
             let (d, h) = unsafe {
-                row.link.kernel::<SIMD>(
-                    &mut f[j * na..j * na + span],
-                    d_new - d_old,
-                    s,
-                    self.inv_scale[j],
-                )
+                row.link
+                    .kernel::<SIMD>(&mut f[j * na..j * na + span], dd, s, inv_s)
             };
+            let (lump, w_old) = (&row.link_fast, self.w[j]);
+            let d = d + (dd * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
+            let w_new = row.fast_rate * (s * dd);
+            self.w[j] = w_new;
+            let h = h + w_new * lump.q_a;
             self.diss[j] = d;
             diss += d;
             self.history[j] = h - s * row.link_stiffness * d_new;
@@ -299,9 +323,9 @@ struct Sweep<'a> {
     qf: &'a mut [f64],
 }
 
-/// Forward elimination of the Thomas algorithm for A p = b and A q = kc from
-/// row `start` on (earlier rows are kept), contact springs `c_asp` added on
-/// the active rows. A is a diagonally dominant M-matrix: no pivoting.
+/// Forward elimination of the Thomas algorithm for A p = b and A q = kc,
+/// contact springs `c_asp` added on the active rows. A is a diagonally
+/// dominant M-matrix: no pivoting.
 ///
 /// The pivots depend only on the diagonal: where a row's diagonal and the
 /// row above's factor are bitwise what the last solve saw, its pivot inverse
@@ -309,20 +333,22 @@ struct Sweep<'a> {
 /// set or the stiffnesses changed (and until its effect has died out to the
 /// last bit). The results are bitwise those of a full sweep.
 ///
-/// In the same way, when only the contact set changed since the last sweep
-/// and rows from `until` on have their old inputs, the sweep stops at the
-/// first such row whose outputs come out bitwise as before: every later row
-/// would too. Returns that row (`n` when the sweep ran to the end).
+/// With `changes` (the rows whose contact flipped since the last sweep, in
+/// order; nothing else changed), only windows are swept: each starts at a
+/// changed row and ends at the first row past the changes it met whose
+/// outputs come out bitwise as before (every later row would too, up to
+/// the next change). The windows swept, `[start, end)` with `end` the
+/// matching row or n, are left in `windows`. Without, every row is swept.
 #[inline(never)]
 fn forward(
-    start: usize,
-    until: usize,
+    changes: Option<&[usize]>,
     c_asp: f64,
     w: &[f64],
     active: &[bool],
     r: Rows<'_>,
     s: Sweep<'_>,
-) -> usize {
+    windows: &mut Vec<(usize, usize)>,
+) {
     let n = r.diag.len();
     let (diag, rhs, kc, kl) = (
         r.diag,
@@ -338,46 +364,66 @@ fn forward(
         &mut s.qf[..n],
     );
     let (w, active) = (&w[..n], &active[..n]);
-    let (mut cp_prev, mut pf_prev, mut qf_prev, mut kl_prev) = if start == 0 {
-        (0.0, 0.0, 0.0, 0.0)
-    } else {
-        (cp[start - 1], pf[start - 1], qf[start - 1], kl[start - 1])
+    windows.clear();
+    let all = [0usize];
+    let (starts, local) = match changes {
+        Some(c) => (c, true),
+        None => (&all[..], false),
     };
-    // Whether the factor of the row above changed in this sweep.
-    let mut carry = start == 0 && dprev[0].is_nan();
-    for j in start..n {
-        let cj = if active[j] { c_asp } else { 0.0 };
-        let d = diag[j] + cj;
-        let i = if carry || d.to_bits() != dprev[j].to_bits() {
-            let i = 1.0 / (d + kl_prev * cp_prev);
-            let c = if j + 1 < n { -kl[j] * i } else { 0.0 };
-            carry = c.to_bits() != cp[j].to_bits();
-            cp[j] = c;
-            inv[j] = i;
-            dprev[j] = d;
-            i
+    let mut next = 0;
+    while next < starts.len() {
+        let start = starts[next];
+        let (mut cp_prev, mut pf_prev, mut qf_prev, mut kl_prev) = if start == 0 {
+            (0.0, 0.0, 0.0, 0.0)
         } else {
-            carry = false;
-            inv[j]
+            (cp[start - 1], pf[start - 1], qf[start - 1], kl[start - 1])
         };
-        cp_prev = cp[j];
-        // kl_prev i is off the dependency chain: one multiply and one add
-        // per row on it instead of two multiplies and an add.
-        let b = kl_prev * i;
-        pf_prev = (rhs[j] + cj * w[j]) * i + b * pf_prev;
-        qf_prev = kc[j] * i + b * qf_prev;
-        if j >= until
-            && !carry
-            && pf_prev.to_bits() == pf[j].to_bits()
-            && qf_prev.to_bits() == qf[j].to_bits()
-        {
-            return j;
+        // Whether the factor of the row above changed in this sweep.
+        let mut carry = start == 0 && dprev[0].is_nan();
+        let mut end = n;
+        for j in start..n {
+            while next < starts.len() && starts[next] <= j {
+                next += 1;
+            }
+            let cj = if active[j] { c_asp } else { 0.0 };
+            let d = diag[j] + cj;
+            let i = if carry || d.to_bits() != dprev[j].to_bits() {
+                let i = 1.0 / (d + kl_prev * cp_prev);
+                let c = if j + 1 < n { -kl[j] * i } else { 0.0 };
+                carry = c.to_bits() != cp[j].to_bits();
+                cp[j] = c;
+                inv[j] = i;
+                dprev[j] = d;
+                i
+            } else {
+                carry = false;
+                inv[j]
+            };
+            cp_prev = cp[j];
+            // kl_prev i is off the dependency chain: one multiply and one add
+            // per row on it instead of two multiplies and an add.
+            let b = kl_prev * i;
+            pf_prev = (rhs[j] + cj * w[j]) * i + b * pf_prev;
+            qf_prev = kc[j] * i + b * qf_prev;
+            let changed_here = starts.get(next.wrapping_sub(1)) == Some(&j);
+            if local
+                && !changed_here
+                && !carry
+                && pf_prev.to_bits() == pf[j].to_bits()
+                && qf_prev.to_bits() == qf[j].to_bits()
+            {
+                end = j;
+                break;
+            }
+            pf[j] = pf_prev;
+            qf[j] = qf_prev;
+            kl_prev = if j + 1 < n { kl[j] } else { 0.0 };
         }
-        pf[j] = pf_prev;
-        qf[j] = qf_prev;
-        kl_prev = if j + 1 < n { kl[j] } else { 0.0 };
+        windows.push((start, end));
+        if end == n {
+            break;
+        }
     }
-    n
 }
 
 /// Rows per block of the rim sums: a local re-solve recomputes only the
@@ -391,19 +437,19 @@ struct Back<'a> {
     q: &'a mut [f64],
     kp: &'a mut [f64],
     kq: &'a mut [f64],
+    dirty: &'a mut [bool],
 }
 
-/// Back substitution into p and q; returns (sum kc p, sum kc (q - 1)) for the
-/// rim equation.
+/// Back substitution into p and q over the rows the forward `windows`
+/// changed; returns (sum kc p, sum kc (q - 1)) for the rim equation.
 ///
-/// Rows from `stop` on are known unchanged (`stop` < n: the forward sweep
-/// ended early there); below `first` the forward outputs are the old ones, so
-/// the substitution ends at the first such row that comes out bitwise as
-/// before. Only the sums of blocks it rewrote are recomputed.
+/// Above a window's end nothing changed; below its start the forward
+/// outputs are the old ones, so the substitution leaves the window at the
+/// first such row that comes out bitwise as before and goes on at the next
+/// window down. Only the sums of blocks it rewrote are recomputed.
 #[inline(never)]
 fn backward(
-    stop: usize,
-    first: usize,
+    windows: &[(usize, usize)],
     kc: &[f64],
     cp: &[f64],
     pf: &[f64],
@@ -419,37 +465,38 @@ fn backward(
         &mut b.p[..n],
         &mut b.q[..n],
     );
-    let top = stop.min(n);
-    let (mut pn, mut qn) = if top == n {
-        (pf[n - 1], qf[n - 1])
-    } else {
-        (p[top], q[top])
-    };
-    let mut hi = top;
-    if top == n {
-        p[n - 1] = pn;
-        q[n - 1] = qn;
-        hi = n - 1;
-    }
-    let mut lo = 0;
-    for j in (0..hi).rev() {
-        let pj = pf[j] - cp[j] * pn;
-        let qj = qf[j] - cp[j] * qn;
-        if j < first && pj.to_bits() == p[j].to_bits() && qj.to_bits() == q[j].to_bits() {
-            lo = j + 1;
-            break;
+    let mut wi = windows.len();
+    while wi > 0 {
+        wi -= 1;
+        let (mut lo, mut j) = windows[wi];
+        // cp[n - 1] is 0: the last row needs no value above it.
+        let (mut pn, mut qn) = if j == n { (0.0, 0.0) } else { (p[j], q[j]) };
+        while j > 0 {
+            j -= 1;
+            // Running into a lower window before settling: it merges.
+            while wi > 0 && j < windows[wi - 1].1 {
+                wi -= 1;
+                lo = lo.min(windows[wi].0);
+            }
+            let pj = pf[j] - cp[j] * pn;
+            let qj = qf[j] - cp[j] * qn;
+            if j < lo && pj.to_bits() == p[j].to_bits() && qj.to_bits() == q[j].to_bits() {
+                break;
+            }
+            pn = pj;
+            qn = qj;
+            p[j] = pn;
+            q[j] = qn;
+            b.dirty[j / SUM_BLOCK] = true;
         }
-        pn = pj;
-        qn = qj;
-        p[j] = pn;
-        q[j] = qn;
     }
-    // Blocks holding rows lo..top were rewritten.
-    let end = top.max(lo + 1).min(n);
-    for blk in lo / SUM_BLOCK..end.div_ceil(SUM_BLOCK) {
-        let range = blk * SUM_BLOCK..((blk + 1) * SUM_BLOCK).min(n);
+    for (blk, dirty) in b.dirty.iter_mut().enumerate() {
+        if !*dirty {
+            continue;
+        }
+        *dirty = false;
         let (mut sp, mut sq) = (0.0, 0.0);
-        for j in range {
+        for j in blk * SUM_BLOCK..((blk + 1) * SUM_BLOCK).min(n) {
             sp += kc[j] * p[j];
             sq += kc[j] * (q[j] - 1.0);
         }
@@ -473,8 +520,12 @@ impl Chain {
         Chain {
             n,
             na,
+            fast: 0,
             stride,
             span,
+            w_col: vec![0.0; n],
+            w_link: vec![0.0; nl],
+            fast_sums: [0.0; 4],
             y: vec![y0_m; n],
             u: vec![0.0; n],
             rim: rim_m,
@@ -516,30 +567,79 @@ impl Chain {
             qf: vec![0.0; n],
             kp_block: vec![0.0; n.div_ceil(SUM_BLOCK)],
             kq_block: vec![0.0; n.div_ceil(SUM_BLOCK)],
+            dirty_block: vec![false; n.div_ceil(SUM_BLOCK)],
+            changes: Vec::new(),
+            windows: Vec::new(),
             has_previous: false,
         }
     }
 
-    /// Column arm forces without the padding, N, row-major by ERE.
-    pub fn column_arm_forces(&self) -> Vec<f64> {
+    /// Force of column arm `i` (model order) of ERE `j`, N.
+    pub fn column_arm_force(&self, model: &ChainModel, j: usize, i: usize) -> f64 {
+        if i < self.fast {
+            model.c_arm[i] * model.tau_ref_s[i] * self.w_col[j]
+        } else {
+            self.f_col[j * self.stride + i - self.fast]
+        }
+    }
+
+    /// Force of link arm `i` of link `j`, N.
+    pub fn link_arm_force(&self, model: &ChainModel, j: usize, i: usize) -> f64 {
+        if i < self.fast {
+            model.ck_arm[i] * model.tau_ref_s[i] * self.w_link[j]
+        } else {
+            self.f_link[j * self.stride + i - self.fast]
+        }
+    }
+
+    /// Every column arm force, N, row-major by ERE.
+    pub fn column_arm_forces(&self, model: &ChainModel) -> Vec<f64> {
         (0..self.n)
-            .flat_map(|j| {
-                self.f_col[j * self.stride..j * self.stride + self.na]
-                    .iter()
-                    .copied()
-            })
+            .flat_map(|j| (0..self.na).map(move |i| self.column_arm_force(model, j, i)))
             .collect()
     }
 
-    /// Link arm forces without the padding, N, row-major by link.
-    pub fn link_arm_forces(&self) -> Vec<f64> {
+    /// Every link arm force, N, row-major by link.
+    pub fn link_arm_forces(&self, model: &ChainModel) -> Vec<f64> {
         (0..self.n.saturating_sub(1))
-            .flat_map(|j| {
-                self.f_link[j * self.stride..j * self.stride + self.na]
-                    .iter()
-                    .copied()
-            })
+            .flat_map(|j| (0..self.na).map(move |i| self.link_arm_force(model, j, i)))
             .collect()
+    }
+
+    /// Moves to a table that lumps `fast` arms (its [`ArmTable::fast`]).
+    /// Arms that stop being lumped get their forces back as state; arms can
+    /// start being lumped only while the chain is relaxed (no arm force),
+    /// since a lump holds forces of one fixed shape.
+    pub fn relayout(&mut self, model: &ChainModel, fast: usize) {
+        if fast == self.fast {
+            return;
+        }
+        let relaxed = self.f_col.iter().chain(&self.f_link).all(|&f| f == 0.0)
+            && self.w_col.iter().chain(&self.w_link).all(|&w| w == 0.0);
+        assert!(
+            fast < self.fast || relaxed,
+            "arms can start being lumped only on a relaxed chain"
+        );
+        let (na, nl) = (self.na, self.n.saturating_sub(1));
+        let col = self.column_arm_forces(model);
+        let link = self.link_arm_forces(model);
+        let stride = na - fast;
+        let span = stride.div_ceil(LANES) * LANES;
+        let pad = span - stride;
+        self.f_col = vec![0.0; self.n * stride + pad];
+        self.f_link = vec![0.0; nl * stride + pad];
+        for j in 0..self.n {
+            self.f_col[j * stride..(j + 1) * stride]
+                .copy_from_slice(&col[j * na + fast..(j + 1) * na]);
+        }
+        for j in 0..nl {
+            self.f_link[j * stride..(j + 1) * stride]
+                .copy_from_slice(&link[j * na + fast..(j + 1) * na]);
+        }
+        self.fast = fast;
+        self.stride = stride;
+        self.span = span;
+        self.fast_sums = model.fast_sums(fast);
     }
 
     /// Link stretch d_j = y_(j+1) - y_j, m.
@@ -570,7 +670,12 @@ impl Chain {
         let row = table.row(self.bin_col[j]);
         let s = self.scale[j];
         let f = &self.f_col[j * self.stride..(j + 1) * self.stride];
-        let h: f64 = row.arms.iter().zip(f).map(|(a, f)| a.a * f).sum();
+        let h: f64 = row.arms[self.fast..]
+            .iter()
+            .zip(f)
+            .map(|(a, f)| a.a * f)
+            .sum::<f64>()
+            + self.w_col[j] * row.column_fast.q_a;
         self.hc[j] = h - s * row.column_stiffness * self.u[j];
         self.kc[j] = s * (model.c0 + row.column_stiffness);
     }
@@ -580,7 +685,12 @@ impl Chain {
         let row = table.row(self.bin_link[j]);
         let s = self.link_scale(j);
         let g = &self.f_link[j * self.stride..(j + 1) * self.stride];
-        let h: f64 = row.arms.iter().zip(g).map(|(a, g)| a.a * g).sum();
+        let h: f64 = row.arms[self.fast..]
+            .iter()
+            .zip(g)
+            .map(|(a, g)| a.a * g)
+            .sum::<f64>()
+            + self.w_link[j] * row.link_fast.q_a;
         self.hl[j] = h - s * row.link_stiffness * self.stretch(j);
         self.kl[j] = s * (model.ck0 + row.link_stiffness);
     }
@@ -600,7 +710,8 @@ impl Chain {
     pub fn column_force(&self, model: &ChainModel, j: usize) -> f64 {
         let f: f64 = self.f_col[j * self.stride..(j + 1) * self.stride]
             .iter()
-            .sum();
+            .sum::<f64>()
+            + self.w_col[j] * self.fast_sums[0];
         self.scale[j] * model.c0 * self.u[j] + f
     }
 
@@ -620,6 +731,11 @@ impl Chain {
         max_iterations: usize,
         two_threads: bool,
     ) -> Result<StepOutcome, StepFailure> {
+        assert_eq!(
+            table.fast(),
+            self.fast,
+            "the chain is laid out for its table"
+        );
         let n = self.n;
         let l0 = model.l0_m;
         let c_asp = model.c_asp;
@@ -676,11 +792,9 @@ impl Chain {
             }
         }
         let mut iterations = 0;
-        // Rows before `first` kept their forward elimination from the last
-        // solve; from `until` on, the inputs are those of the last solve in
-        // this step (the first solve of a step sees a new right side).
-        let mut first = 0usize;
-        let mut until = n;
+        // After the first solve of a step (a new right side everywhere), only
+        // the contact set changes: the re-solves sweep around its changes.
+        let mut full = true;
         loop {
             iterations += 1;
             if iterations > max_iterations {
@@ -700,12 +814,10 @@ impl Chain {
                     .max_by(|&a, &b| (w_new[a] - estimate[a]).total_cmp(&(w_new[b] - estimate[b])))
                     .ok_or(StepFailure::NoContact)?;
                 self.active[nearest] = true;
-                first = 0;
-                until = n;
+                full = true;
             }
-            let stop = forward(
-                first,
-                until,
+            forward(
+                (!full).then_some(&self.changes[..]),
                 c_asp,
                 w_new,
                 &self.active,
@@ -722,10 +834,10 @@ impl Chain {
                     pf: &mut self.pf,
                     qf: &mut self.qf,
                 },
+                &mut self.windows,
             );
             let (kp, kq) = backward(
-                stop,
-                first,
+                &self.windows,
                 &self.kc,
                 &self.cp,
                 &self.pf,
@@ -735,6 +847,7 @@ impl Chain {
                     q: &mut self.q,
                     kp: &mut self.kp_block,
                     kq: &mut self.kq_block,
+                    dirty: &mut self.dirty_block,
                 },
             );
             // The rim: y = p + R q; load control closes sum_j f_col_j = F.
@@ -745,8 +858,7 @@ impl Chain {
             if !rim.is_finite() {
                 return Err(StepFailure::NonFinite);
             }
-            first = usize::MAX;
-            let mut last = 0;
+            self.changes.clear();
             let (p, q, y_new, active) = (
                 &self.p[..n],
                 &self.q[..n],
@@ -758,16 +870,15 @@ impl Chain {
                 y_new[j] = y;
                 let now = w_new[j] - y > 0.0;
                 if now != active[j] {
-                    first = first.min(j);
-                    last = j;
+                    self.changes.push(j);
                 }
                 active[j] = now;
             }
-            if first == usize::MAX {
+            if self.changes.is_empty() {
                 self.rim = rim;
                 break;
             }
-            until = last + 1;
+            full = false;
         }
 
         // Inertia bookkeeping (Newmark relations).
@@ -797,6 +908,7 @@ impl Chain {
             span: self.span,
             u: &mut self.u,
             f: &mut self.f_col,
+            w: &mut self.w_col,
             diss: &mut self.diss_col,
             stiffness: &self.kc,
             history: &mut self.hc,
@@ -812,6 +924,7 @@ impl Chain {
             stride: self.stride,
             span: self.span,
             f: &mut self.f_link,
+            w: &mut self.w_link,
             diss: &mut self.diss_link,
             history: &mut self.hl,
         };
@@ -859,12 +972,14 @@ impl Chain {
         let n = self.n;
         let lanes = self.stride;
         for j in 0..n {
-            let f: f64 = self.f_col[j * lanes..(j + 1) * lanes].iter().sum();
+            let f: f64 = self.f_col[j * lanes..(j + 1) * lanes].iter().sum::<f64>()
+                + self.w_col[j] * self.fast_sums[0];
             self.f_int[j] = self.scale[j] * model.c0 * self.u[j] + f - self.fc[j];
         }
         for j in 0..n.saturating_sub(1) {
             let s = self.link_scale(j);
             let g: f64 = self.f_link[j * lanes..(j + 1) * lanes].iter().sum::<f64>()
+                + self.w_link[j] * self.fast_sums[2]
                 + s * model.ck0 * self.stretch(j);
             self.f_int[j] -= g;
             self.f_int[j + 1] += g;
@@ -881,10 +996,12 @@ impl Chain {
             e += 0.5 * s * model.c0 * self.u[j] * self.u[j];
             for (f, c) in self.f_col[j * lanes..(j + 1) * lanes]
                 .iter()
-                .zip(&model.c_arm)
+                .zip(&model.c_arm[self.fast..])
             {
                 e += 0.5 * f * f / (s * c);
             }
+            // Fast arms: sum (c_i tau_i W)^2 / (2 s c_i).
+            e += 0.5 * self.w_col[j] * self.w_col[j] * self.fast_sums[1] / s;
             let pen = self.w[j] - self.y[j];
             if self.active[j] {
                 e += 0.5 * model.c_asp * pen * pen;
@@ -902,10 +1019,11 @@ impl Chain {
             e += 0.5 * s * model.ck0 * d * d;
             for (g, c) in self.f_link[j * lanes..(j + 1) * lanes]
                 .iter()
-                .zip(&model.ck_arm)
+                .zip(&model.ck_arm[self.fast..])
             {
                 e += 0.5 * g * g / (s * c);
             }
+            e += 0.5 * self.w_link[j] * self.w_link[j] * self.fast_sums[3] / s;
         }
         e
     }
@@ -927,6 +1045,7 @@ impl Chain {
                 self.f_col[j * lanes..(j + 1) * lanes]
                     .iter_mut()
                     .for_each(|f| *f *= r);
+                self.w_col[j] *= r;
             }
         }
         self.scale.copy_from_slice(new_scale);
@@ -943,6 +1062,7 @@ impl Chain {
                 self.f_link[j * lanes..(j + 1) * lanes]
                     .iter_mut()
                     .for_each(|g| *g *= r);
+                self.w_link[j] *= r;
             }
         }
         let mut rf = 0.0;
@@ -1003,7 +1123,8 @@ mod tests {
         let w_max = w.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
         let mut chain = Chain::new(&model, w_max, 293.15);
         chain.set_road(&model, &w);
-        let mut table = ArmTable::new(293.15, 1e-6);
+        let mut table = ArmTable::new(&model, 293.15, 1e-6, usize::MAX);
+        chain.relayout(&model, table.fast());
         table.ensure(0, &model);
         chain.refresh_history(&model, &table);
         let ga = GenAlpha::new(0.8);
@@ -1031,9 +1152,9 @@ mod tests {
             // contact set are still in the workspace), solved from scratch.
             let mut fresh = chain.clone();
             fresh.dprev.fill(f64::NAN);
-            let stop = forward(
-                0,
-                n,
+            let mut windows = Vec::new();
+            forward(
+                None,
                 model.c_asp,
                 &fresh.w,
                 &fresh.active,
@@ -1050,11 +1171,12 @@ mod tests {
                     pf: &mut fresh.pf,
                     qf: &mut fresh.qf,
                 },
+                &mut windows,
             );
-            assert_eq!(stop, n);
+            assert_eq!(windows, vec![(0, n)]);
+            fresh.dirty_block.fill(true);
             let sums = backward(
-                n,
-                0,
+                &windows,
                 &chain.kc,
                 &fresh.cp,
                 &fresh.pf,
@@ -1064,6 +1186,7 @@ mod tests {
                     q: &mut fresh.q,
                     kp: &mut fresh.kp_block,
                     kq: &mut fresh.kq_block,
+                    dirty: &mut fresh.dirty_block,
                 },
             );
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();

@@ -90,7 +90,7 @@ fn single_ere_harmonic_dissipation_matches_loss_modulus() {
     let omega = 2.0 * std::f64::consts::PI * f_hz;
     let steps = 400;
     let dt = 1.0 / (f_hz * steps as f64);
-    let row = model.arm_row(T20, dt);
+    let row = model.arm_row(T20, dt, 0);
     let mut f = vec![0.0; model.arms()];
     let mut u_old = 0.0;
     let mut cycle_d = 0.0;
@@ -183,6 +183,10 @@ fn structured_matches_full(inertia: bool) {
             (8e6, 1e-2),
             (4e6, 1.0),
             (2e6, 100.0),
+            // Pure dampers at these steps: the structured step lumps them
+            // (arm::FAST_A), the full system keeps them as unknowns.
+            (60e6, 1e-9),
+            (30e6, 1e-10),
         ],
     );
     let mut m_doc = m.doc().clone();
@@ -206,7 +210,9 @@ fn structured_matches_full(inertia: bool) {
     chain.set_road(&model, &w);
     let ga = GenAlpha::new(0.8);
     let dt = if inertia { 1e-6 } else { 1e-5 };
-    let mut table = ArmTable::new(T20, dt);
+    let mut table = ArmTable::new(&model, T20, dt, usize::MAX);
+    chain.relayout(&model, table.fast());
+    assert_eq!(chain.fast, 2, "the two fastest arms are lumped");
     table.ensure(0, &model);
     // Spread temperatures and strain scales so that every coefficient path is used.
     for j in 0..n {
@@ -241,8 +247,8 @@ fn structured_matches_full(inertia: bool) {
             .step(&model, &table, &before, &chain.active, &w, drive, dt, &ga)
             .unwrap();
         assert_close("y", &chain.y, &sol.y, 1e-9);
-        assert_close("f_col", &chain.column_arm_forces(), &sol.f_col, 1e-9);
-        assert_close("f_link", &chain.link_arm_forces(), &sol.f_link, 1e-9);
+        assert_close("f_col", &chain.column_arm_forces(&model), &sol.f_col, 1e-9);
+        assert_close("f_link", &chain.link_arm_forces(&model), &sol.f_link, 1e-9);
         assert!(
             (chain.rim - sol.rim).abs() <= 1e-9 * chain.rim.abs(),
             "rim {} vs {}",
