@@ -101,6 +101,7 @@ impl Thermal {
         let relax = (-dt / self.tau_s).exp();
         let inv_capacity = 1.0 / self.heat_capacity;
         let n = chain.n;
+        // One pass: link j - 1 takes its bin once both its ends are heated.
         for j in 0..n {
             let left = if j > 0 { chain.diss_link[j - 1] } else { 0.0 };
             let right = if j + 1 < n { chain.diss_link[j] } else { 0.0 };
@@ -112,13 +113,13 @@ impl Thermal {
                 chain.bin_col[j] = bin;
                 chain.refresh_column(model, table, j);
             }
-        }
-        for j in 0..n.saturating_sub(1) {
-            let bin = table.bin_of(0.5 * (chain.temp[j] + chain.temp[j + 1]));
-            if bin != chain.bin_link[j] {
-                table.ensure(bin, model);
-                chain.bin_link[j] = bin;
-                chain.refresh_link(model, table, j);
+            if j > 0 {
+                let bin = table.bin_of(0.5 * (chain.temp[j - 1] + chain.temp[j]));
+                if bin != chain.bin_link[j - 1] {
+                    table.ensure(bin, model);
+                    chain.bin_link[j - 1] = bin;
+                    chain.refresh_link(model, table, j - 1);
+                }
             }
         }
     }
@@ -688,6 +689,24 @@ pub fn run_velocities(
         velocities_m_s,
     )?;
     let nv = velocities_m_s.len();
+    // Longest first (the arms a velocity lumps make its steps cheaper), so
+    // the velocity left running alone at the end is a short one.
+    let cost = |v: f64| {
+        let (pen, fr) = step_counts(material, s, v);
+        let dt = s.slide_m / (fr as f64 * v);
+        let model = ChainModel::new(
+            material,
+            &ChainSettings {
+                elements: 1,
+                ..s.clone()
+            },
+        );
+        let arms = model.arms() - model.fast_arms(temperature_k, dt);
+        (pen + fr) as f64 * (arms as f64 + 8.0)
+    };
+    let mut order: Vec<usize> = (0..nv).collect();
+    let costs: Vec<f64> = velocities_m_s.iter().map(|&v| cost(v)).collect();
+    order.sort_by(|&a, &b| costs[b].total_cmp(&costs[a]));
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<Result<VelocityResult, ChainError>>>> =
         Mutex::new(vec![None; nv]);
@@ -709,11 +728,12 @@ pub fn run_velocities(
     std::thread::scope(|scope| {
         for _ in 0..workers {
             scope.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                if i >= nv || stop.load(Ordering::Relaxed) {
+                let k = next.fetch_add(1, Ordering::Relaxed);
+                if k >= nv || stop.load(Ordering::Relaxed) {
                     cores.release();
                     break;
                 }
+                let i = order[k];
                 let v = velocities_m_s[i];
                 let cond = Conditions {
                     velocity_m_s: v,
@@ -746,8 +766,12 @@ pub fn run_velocities(
         }
     });
     let results = results.into_inner().expect("workers finished");
+    // Report the first failure in velocity order, so the error is
+    // reproducible too; velocities a failure kept from starting come after.
+    if let Some(e) = results.iter().flatten().find_map(|r| r.as_ref().err()) {
+        return Err(e.clone());
+    }
     let mut out = Vec::with_capacity(nv);
-    // Report the first failure in velocity order, so the error is reproducible too.
     for r in results {
         match r {
             Some(Ok(v)) => out.push(v),

@@ -760,21 +760,38 @@ impl Chain {
             }
         }
 
-        // The parts of A and b that do not depend on the contact set.
-        let mut fixed = 0.0;
+        // The parts of A and b that do not depend on the contact set. Link j
+        // joins rows j and j + 1; the loop runs over slices, no bounds checks.
+        let (kc, hc, kl, hl) = (&self.kc[..n], &self.hc[..n], &self.kl[..], &self.hl[..]);
+        let (diag, rhs) = (&mut self.diag[..n], &mut self.rhs[..n]);
         for j in 0..n {
-            let left = if j > 0 { self.kl[j - 1] } else { 0.0 };
-            let right = if j + 1 < n { self.kl[j] } else { 0.0 };
-            let hl_l = if j > 0 { self.hl[j - 1] } else { 0.0 };
-            let hl_r = if j + 1 < n { self.hl[j] } else { 0.0 };
-            self.diag[j] = self.kc[j] + left + right + mass_diag;
-            let mut b = -self.kc[j] * l0 - self.hc[j] + hl_r - hl_l;
-            if m > 0.0 {
-                b += self.mass_rhs[j];
-            }
-            self.rhs[j] = b;
-            fixed += self.hc[j] + self.kc[j] * l0;
+            diag[j] = kc[j] + mass_diag;
+            rhs[j] = -kc[j] * l0 - hc[j];
         }
+        for (j, (k, h)) in kl.iter().zip(hl).enumerate().take(n.saturating_sub(1)) {
+            diag[j] += k;
+            rhs[j] += h;
+            diag[j + 1] += k;
+            rhs[j + 1] -= h;
+        }
+        if m > 0.0 {
+            for (b, r) in rhs.iter_mut().zip(&self.mass_rhs) {
+                *b += r;
+            }
+        }
+        // Four partial sums: a single one is a chain of dependent adds.
+        let mut part = [0.0f64; 4];
+        let (kc4, kc_rest) = kc.as_chunks::<4>();
+        let (hc4, hc_rest) = hc.as_chunks::<4>();
+        for (k, h) in kc4.iter().zip(hc4) {
+            for l in 0..4 {
+                part[l] += h[l] + k[l] * l0;
+            }
+        }
+        for (l, (k, h)) in kc_rest.iter().zip(hc_rest).enumerate() {
+            part[l] += h + k * l0;
+        }
+        let fixed = (part[0] + part[1]) + (part[2] + part[3]);
 
         // Active set: start from the nodes the road reaches at their heights
         // extrapolated from the last two steps (at the first step, the old
@@ -865,14 +882,15 @@ impl Chain {
                 &mut self.y_new[..n],
                 &mut self.active[..n],
             );
-            for j in 0..n {
-                let y = p[j] + rim * q[j];
-                y_new[j] = y;
-                let now = w_new[j] - y > 0.0;
-                if now != active[j] {
+            for ((y, p), q) in y_new.iter_mut().zip(p).zip(q) {
+                *y = p + rim * q;
+            }
+            for (j, ((a, w), y)) in active.iter_mut().zip(&w_new[..n]).zip(&*y_new).enumerate() {
+                let now = w - y > 0.0;
+                if now != *a {
                     self.changes.push(j);
+                    *a = now;
                 }
-                active[j] = now;
             }
             if self.changes.is_empty() {
                 self.rim = rim;
@@ -945,12 +963,21 @@ impl Chain {
         self.w.copy_from_slice(w_new);
         std::mem::swap(&mut self.y, &mut self.y_new);
         self.has_previous = true;
-        let mut road_work = 0.0;
+        let mut part = [0.0f64; 4];
+        let (w, y, active, fc, fc_prev, w_prev) = (
+            &self.w[..n],
+            &self.y[..n],
+            &self.active[..n],
+            &mut self.fc[..n],
+            &self.fc_prev[..n],
+            &self.w_prev[..n],
+        );
         for j in 0..n {
-            let pen = self.w[j] - self.y[j];
-            self.fc[j] = if self.active[j] { c_asp * pen } else { 0.0 };
-            road_work += 0.5 * (self.fc_prev[j] + self.fc[j]) * (self.w[j] - self.w_prev[j]);
+            let pen = w[j] - y[j];
+            fc[j] = if active[j] { c_asp * pen } else { 0.0 };
+            part[j % 4] += 0.5 * (fc_prev[j] + fc[j]) * (w[j] - w_prev[j]);
         }
+        let road_work = (part[0] + part[1]) + (part[2] + part[3]);
         if m > 0.0 {
             self.update_internal_forces(model);
         }
