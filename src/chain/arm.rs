@@ -174,6 +174,18 @@ impl ArmPass {
         self.arms
     }
 
+    /// sum_i a_i f_i over a block's forces `f` (N): the history term.
+    pub fn dot_a(&self, f: &[f64]) -> f64 {
+        // Four partial sums: one would be a chain of dependent adds.
+        let mut acc = [0.0f64; LANES];
+        for (fk, ch) in f.chunks(LANES).zip(&self.chunks) {
+            for (l, x) in fk.iter().enumerate() {
+                acc[l] += ch[0][l] * x;
+            }
+        }
+        (acc[0] + acc[1]) + (acc[2] + acc[3])
+    }
+
     /// Length a block's slice must have for [`ArmPass::update`]: the arms
     /// rounded up to whole chunks. The last chunk reads (never writes) up to
     /// three values past the block, which its zero coefficients cancel: an

@@ -470,8 +470,7 @@ pub fn run_velocity_on(
     let ends: Vec<usize> = (1..=s.windows)
         .map(|k| ((k * n_s) as f64 / s.windows as f64 + 0.5).floor() as usize)
         .collect();
-    let mut umin = chain.u.clone();
-    let mut umax = chain.u.clone();
+    chain.reset_range();
     let mut windows = Vec::with_capacity(s.windows);
     let mut energy_before = chain.stored_energy(&model);
     let mut softening = 0.0;
@@ -496,15 +495,6 @@ pub fn run_velocity_on(
         road_work += out.road_work;
         load_work += out.load_work;
         fn_sum += chain.rim_force;
-        for j in 0..n {
-            let u = chain.u[j];
-            if u < umin[j] {
-                umin[j] = u;
-            }
-            if u > umax[j] {
-                umax[j] = u;
-            }
-        }
         on_step(super::Stage::Friction, pen_steps + step, pen_steps + n_s);
         if ends.get(windows.len()) == Some(&step) {
             let steps_in = step - window_start;
@@ -550,8 +540,10 @@ pub fn run_velocity_on(
                 strain_scales(
                     &model,
                     true,
-                    umax.iter()
-                        .zip(&umin)
+                    chain
+                        .u_max
+                        .iter()
+                        .zip(&chain.u_min)
                         .map(|(a, b)| (a - b) / (2.0 * model.l0_m)),
                     &mut scales,
                 );
@@ -560,13 +552,22 @@ pub fn run_velocity_on(
                 // The balance stays referred to the stored energy before the
                 // jump: input = D + (E_end - E_before_jump) + softening.
                 softening = -jump;
-                umin.copy_from_slice(&chain.u);
-                umax.copy_from_slice(&chain.u);
+                chain.reset_range();
             }
         }
     }
     let friction = friction_result(
-        &chain, &model, c, windows, total_diss, &umin, &umax, n_s, dt, max_it, it_sum,
+        &chain,
+        &model,
+        c,
+        windows,
+        total_diss,
+        &chain.u_min,
+        &chain.u_max,
+        n_s,
+        dt,
+        max_it,
+        it_sum,
     );
     Ok(VelocityResult {
         velocity_m_s: v,

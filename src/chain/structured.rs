@@ -92,6 +92,11 @@ pub struct Chain {
     pub u: Vec<f64>,
     /// Rim height R, m.
     pub rim: f64,
+    /// Least column compression since [`Chain::reset_range`], m.
+    pub u_min: Vec<f64>,
+    /// Greatest column compression since [`Chain::reset_range`], m.
+    pub u_max: Vec<f64>,
+    track_range: bool,
     /// Column arm forces f_ij of the arms after the fast ones, N, row-major
     /// by ERE, `stride` per ERE.
     pub f_col: Vec<f64>,
@@ -171,6 +176,7 @@ struct ColumnPass<'a> {
     inv_scale: &'a [f64],
     stride: usize,
     u: &'a mut [f64],
+    range: Option<(&'a mut [f64], &'a mut [f64])>,
     span: usize,
     f: &'a mut [f64],
     w: &'a mut [f64],
@@ -201,7 +207,7 @@ impl ColumnPass<'_> {
     /// # Safety
     /// With `SIMD` the CPU must have AVX.
     #[inline(always)]
-    unsafe fn run_with<const SIMD: bool>(self) -> (f64, f64) {
+    unsafe fn run_with<const SIMD: bool>(mut self) -> (f64, f64) {
         let l0 = self.model.l0_m;
         let (na, span) = (self.stride, self.span);
         let f = &mut *self.f;
@@ -226,6 +232,10 @@ impl ColumnPass<'_> {
             self.diss[j] = d;
             diss += d;
             self.u[j] = u_new;
+            if let Some((lo, hi)) = &mut self.range {
+                lo[j] = lo[j].min(u_new);
+                hi[j] = hi[j].max(u_new);
+            }
             // The new forces sum to kc u' + hc with this step's kc and hc.
             force += self.stiffness[j] * u_new + self.history[j];
             self.history[j] = h - s * row.column_stiffness * u_new;
@@ -529,6 +539,9 @@ impl Chain {
             y: vec![y0_m; n],
             u: vec![0.0; n],
             rim: rim_m,
+            u_min: vec![0.0; n],
+            u_max: vec![0.0; n],
+            track_range: false,
             f_col: vec![0.0; n * stride + span - na],
             f_link: vec![0.0; nl * stride + span - na],
             vel: vec![0.0; n],
@@ -606,6 +619,14 @@ impl Chain {
             .collect()
     }
 
+    /// Starts tracking each column's compression range (`u_min`, `u_max`)
+    /// from the current compressions; every step widens it.
+    pub fn reset_range(&mut self) {
+        self.u_min.copy_from_slice(&self.u);
+        self.u_max.copy_from_slice(&self.u);
+        self.track_range = true;
+    }
+
     /// Moves to a table that lumps `fast` arms (its [`ArmTable::fast`]).
     /// Arms that stop being lumped get their forces back as state; arms can
     /// start being lumped only while the chain is relaxed (no arm force),
@@ -670,12 +691,7 @@ impl Chain {
         let row = table.row(self.bin_col[j]);
         let s = self.scale[j];
         let f = &self.f_col[j * self.stride..(j + 1) * self.stride];
-        let h: f64 = row.arms[self.fast..]
-            .iter()
-            .zip(f)
-            .map(|(a, f)| a.a * f)
-            .sum::<f64>()
-            + self.w_col[j] * row.column_fast.q_a;
+        let h = row.column.dot_a(f) + self.w_col[j] * row.column_fast.q_a;
         self.hc[j] = h - s * row.column_stiffness * self.u[j];
         self.kc[j] = s * (model.c0 + row.column_stiffness);
     }
@@ -685,12 +701,7 @@ impl Chain {
         let row = table.row(self.bin_link[j]);
         let s = self.link_scale(j);
         let g = &self.f_link[j * self.stride..(j + 1) * self.stride];
-        let h: f64 = row.arms[self.fast..]
-            .iter()
-            .zip(g)
-            .map(|(a, g)| a.a * g)
-            .sum::<f64>()
-            + self.w_link[j] * row.link_fast.q_a;
+        let h = row.link.dot_a(g) + self.w_link[j] * row.link_fast.q_a;
         self.hl[j] = h - s * row.link_stiffness * self.stretch(j);
         self.kl[j] = s * (model.ck0 + row.link_stiffness);
     }
@@ -925,6 +936,9 @@ impl Chain {
             stride: self.stride,
             span: self.span,
             u: &mut self.u,
+            range: self
+                .track_range
+                .then_some((&mut self.u_min[..], &mut self.u_max[..])),
             f: &mut self.f_col,
             w: &mut self.w_col,
             diss: &mut self.diss_col,
