@@ -581,8 +581,9 @@ impl Chain {
             kp_block: vec![0.0; n.div_ceil(SUM_BLOCK)],
             kq_block: vec![0.0; n.div_ceil(SUM_BLOCK)],
             dirty_block: vec![false; n.div_ceil(SUM_BLOCK)],
-            changes: Vec::new(),
-            windows: Vec::new(),
+            // Room for every row up front: the step never allocates.
+            changes: Vec::with_capacity(n),
+            windows: Vec::with_capacity(n),
             has_previous: false,
         }
     }
