@@ -209,11 +209,14 @@ impl ArmPass {
 
     /// [`ArmPass::update`] with the kernel chosen at compile time: `SIMD`
     /// uses 256-bit AVX registers, one chunk per instruction, and gives
-    /// bitwise the portable kernel's numbers (the same operations in the
-    /// same order per lane, no fused multiply-add).
+    /// bitwise the portable kernel's numbers: the same operations in the
+    /// same order per lane, with the same fused multiply-adds (the portable
+    /// kernel's `f64::mul_add` rounds once, as the FMA instruction does, so
+    /// every machine gives the same numbers; it is slow only on x86 without
+    /// FMA, which then runs the portable kernel).
     ///
     /// # Safety
-    /// With `SIMD` the CPU must have AVX.
+    /// With `SIMD` the CPU must have AVX and FMA.
     #[inline(always)]
     pub(crate) unsafe fn kernel<const SIMD: bool>(
         &self,
@@ -230,7 +233,7 @@ impl ArmPass {
         let tail = self.arms % LANES;
         #[cfg(target_arch = "x86_64")]
         let [vd, vh] = if SIMD {
-            // SAFETY: the caller guarantees AVX.
+            // SAFETY: the caller guarantees AVX and FMA.
             unsafe { chunks_avx(f, &self.chunks, tail, sds, ds, inv_s) }
         } else {
             chunks_portable(f, &self.chunks, tail, sds, ds, inv_s)
@@ -264,10 +267,10 @@ fn chunks_portable(
         let mut new = [0.0f64; LANES];
         for l in 0..LANES {
             let fo = fk[l];
-            s_db[l] += db[l] * fo;
-            s_dc[l] += dc[l] * fo * fo;
-            new[l] = a[l] * fo + cg[l] * sds;
-            s_h[l] += a[l] * new[l];
+            s_db[l] = db[l].mul_add(fo, s_db[l]);
+            s_dc[l] = (dc[l] * fo).mul_add(fo, s_dc[l]);
+            new[l] = a[l].mul_add(fo, cg[l] * sds);
+            s_h[l] = a[l].mul_add(new[l], s_h[l]);
         }
         let keep = if k == last && tail > 0 { tail } else { LANES };
         fk[..keep].copy_from_slice(&new[..keep]);
@@ -282,7 +285,7 @@ fn chunks_portable(
 /// [`chunks_portable`] in AVX registers.
 ///
 /// # Safety
-/// The CPU must have AVX.
+/// The CPU must have AVX and FMA.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 unsafe fn chunks_avx(
@@ -296,7 +299,7 @@ unsafe fn chunks_avx(
     use std::arch::x86_64::*;
     let (fc, _) = f.as_chunks_mut::<LANES>();
     let last = co.len() - 1;
-    // SAFETY: AVX is present (the caller's contract); every pointer is to a
+    // SAFETY: AVX and FMA are present (the caller's contract); every pointer is to a
     // whole [f64; 4] in bounds, and the loads and stores are unaligned ones.
     unsafe {
         let vs = _mm256_set1_pd(sds);
@@ -311,10 +314,10 @@ unsafe fn chunks_avx(
             let cg = _mm256_loadu_pd(cg.as_ptr());
             let db = _mm256_loadu_pd(db.as_ptr());
             let dc = _mm256_loadu_pd(dc.as_ptr());
-            s_db = _mm256_add_pd(s_db, _mm256_mul_pd(db, fo));
-            s_dc = _mm256_add_pd(s_dc, _mm256_mul_pd(_mm256_mul_pd(dc, fo), fo));
-            let fnew = _mm256_add_pd(_mm256_mul_pd(a, fo), _mm256_mul_pd(cg, vs));
-            s_h = _mm256_add_pd(s_h, _mm256_mul_pd(a, fnew));
+            s_db = _mm256_fmadd_pd(db, fo, s_db);
+            s_dc = _mm256_fmadd_pd(_mm256_mul_pd(dc, fo), fo, s_dc);
+            let fnew = _mm256_fmadd_pd(a, fo, _mm256_mul_pd(cg, vs));
+            s_h = _mm256_fmadd_pd(a, fnew, s_h);
             let p = fk.as_mut_ptr();
             if k < last || tail == 0 {
                 _mm256_storeu_pd(p, fnew);
@@ -342,12 +345,13 @@ unsafe fn chunks_avx(
     }
 }
 
-/// Whether this CPU runs the AVX kernel (checked once, then cached by std).
+/// Whether this CPU runs the AVX kernel, which needs AVX and FMA (checked
+/// once, then cached by std).
 #[inline]
 pub fn simd_available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx")
+        std::arch::is_x86_feature_detected!("avx") && std::arch::is_x86_feature_detected!("fma")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -520,7 +524,7 @@ mod tests {
     #[test]
     fn avx_kernel_is_bitwise_the_portable_kernel() {
         if !simd_available() {
-            eprintln!("no AVX on this CPU: nothing to compare");
+            eprintln!("no AVX and FMA on this CPU: nothing to compare");
             return;
         }
         let material = crate::material::Material::builtin();
@@ -540,7 +544,7 @@ mod tests {
                     let ds = (rng.next_f64() - 0.5) * 1e-6;
                     let s = 0.5 + rng.next_f64();
                     let (mut fa, mut fb) = (f.clone(), f.clone());
-                    // SAFETY: AVX was detected above.
+                    // SAFETY: AVX and FMA were detected above.
                     let a = unsafe { pass.kernel::<true>(&mut fa, ds, s, 1.0 / s) };
                     // SAFETY: the portable kernel has no requirement.
                     let b = unsafe { pass.kernel::<false>(&mut fb, ds, s, 1.0 / s) };

@@ -190,7 +190,7 @@ impl ColumnPass<'_> {
     fn run(self) -> (f64, f64) {
         #[cfg(target_arch = "x86_64")]
         if arm::simd_available() {
-            // SAFETY: AVX is present.
+            // SAFETY: AVX and FMA are present.
             return unsafe { self.run_avx() };
         }
         // SAFETY: the portable kernel has no requirement.
@@ -198,14 +198,14 @@ impl ColumnPass<'_> {
     }
 
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx")]
+    #[target_feature(enable = "avx,fma")]
     unsafe fn run_avx(self) -> (f64, f64) {
-        // SAFETY: this function's feature is the kernel's requirement.
+        // SAFETY: this function's features are the kernel's requirement.
         unsafe { self.run_with::<true>() }
     }
 
     /// # Safety
-    /// With `SIMD` the CPU must have AVX.
+    /// With `SIMD` the CPU must have AVX and FMA.
     #[inline(always)]
     unsafe fn run_with<const SIMD: bool>(mut self) -> (f64, f64) {
         let l0 = self.model.l0_m;
@@ -269,7 +269,7 @@ impl LinkPass<'_> {
         }
         #[cfg(target_arch = "x86_64")]
         if arm::simd_available() {
-            // SAFETY: AVX is present.
+            // SAFETY: AVX and FMA are present.
             return unsafe { self.run_avx() };
         }
         // SAFETY: the portable kernel has no requirement.
@@ -277,14 +277,14 @@ impl LinkPass<'_> {
     }
 
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx")]
+    #[target_feature(enable = "avx,fma")]
     unsafe fn run_avx(self) -> f64 {
-        // SAFETY: this function's feature is the kernel's requirement.
+        // SAFETY: this function's features are the kernel's requirement.
         unsafe { self.run_with::<true>() }
     }
 
     /// # Safety
-    /// With `SIMD` the CPU must have AVX.
+    /// With `SIMD` the CPU must have AVX and FMA.
     #[inline(always)]
     unsafe fn run_with<const SIMD: bool>(self) -> f64 {
         let (na, span) = (self.stride, self.span);

@@ -534,3 +534,24 @@ fn chain_without_links_runs() {
     assert!(r.friction.mu > 0.0 && r.friction.mu.is_finite());
     assert!(r.friction.windows.iter().all(|w| w.dissipation_j >= 0.0));
 }
+
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    // Thermal and Kraus on, two velocities: on one thread each velocity runs
+    // alone; on three the spare core runs the link arms of every step on a
+    // second thread. Every number must be the same.
+    let m = Material::builtin();
+    let s = ChainSettings {
+        elements: 600,
+        spacing_m: 10e-6,
+        slide_m: 0.4e-3,
+        windows: 4,
+        ..ChainSettings::default()
+    };
+    let p = synthetic(30e-3, 5e-6, 11);
+    let vs = [1.0, 10.0];
+    let one = run_velocities(&p, &m, &s, T20, 0.2e6, &vs, 1, &Control::default()).unwrap();
+    let three = run_velocities(&p, &m, &s, T20, 0.2e6, &vs, 3, &Control::default()).unwrap();
+    assert!(one.iter().all(|r| r.friction.temperature_rise_max_k > 0.1));
+    assert_eq!(one, three);
+}
