@@ -557,17 +557,7 @@ pub fn run_velocity_on(
         }
     }
     let friction = friction_result(
-        &chain,
-        &model,
-        c,
-        windows,
-        total_diss,
-        &chain.u_min,
-        &chain.u_max,
-        n_s,
-        dt,
-        max_it,
-        it_sum,
+        &chain, &model, c, windows, total_diss, n_s, dt, max_it, it_sum,
     );
     Ok(VelocityResult {
         velocity_m_s: v,
@@ -620,8 +610,6 @@ fn friction_result(
     c: &Conditions,
     windows: Vec<Window>,
     total_diss: f64,
-    umin: &[f64],
-    umax: &[f64],
     steps: usize,
     dt: f64,
     max_iterations: usize,
@@ -637,9 +625,11 @@ fn friction_result(
         0.0
     };
     let n = chain.n as f64;
-    let amp: Vec<f64> = umax
+    // The dynamic range of the last report window.
+    let amp: Vec<f64> = chain
+        .u_max
         .iter()
-        .zip(umin)
+        .zip(&chain.u_min)
         .map(|(a, b)| (a - b) / (2.0 * model.l0_m))
         .collect();
     FrictionResult {
