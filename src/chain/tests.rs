@@ -381,6 +381,41 @@ fn energy_balance_closes_and_dt_halving_converges_at_fine_spacing() {
     assert!(dmu.abs() < 0.02, "mu changed by {dmu}");
 }
 
+/// MODEL.md 8's balance bound at the slowest default velocity, on the same
+/// chip as the test above. It does not hold there today: the worst window
+/// is 5.2 % of its input with 2 substeps and 1.25 % with 4, falling about
+/// fourfold per halving (the step's discretisation, not a missing energy
+/// term). Ignored until the model says whether the bound is meant at
+/// 0.1 m/s or the default substeps must grow; `cargo test -- --ignored`
+/// runs it.
+#[test]
+#[ignore = "MODEL.md 8's 3 % / 1 % balance bound fails at 0.1 m/s (5.2 % / 1.25 %)"]
+fn energy_balance_closes_at_the_slowest_default_velocity() {
+    let p = captif_station_0();
+    let m = Material::builtin();
+    let base = ChainSettings {
+        elements: 3000,
+        slide_m: 3e-3,
+        offset_m: 0.3,
+        ..ChainSettings::default()
+    };
+    let residual = |substeps| {
+        let s = ChainSettings {
+            substeps,
+            ..base.clone()
+        };
+        run(&p, &m, &s, 0.1).friction.energy_residual_max_rel
+    };
+    let (e2, e4) = (residual(2), residual(4));
+    eprintln!(
+        "0.1 m/s residual max: {:.3} % (2 substeps), {:.3} % (4)",
+        100.0 * e2,
+        100.0 * e4
+    );
+    assert!(e2 < 0.03, "2 substeps: {e2}");
+    assert!(e4 < 0.01, "4 substeps: {e4}");
+}
+
 #[test]
 fn penetration_depth_falls_with_speed() {
     let m = Material::builtin();
