@@ -331,12 +331,10 @@ fn orientation_table_of_model_section_9() {
     }
 }
 
-#[test]
-fn energy_balance_closes_and_dt_halving_converges_at_fine_spacing() {
-    // dx = 3.3 um on the CAPTIF example with every default physics (thermal,
-    // Kraus): each window's balance closes to 3 % with 2 substeps and 1 %
-    // with 4, the residual falling at least linearly with dt, and the
-    // equilibrium mu moving by < 2 % (MODEL.md 8).
+/// The energy-balance chip of MODEL.md 8 (dx = 3.3 um on the CAPTIF example
+/// with every default physics, thermal and Kraus) at speed `v` (m/s), with
+/// 2 and then 4 substeps per spacing.
+fn balance_runs(v: f64) -> (VelocityResult, VelocityResult) {
     let p = captif_station_0();
     let m = Material::builtin();
     let base = ChainSettings {
@@ -345,24 +343,22 @@ fn energy_balance_closes_and_dt_halving_converges_at_fine_spacing() {
         offset_m: 0.3,
         ..ChainSettings::default()
     };
-    let r2 = run(
-        &p,
-        &m,
-        &ChainSettings {
-            substeps: 2,
+    let with = |substeps| {
+        let s = ChainSettings {
+            substeps,
             ..base.clone()
-        },
-        1.0,
-    );
-    let r4 = run(
-        &p,
-        &m,
-        &ChainSettings {
-            substeps: 4,
-            ..base.clone()
-        },
-        1.0,
-    );
+        };
+        run(&p, &m, &s, v)
+    };
+    (with(2), with(4))
+}
+
+#[test]
+fn energy_balance_closes_and_dt_halving_converges_at_fine_spacing() {
+    // Each window's balance closes to 3 % with 2 substeps and 1 % with 4,
+    // the residual falling at least linearly with dt, and the equilibrium mu
+    // moving by < 2 % (MODEL.md 8).
+    let (r2, r4) = balance_runs(1.0);
     let (e2, e4) = (
         r2.friction.energy_residual_max_rel,
         r4.friction.energy_residual_max_rel,
@@ -391,22 +387,11 @@ fn energy_balance_closes_and_dt_halving_converges_at_fine_spacing() {
 #[test]
 #[ignore = "MODEL.md 8's 3 % / 1 % balance bound fails at 0.1 m/s (5.2 % / 1.25 %)"]
 fn energy_balance_closes_at_the_slowest_default_velocity() {
-    let p = captif_station_0();
-    let m = Material::builtin();
-    let base = ChainSettings {
-        elements: 3000,
-        slide_m: 3e-3,
-        offset_m: 0.3,
-        ..ChainSettings::default()
-    };
-    let residual = |substeps| {
-        let s = ChainSettings {
-            substeps,
-            ..base.clone()
-        };
-        run(&p, &m, &s, 0.1).friction.energy_residual_max_rel
-    };
-    let (e2, e4) = (residual(2), residual(4));
+    let (r2, r4) = balance_runs(0.1);
+    let (e2, e4) = (
+        r2.friction.energy_residual_max_rel,
+        r4.friction.energy_residual_max_rel,
+    );
     eprintln!(
         "0.1 m/s residual max: {:.3} % (2 substeps), {:.3} % (4)",
         100.0 * e2,
