@@ -85,10 +85,12 @@ pub struct ArmRow {
     pub column_stiffness: f64,
     /// sum_i c_ki g_i of a link at unit strain scale, N/m.
     pub link_stiffness: f64,
-    /// Column pass coefficients (the arms after the table's fast ones).
+    /// Pass coefficients of the arms after the table's fast ones, for the
+    /// column springs; a link's springs are `ChainModel::link_ratio` times
+    /// these, so the link pass runs on them with its strain scale times that
+    /// ratio (one copy of the coefficients per bin: half the memory a hot
+    /// run's rows take).
     pub column: ArmPass,
-    /// Link pass coefficients.
-    pub link: ArmPass,
     /// The fast column arms, lumped.
     pub column_fast: FastLump,
     /// The fast link arms, lumped.
@@ -497,14 +499,16 @@ mod tests {
         );
         let mut rng = crate::texture::synth::SplitMix64::new(8);
         let row = model.arm_row(300.0, 1.65e-6, 0);
-        for (pass, c) in [(&row.column, &model.c_arm), (&row.link, &model.ck_arm)] {
+        // Links: the column coefficients at strain scale s times the ratio.
+        let pass = &row.column;
+        for (c, k) in [(&model.c_arm, 1.0), (&model.ck_arm, model.link_ratio)] {
             for _ in 0..200 {
                 let f: Vec<f64> = (0..pass.span() + 3)
                     .map(|_| (rng.next_f64() - 0.5) * 100.0)
                     .collect();
                 let (ds, s) = ((rng.next_f64() - 0.5) * 1e-6, 0.5 + rng.next_f64());
                 let mut g = f.clone();
-                let (d, h) = pass.update(&mut g, ds, s, 1.0 / s);
+                let (d, h) = pass.update(&mut g, ds, s * k, 1.0 / (s * k));
                 let (mut d_ref, mut h_ref) = (0.0, 0.0);
                 for (i, st) in row.arms.iter().enumerate() {
                     d_ref += st.dissipation(s * c[i], f[i], ds);
@@ -535,7 +539,8 @@ mod tests {
         let mut rng = crate::texture::synth::SplitMix64::new(3);
         for (dt, t_k) in [(1.65e-6, 293.15), (5.5e-8, 310.0), (5e-4, 280.0)] {
             let row = model.arm_row(t_k, dt, 0);
-            for pass in [&row.column, &row.link] {
+            {
+                let pass = &row.column;
                 for _ in 0..500 {
                     // The block and the values after it that its last chunk reads.
                     let f: Vec<f64> = (0..pass.span() + 2)

@@ -19,8 +19,12 @@ pub struct ChainModel {
     pub c_arm: Vec<f64>,
     /// Link equilibrium spring c_k0 = (E0 / L0) l_c^2 b / dx, N/m.
     pub ck0: f64,
-    /// Link arm springs c_ki = (E_i / L0) l_c^2 b / dx, N/m.
+    /// Link arm springs c_ki = (E_i / L0) l_c^2 b / dx, N/m: exactly
+    /// `link_ratio` times the column's, so a link pass runs on the column's
+    /// coefficients.
     pub ck_arm: Vec<f64>,
+    /// c_ki / c_i = l_c^2 / dx^2, the same for every arm.
+    pub link_ratio: f64,
     /// Relaxation times at the material's reference temperature, s.
     pub tau_ref_s: Vec<f64>,
     /// Contact spring c_asp = E_road dx b / L0, N/m.
@@ -49,7 +53,11 @@ impl ChainModel {
             c0: material.equilibrium_modulus() * dx / l0,
             c_arm: terms.iter().map(|t| t.e_pa * dx / l0).collect(),
             ck0: material.equilibrium_modulus() / l0 * lc2 / dx,
-            ck_arm: terms.iter().map(|t| t.e_pa / l0 * lc2 / dx).collect(),
+            ck_arm: terms
+                .iter()
+                .map(|t| t.e_pa * dx / l0 * (lc2 / (dx * dx)))
+                .collect(),
+            link_ratio: lc2 / (dx * dx),
             tau_ref_s: terms.iter().map(|t| t.tau_s).collect(),
             c_asp: s.road_modulus_pa * dx / l0,
             mass_kg: if s.inertia {
@@ -84,7 +92,6 @@ impl ChainModel {
         let link_stiffness = arms.iter().zip(&self.ck_arm).map(|(a, c)| c * a.g).sum();
         let ca = |c: &[f64]| arms.iter().zip(c).map(|(s, c)| c * s.da).sum::<f64>();
         let column = ArmPass::new(&arms[fast..], &self.c_arm[fast..], ca(&self.c_arm));
-        let link = ArmPass::new(&arms[fast..], &self.ck_arm[fast..], ca(&self.ck_arm));
         let lump = |c: &[f64]| FastLump::new(&arms[..fast], &c[..fast], &self.tau_ref_s[..fast]);
         ArmRow {
             column_fast: lump(&self.c_arm),
@@ -94,7 +101,6 @@ impl ChainModel {
             column_stiffness,
             link_stiffness,
             column,
-            link,
         }
     }
 

@@ -288,6 +288,7 @@ impl LinkPass<'_> {
     #[inline(always)]
     unsafe fn run_with<const SIMD: bool>(self) -> f64 {
         let (na, span) = (self.stride, self.span);
+        let (ratio, inv_ratio) = (self.model.link_ratio, 1.0 / self.model.link_ratio);
         let f = &mut *self.f;
         let mut diss = 0.0;
         for j in 0..self.history.len() {
@@ -297,9 +298,15 @@ impl LinkPass<'_> {
             let s = self.scale[j];
             // SAFETY: passed on from the caller.
             let (dd, inv_s) = (d_new - d_old, self.inv_scale[j]);
+            // The column coefficients with the link springs' ratio folded
+            // into the scale: c_ki g s = c_i g (ratio s).
             let (d, h) = unsafe {
-                row.link
-                    .kernel::<SIMD>(&mut f[j * na..j * na + span], dd, s, inv_s)
+                row.column.kernel::<SIMD>(
+                    &mut f[j * na..j * na + span],
+                    dd,
+                    s * ratio,
+                    inv_s * inv_ratio,
+                )
             };
             let (lump, w_old) = (&row.link_fast, self.w[j]);
             let d = d + (dd * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
@@ -702,7 +709,7 @@ impl Chain {
         let row = table.row(self.bin_link[j]);
         let s = self.link_scale(j);
         let g = &self.f_link[j * self.stride..(j + 1) * self.stride];
-        let h = row.link.dot_a(g) + self.w_link[j] * row.link_fast.q_a;
+        let h = row.column.dot_a(g) + self.w_link[j] * row.link_fast.q_a;
         self.hl[j] = h - s * row.link_stiffness * self.stretch(j);
         self.kl[j] = s * (model.ck0 + row.link_stiffness);
     }
