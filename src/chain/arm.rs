@@ -374,9 +374,12 @@ pub struct ArmTable {
 }
 
 impl ArmTable {
-    /// Width of a temperature bin, K: factors are exact at bin centres, at
-    /// most 0.05 K off anywhere (MODEL.md 3 allows 0.1 K of staleness).
-    pub const BIN_K: f64 = 0.1;
+    /// Width of a temperature bin, K: factors are exact at bin centres and
+    /// at most 0.1 K off anywhere, the staleness MODEL.md 3 allows (an
+    /// ERE's factors refreshed when its temperature has moved by more than
+    /// 0.1 K). Twice the width halves the rows a hot run touches (their
+    /// coefficients then stay in the core's cache) and the refreshes.
+    pub const BIN_K: f64 = 0.2;
 
     /// An empty table for step `dt_s` (s) from `t0_k` (K) up, lumping the
     /// arms that are pure dampers at `t0_k`, at most `max_fast` of them.
