@@ -439,8 +439,7 @@ pub fn run_velocity_on(
                 chain.u.iter().map(|u| u.abs() / model.l0_m),
                 &mut scales,
             );
-            chain.rescale(&model, &scales, false);
-            chain.refresh_history(&model, &table);
+            chain.rescale_and_refresh(&model, &table, &scales);
         }
         if k.is_multiple_of(hist_every) || k == pen_steps {
             let depth = w_max - chain.y.iter().cloned().fold(f64::INFINITY, f64::min);

@@ -1077,6 +1077,51 @@ impl Chain {
         e
     }
 
+    /// [`Chain::rescale`] without booking, then [`Chain::refresh_history`]
+    /// for `table`, in one pass over the arm blocks (each scaled, summed and
+    /// refreshed while in cache): the penetration module's every step.
+    /// The numbers are those of the two calls, bit for bit.
+    pub fn rescale_and_refresh(&mut self, model: &ChainModel, table: &ArmTable, new_scale: &[f64]) {
+        let lanes = self.stride;
+        let n = self.n;
+        let mut prev_old = 0.0;
+        let mut rf = 0.0;
+        for j in 0..n {
+            let old = self.scale[j];
+            let r = new_scale[j] / old;
+            if r != 1.0 {
+                self.f_col[j * lanes..(j + 1) * lanes]
+                    .iter_mut()
+                    .for_each(|f| *f *= r);
+                self.w_col[j] *= r;
+            }
+            self.scale[j] = new_scale[j];
+            self.inv_scale[j] = 1.0 / self.scale[j];
+            if j > 0 {
+                // Link j - 1: both its EREs have their new scales now.
+                let l = j - 1;
+                let old_link = 0.5 * (prev_old + old);
+                self.link_s[l] = self.link_scale(l);
+                self.inv_link_s[l] = 1.0 / self.link_s[l];
+                let r = self.link_s[l] / old_link;
+                if r != 1.0 {
+                    self.f_link[l * lanes..(l + 1) * lanes]
+                        .iter_mut()
+                        .for_each(|g| *g *= r);
+                    self.w_link[l] *= r;
+                }
+                self.refresh_link(model, table, l);
+            }
+            rf += self.column_force(model, j);
+            self.refresh_column(model, table, j);
+            prev_old = old;
+        }
+        self.rim_force = rf;
+        if model.mass_kg > 0.0 {
+            self.update_internal_forces(model);
+        }
+    }
+
     /// Sets new Kraus scales, keeping the arms' inner displacements: forces
     /// scale with their springs. With `book`, returns the jump of stored
     /// energy (J) that the change of stiffness caused (the caller books it as
@@ -1138,6 +1183,75 @@ mod tests {
     use crate::material::Material;
     use crate::texture::synth::SelfAffine;
     use crate::texture::{PreparedProfile, Profile};
+
+    /// The penetration module's fused rescale and refresh gives bitwise
+    /// what [`Chain::rescale`] (without booking) and then
+    /// [`Chain::refresh_history`] give, on a chain with arbitrary forces,
+    /// heights, bins and scales.
+    #[test]
+    fn fused_rescale_and_refresh_equals_the_two_passes() {
+        let material = Material::builtin();
+        let s = ChainSettings {
+            elements: 300,
+            ..ChainSettings::default()
+        };
+        let model = ChainModel::new(&material, &s);
+        let n = model.n;
+        let mut table = ArmTable::new(&model, 293.15, 1e-6, usize::MAX);
+        let mut chain = Chain::new(&model, 0.0, 293.15);
+        chain.relayout(&model, table.fast());
+        let mut rng = crate::texture::synth::SplitMix64::new(21);
+        for f in chain.f_col.iter_mut().chain(chain.f_link.iter_mut()) {
+            *f = (rng.next_f64() - 0.5) * 10.0;
+        }
+        for j in 0..n {
+            chain.y[j] = (rng.next_f64() - 0.5) * 1e-4;
+            chain.u[j] = rng.next_f64() * 1e-4;
+            chain.w_col[j] = rng.next_f64() * 1e-3;
+            chain.bin_col[j] = (rng.next_f64() * 20.0) as u32;
+            table.ensure(chain.bin_col[j], &model);
+        }
+        for j in 0..n - 1 {
+            chain.w_link[j] = rng.next_f64() * 1e-3;
+            chain.bin_link[j] = (rng.next_f64() * 20.0) as u32;
+            table.ensure(chain.bin_link[j], &model);
+        }
+        for round in 0..3 {
+            // Some scales unchanged (r = 1 skips the scaling), most not.
+            let scales: Vec<f64> = (0..n)
+                .map(|j| {
+                    if j % 7 == round {
+                        chain.scale[j]
+                    } else {
+                        0.5 + rng.next_f64()
+                    }
+                })
+                .collect();
+            let mut two = chain.clone();
+            two.rescale(&model, &scales, false);
+            two.refresh_history(&model, &table);
+            chain.rescale_and_refresh(&model, &table, &scales);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            for (a, b) in [
+                (&chain.f_col, &two.f_col),
+                (&chain.f_link, &two.f_link),
+                (&chain.w_col, &two.w_col),
+                (&chain.w_link, &two.w_link),
+                (&chain.scale, &two.scale),
+                (&chain.inv_scale, &two.inv_scale),
+                (&chain.link_s, &two.link_s),
+                (&chain.inv_link_s, &two.inv_link_s),
+                (&chain.hc, &two.hc),
+                (&chain.kc, &two.kc),
+                (&chain.hl, &two.hl),
+                (&chain.kl, &two.kl),
+            ] {
+                assert_eq!(bits(a), bits(b), "round {round}");
+            }
+            assert_eq!(chain.rim_force.to_bits(), two.rim_force.to_bits());
+            assert!(chain.rim_force != 0.0 && chain.hc.iter().any(|&h| h != 0.0));
+        }
+    }
 
     /// The local re-solves (forward sweep ending where its outputs repeat,
     /// back substitution ending where they repeat, rim sums per block) give
