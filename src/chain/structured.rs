@@ -779,24 +779,28 @@ impl Chain {
             }
         }
 
-        // The parts of A and b that do not depend on the contact set. Link j
-        // joins rows j and j + 1; the loop runs over slices, no bounds checks.
-        let (kc, hc, kl, hl) = (&self.kc[..n], &self.hc[..n], &self.kl[..], &self.hl[..]);
-        let (diag, rhs) = (&mut self.diag[..n], &mut self.rhs[..n]);
+        // The parts of A and b that do not depend on the contact set, in one
+        // pass: row j takes link j - 1, then link j (link j joins rows j and
+        // j + 1), then the mass term, the order of separate passes per link.
+        let nl = n.saturating_sub(1);
+        let (kc, hc, kl, hl) = (&self.kc[..n], &self.hc[..n], &self.kl[..nl], &self.hl[..nl]);
+        let (diag, rhs, mass_rhs) = (&mut self.diag[..n], &mut self.rhs[..n], &self.mass_rhs[..n]);
         for j in 0..n {
-            diag[j] = kc[j] + mass_diag;
-            rhs[j] = -kc[j] * l0 - hc[j];
-        }
-        for (j, (k, h)) in kl.iter().zip(hl).enumerate().take(n.saturating_sub(1)) {
-            diag[j] += k;
-            rhs[j] += h;
-            diag[j + 1] += k;
-            rhs[j + 1] -= h;
-        }
-        if m > 0.0 {
-            for (b, r) in rhs.iter_mut().zip(&self.mass_rhs) {
-                *b += r;
+            let mut d = kc[j] + mass_diag;
+            let mut b = -kc[j] * l0 - hc[j];
+            if j > 0 {
+                d += kl[j - 1];
+                b -= hl[j - 1];
             }
+            if j < nl {
+                d += kl[j];
+                b += hl[j];
+            }
+            if m > 0.0 {
+                b += mass_rhs[j];
+            }
+            diag[j] = d;
+            rhs[j] = b;
         }
         // Four partial sums: a single one is a chain of dependent adds.
         let mut part = [0.0f64; 4];
