@@ -381,9 +381,15 @@ fn energy_balance_closes_and_dt_halving_converges_at_fine_spacing() {
 /// chip as the test above. It does not hold there today: the worst window
 /// is 5.2 % of its input with 2 substeps and 1.25 % with 4, falling about
 /// fourfold per halving (the step's discretisation, not a missing energy
-/// term). Ignored until the model says whether the bound is meant at
-/// 0.1 m/s or the default substeps must grow; `cargo test -- --ignored`
-/// runs it.
+/// term). About half of it is the contact springs of EREs that enter or
+/// leave contact within a step (trapezoidal road work against the springs'
+/// end-of-step energy); by the balance's identity the rest is the arms'
+/// trapezoidal work against their exact update. It is largest where the
+/// window's input is small (stored energy released: input a quarter of the
+/// dissipation), and 3.5 % with thermal and Kraus off; relative to each
+/// window's dissipation the worst is 2.37 % and 1.60 %. Ignored until the
+/// model says whether the bound is meant at 0.1 m/s or the default
+/// substeps must grow; `cargo test -- --ignored` runs it.
 #[test]
 #[ignore = "MODEL.md 8's 3 % / 1 % balance bound fails at 0.1 m/s (5.2 % / 1.25 %)"]
 fn energy_balance_closes_at_the_slowest_default_velocity() {
