@@ -1086,11 +1086,18 @@ impl Chain {
     /// refreshed while in cache): the penetration module's every step.
     /// The numbers are those of the two calls, bit for bit.
     pub fn rescale_and_refresh(&mut self, model: &ChainModel, table: &ArmTable, new_scale: &[f64]) {
+        self.rescale_pass(model, new_scale, Some(table));
+    }
+
+    /// The one pass of [`Chain::rescale`] and [`Chain::rescale_and_refresh`]:
+    /// ERE j's forces scale with its springs, then link j - 1's (both its
+    /// EREs have their new scales by then), each refreshed for `refresh`
+    /// when given; the rim force is summed in the same order.
+    fn rescale_pass(&mut self, model: &ChainModel, new_scale: &[f64], refresh: Option<&ArmTable>) {
         let lanes = self.stride;
-        let n = self.n;
         let mut prev_old = 0.0;
         let mut rf = 0.0;
-        for j in 0..n {
+        for j in 0..self.n {
             let old = self.scale[j];
             let r = new_scale[j] / old;
             if r != 1.0 {
@@ -1102,7 +1109,6 @@ impl Chain {
             self.scale[j] = new_scale[j];
             self.inv_scale[j] = 1.0 / self.scale[j];
             if j > 0 {
-                // Link j - 1: both its EREs have their new scales now.
                 let l = j - 1;
                 let old_link = 0.5 * (prev_old + old);
                 self.link_s[l] = self.link_scale(l);
@@ -1114,10 +1120,14 @@ impl Chain {
                         .for_each(|g| *g *= r);
                     self.w_link[l] *= r;
                 }
-                self.refresh_link(model, table, l);
+                if let Some(table) = refresh {
+                    self.refresh_link(model, table, l);
+                }
             }
             rf += self.column_force(model, j);
-            self.refresh_column(model, table, j);
+            if let Some(table) = refresh {
+                self.refresh_column(model, table, j);
+            }
             prev_old = old;
         }
         self.rim_force = rf;
@@ -1133,44 +1143,7 @@ impl Chain {
     /// History terms must be refreshed afterwards.
     pub fn rescale(&mut self, model: &ChainModel, new_scale: &[f64], book: bool) -> f64 {
         let before = if book { self.stored_energy(model) } else { 0.0 };
-        let lanes = self.stride;
-        let old_link: Vec<f64> = (0..self.n.saturating_sub(1))
-            .map(|j| self.link_scale(j))
-            .collect();
-        for j in 0..self.n {
-            let r = new_scale[j] / self.scale[j];
-            if r != 1.0 {
-                self.f_col[j * lanes..(j + 1) * lanes]
-                    .iter_mut()
-                    .for_each(|f| *f *= r);
-                self.w_col[j] *= r;
-            }
-        }
-        self.scale.copy_from_slice(new_scale);
-        for j in 0..self.n {
-            self.inv_scale[j] = 1.0 / self.scale[j];
-        }
-        for j in 0..self.n.saturating_sub(1) {
-            self.link_s[j] = self.link_scale(j);
-            self.inv_link_s[j] = 1.0 / self.link_s[j];
-        }
-        for (j, old) in old_link.iter().enumerate() {
-            let r = self.link_scale(j) / old;
-            if r != 1.0 {
-                self.f_link[j * lanes..(j + 1) * lanes]
-                    .iter_mut()
-                    .for_each(|g| *g *= r);
-                self.w_link[j] *= r;
-            }
-        }
-        let mut rf = 0.0;
-        for j in 0..self.n {
-            rf += self.column_force(model, j);
-        }
-        self.rim_force = rf;
-        if model.mass_kg > 0.0 {
-            self.update_internal_forces(model);
-        }
+        self.rescale_pass(model, new_scale, None);
         if book {
             self.stored_energy(model) - before
         } else {
@@ -1191,7 +1164,9 @@ mod tests {
     /// The penetration module's fused rescale and refresh gives bitwise
     /// what [`Chain::rescale`] (without booking) and then
     /// [`Chain::refresh_history`] give, on a chain with arbitrary forces,
-    /// heights, bins and scales.
+    /// heights, bins and scales; and the forces are those scaled from
+    /// scratch: each column's by s'_new / s'_old, each link's by the ratio
+    /// of its two EREs' mean scales.
     #[test]
     fn fused_rescale_and_refresh_equals_the_two_passes() {
         let material = Material::builtin();
@@ -1232,9 +1207,27 @@ mod tests {
                 })
                 .collect();
             let mut two = chain.clone();
+            let lanes = chain.stride;
+            let col_ratio: Vec<f64> = (0..n).map(|j| scales[j] / chain.scale[j]).collect();
+            let link_ratio: Vec<f64> = (0..n - 1)
+                .map(|j| (scales[j] + scales[j + 1]) / (chain.scale[j] + chain.scale[j + 1]))
+                .collect();
+            let (f_col, f_link) = (chain.f_col.clone(), chain.f_link.clone());
             two.rescale(&model, &scales, false);
             two.refresh_history(&model, &table);
             chain.rescale_and_refresh(&model, &table, &scales);
+            for (i, (a, b)) in chain.f_col.iter().zip(&f_col).enumerate() {
+                let want = b * col_ratio[i / lanes];
+                assert!((a - want).abs() <= 1e-14 * want.abs(), "column force {i}");
+            }
+            for (i, (a, b)) in chain.f_link[..(n - 1) * lanes]
+                .iter()
+                .zip(&f_link)
+                .enumerate()
+            {
+                let want = b * link_ratio[i / lanes];
+                assert!((a - want).abs() <= 1e-14 * want.abs(), "link force {i}");
+            }
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             for (a, b) in [
                 (&chain.f_col, &two.f_col),
