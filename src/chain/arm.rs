@@ -542,30 +542,31 @@ mod tests {
         let mut rng = crate::texture::synth::SplitMix64::new(3);
         for (dt, t_k) in [(1.65e-6, 293.15), (5.5e-8, 310.0), (5e-4, 280.0)] {
             let row = model.arm_row(t_k, dt, 0);
-            {
-                let pass = &row.column;
-                for _ in 0..500 {
-                    // The block and the values after it that its last chunk reads.
-                    let f: Vec<f64> = (0..pass.span() + 2)
-                        .map(|_| (rng.next_f64() - 0.5) * 10f64.powf(4.0 * rng.next_f64()))
-                        .collect();
-                    let ds = (rng.next_f64() - 0.5) * 1e-6;
-                    let s = 0.5 + rng.next_f64();
-                    let (mut fa, mut fb) = (f.clone(), f.clone());
-                    // SAFETY: AVX and FMA were detected above.
-                    let a = unsafe { pass.kernel::<true>(&mut fa, ds, s, 1.0 / s) };
-                    // SAFETY: the portable kernel has no requirement.
-                    let b = unsafe { pass.kernel::<false>(&mut fb, ds, s, 1.0 / s) };
-                    assert_eq!(
-                        [a.0.to_bits(), a.1.to_bits()],
-                        [b.0.to_bits(), b.1.to_bits()]
-                    );
-                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                    // Past the block nothing is written.
-                    assert_eq!(bits(&fa[pass.arms()..]), bits(&f[pass.arms()..]));
-                    assert_ne!(bits(&fa[..pass.arms()]), bits(&f[..pass.arms()]));
-                    assert_eq!(bits(&fa), bits(&fb));
-                }
+            // Links run the column coefficients at strain scale s times
+            // link_ratio: both kinds of scale.
+            let pass = &row.column;
+            for k in 0..500 {
+                // The block and the values after it that its last chunk reads.
+                let f: Vec<f64> = (0..pass.span() + 2)
+                    .map(|_| (rng.next_f64() - 0.5) * 10f64.powf(4.0 * rng.next_f64()))
+                    .collect();
+                let ds = (rng.next_f64() - 0.5) * 1e-6;
+                let link = if k % 2 == 1 { model.link_ratio } else { 1.0 };
+                let s = (0.5 + rng.next_f64()) * link;
+                let (mut fa, mut fb) = (f.clone(), f.clone());
+                // SAFETY: AVX and FMA were detected above.
+                let a = unsafe { pass.kernel::<true>(&mut fa, ds, s, 1.0 / s) };
+                // SAFETY: the portable kernel has no requirement.
+                let b = unsafe { pass.kernel::<false>(&mut fb, ds, s, 1.0 / s) };
+                assert_eq!(
+                    [a.0.to_bits(), a.1.to_bits()],
+                    [b.0.to_bits(), b.1.to_bits()]
+                );
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                // Past the block nothing is written.
+                assert_eq!(bits(&fa[pass.arms()..]), bits(&f[pass.arms()..]));
+                assert_ne!(bits(&fa[..pass.arms()]), bits(&f[..pass.arms()]));
+                assert_eq!(bits(&fa), bits(&fb));
             }
         }
     }
