@@ -4,11 +4,11 @@ FROM rust:1.95-slim-bookworm AS build
 WORKDIR /src
 COPY Cargo.toml Cargo.lock ./
 COPY src ./src
+COPY crates ./crates
 COPY data ./data
 COPY migrations ./migrations
 COPY openapi.yaml ./
 COPY tests ./tests
-COPY benches ./benches
 RUN cargo build --release --locked --bin wetgrip
 
 FROM debian:bookworm-slim

@@ -8,7 +8,7 @@ const { chromium } = require(process.env.PLAYWRIGHT_CORE || "playwright-core");
 
 const base = process.env.WETGRIP_URL;
 const out = process.env.ARTIFACTS || "ci-artifacts";
-const example = path.resolve(__dirname, "../../data/examples/captif_station_0.dat");
+const example = path.resolve(__dirname, "../../data/profiles/captif/20211011_aylesbury_dec_station_0.dat");
 
 async function main() {
   const started = Date.now();

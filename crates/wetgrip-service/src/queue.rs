@@ -5,13 +5,13 @@
 use super::error::AppError;
 use super::store;
 use super::AppState;
-use crate::chain::{Control, Progress};
-use crate::job::{run_job, JobInputs, JobProfile};
-use crate::material::{Material, MaterialDoc};
-use crate::texture::{read_profile, Format, ReadOptions, Unit};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use wetgrip_core::{read_profile, Format, ReadOptions, Unit};
+use wetgrip_core::{run_job, JobInputs, JobProfile};
+use wetgrip_core::{Control, Progress};
+use wetgrip_core::{Material, MaterialDoc};
 
 /// Seconds a claimed job's lease lasts without a heartbeat.
 pub const LEASE_S: i64 = 30;

@@ -3,15 +3,15 @@
 //! wall time of the paper-default job. Pass `--quick` to skip the job.
 
 use std::time::Instant;
-use wetgrip::chain::arm::ArmTable;
-use wetgrip::chain::full::FullSystem;
-use wetgrip::chain::model::ChainModel;
-use wetgrip::chain::road::Road;
-use wetgrip::chain::structured::{Chain, GenAlpha, RimDrive};
-use wetgrip::chain::{ChainSettings, Control};
-use wetgrip::job::{run_job, JobInputs, JobProfile};
-use wetgrip::material::Material;
-use wetgrip::texture::example;
+use wetgrip_core::example;
+use wetgrip_core::internals::ArmTable;
+use wetgrip_core::internals::ChainModel;
+use wetgrip_core::internals::FullSystem;
+use wetgrip_core::internals::Road;
+use wetgrip_core::internals::{Chain, GenAlpha, RimDrive};
+use wetgrip_core::Material;
+use wetgrip_core::{run_job, JobInputs, JobProfile};
+use wetgrip_core::{ChainSettings, Control};
 
 fn machine() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")

@@ -1,9 +1,21 @@
 //! MPD on the real CAPTIF profiles against captif-slp's reference values
-//! (../shared/data/profiles/README.md).
+//! (data/profiles/README.md).
 
-mod common;
+use wetgrip_core::{analyze, read_profile, ReadOptions, TextureSettings};
 
-use wetgrip::texture::{analyze, read_profile, ReadOptions, TextureSettings};
+/// A vendored CAPTIF profile (data/profiles/captif, MIT licence). Missing
+/// data fails the test: a reference test never passes without its reference.
+fn captif(file: &str) -> Vec<u8> {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../data/profiles/captif")
+        .join(file);
+    std::fs::read(&path).unwrap_or_else(|e| {
+        panic!(
+            "the vendored test profile {} is missing: {e}",
+            path.display()
+        )
+    })
+}
 
 struct Reference {
     file: &'static str,
@@ -49,11 +61,8 @@ fn settings(r: &Reference, alpha: f64) -> TextureSettings {
 
 #[test]
 fn captif_mpd_matches_reference_with_alpha_6() {
-    let Some(dir) = common::shared_data("captif_mpd_matches_reference_with_alpha_6") else {
-        return;
-    };
     for r in &REFERENCES {
-        let bytes = std::fs::read(dir.join("profiles/captif").join(r.file)).unwrap();
+        let bytes = captif(r.file);
         let p = read_profile(&bytes, &ReadOptions::default()).unwrap();
         let m = analyze(&p, &settings(r, 6.0)).unwrap();
         let mpd = m.mpd.mpd_m.unwrap() * 1e3;
@@ -82,11 +91,8 @@ fn captif_mpd_matches_reference_with_alpha_6() {
 
 #[test]
 fn captif_alpha_3_marks_stations_1_and_10_invalid() {
-    let Some(dir) = common::shared_data("captif_alpha_3_marks_stations_1_and_10_invalid") else {
-        return;
-    };
     for (r, expect_valid) in REFERENCES.iter().zip([None, Some(6usize), Some(0)]) {
-        let bytes = std::fs::read(dir.join("profiles/captif").join(r.file)).unwrap();
+        let bytes = captif(r.file);
         let p = read_profile(&bytes, &ReadOptions::default()).unwrap();
         let m = analyze(&p, &settings(r, 3.0)).unwrap();
         eprintln!(

@@ -1,6 +1,6 @@
 //! The example profile shipped inside the binary: CAPTIF station 0, a chip
 //! seal measured by the CAPTIF stationary laser profilometer (MIT licence,
-//! `data/examples/LICENSE-captif`).
+//! `data/profiles/captif/LICENSE`).
 
 use super::{read_profile, Profile, ReadOptions};
 
@@ -8,7 +8,8 @@ use super::{read_profile, Profile, ReadOptions};
 pub const NAME: &str = "captif-station-0";
 
 /// The file as the device wrote it.
-pub const BYTES: &[u8] = include_bytes!("../../data/examples/captif_station_0.dat");
+pub const BYTES: &[u8] =
+    include_bytes!("../../../../data/profiles/captif/20211011_aylesbury_dec_station_0.dat");
 
 /// The crop that removes the device's reference plates, m (from the
 /// captif-slp reference table).

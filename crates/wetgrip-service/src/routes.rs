@@ -4,9 +4,6 @@
 use super::error::AppError;
 use super::queue::{load_material, load_profile, parse_inputs};
 use super::{store, AppState, BUILTIN_MATERIAL, PROCESS_ID};
-use crate::job::{self, material_sha256, JobInputs};
-use crate::material::Material;
-use crate::texture::{self, analyze, read_profile, Format, ReadOptions, TextureSettings, Unit};
 use axum::body::Bytes;
 use axum::extract::{FromRequest, Path, RawQuery, Request, State};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
@@ -18,6 +15,9 @@ use sha2::{Digest, Sha256};
 use std::collections::HashMap;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
+use wetgrip_core::Material;
+use wetgrip_core::{analyze, read_profile, Format, ReadOptions, TextureSettings, Unit};
+use wetgrip_core::{material_sha256, JobInputs};
 
 type Shared = State<Arc<AppState>>;
 
@@ -231,7 +231,7 @@ async fn openapi() -> Response {
     (
         StatusCode::OK,
         [(header::CONTENT_TYPE, "application/yaml")],
-        include_str!("../../openapi.yaml"),
+        include_str!("../../../openapi.yaml"),
     )
         .into_response()
 }
@@ -288,7 +288,7 @@ fn process_summary() -> Value {
         "id": PROCESS_ID,
         "title": "Wet-grip friction of a pavement texture",
         "description": "Penetration then friction of an ERE chain per velocity (Chen, Steinauer & Ueckermann 2011), with Persson's theory beside it",
-        "version": crate::VERSION,
+        "version": wetgrip_core::VERSION,
         "jobControlOptions": ["async-execute", "sync-execute", "dismiss"],
         "outputTransmission": ["value"],
         "links": [{"href": format!("/processes/{PROCESS_ID}"), "rel": "self", "type": "application/json"}]
@@ -423,7 +423,7 @@ async fn execute(
     let material = load_material(&s, &stored.material)
         .await
         .map_err(as_input("inputs.material"))?;
-    job::validate(&profile, &material, &stored.inputs).map_err(|e| AppError::Invalid {
+    wetgrip_core::validate(&profile, &material, &stored.inputs).map_err(|e| AppError::Invalid {
         field: format!("inputs.{}", e.field().unwrap_or_default())
             .trim_end_matches('.')
             .to_string(),
@@ -675,7 +675,7 @@ async fn upload_profile(State(s): Shared, req: Request) -> Result<Response, AppE
         detail: e.to_string(),
     })?;
     let text = std::str::from_utf8(&bytes).unwrap_or("");
-    let detected = format.unwrap_or_else(|| texture::readers::detect_format(text));
+    let detected = format.unwrap_or_else(|| wetgrip_core::detect_format(text));
     let mut settings = TextureSettings {
         crop_start_m: crop_start_mm.map(|v| v / 1e3),
         crop_end_m: crop_end_mm.map(|v| v / 1e3),
@@ -686,7 +686,7 @@ async fn upload_profile(State(s): Shared, req: Request) -> Result<Response, AppE
     }
     let metrics = analyze(&profile, &settings).map_err(|e| {
         let field = match &e {
-            texture::TextureError::Invalid { field, .. } => field.clone(),
+            wetgrip_core::TextureError::Invalid { field, .. } => field.clone(),
             _ => "body".into(),
         };
         AppError::Invalid {
@@ -789,11 +789,11 @@ async fn profile_data(State(s): Shared, Path(id): Path<String>) -> Result<Respon
 
 async fn profile_psd(State(s): Shared, Path(id): Path<String>) -> Result<Response, AppError> {
     let p = load_profile(&s, &id).await?;
-    let b = texture::binned_spectrum(&p.prepared, 10).map_err(|e| AppError::Invalid {
+    let b = wetgrip_core::binned_spectrum(&p.prepared, 10).map_err(|e| AppError::Invalid {
         field: "profile".into(),
         detail: e.to_string(),
     })?;
-    let fit = texture::spectrum::fit_hurst(&b, 0.5e-3, 50e-3).ok();
+    let fit = wetgrip_core::fit_hurst(&b, 0.5e-3, 50e-3).ok();
     Ok(json_response(
         StatusCode::OK,
         json!({"q_per_m": b.q_per_m, "c1d_m3": b.c1d_m3, "counts": b.counts, "hurst": fit.as_ref().map(|f| f.hurst), "hurst_fit": fit}),
@@ -826,11 +826,11 @@ async fn upload_material(
     let text = std::str::from_utf8(&body)
         .map_err(|_| AppError::BadRequest("the body is not UTF-8".into()))?;
     let m = Material::from_json_str(text).map_err(|e| match e {
-        crate::material::MaterialError::Invalid { field, message } => AppError::Invalid {
+        wetgrip_core::MaterialError::Invalid { field, message } => AppError::Invalid {
             field,
             detail: message,
         },
-        crate::material::MaterialError::Json { .. } => AppError::BadRequest(e.to_string()),
+        wetgrip_core::MaterialError::Json { .. } => AppError::BadRequest(e.to_string()),
         other => AppError::Invalid {
             field: "body".into(),
             detail: other.to_string(),
@@ -889,7 +889,7 @@ async fn master_curve(
     ))
 }
 
-async fn result_document(s: &AppState, id: &str) -> Result<job::ResultDocument, AppError> {
+async fn result_document(s: &AppState, id: &str) -> Result<wetgrip_core::ResultDocument, AppError> {
     let j = store::get_job(&s.db, id).await?;
     if j.status != "successful" {
         return Err(AppError::ResultNotReady(format!(
@@ -913,7 +913,7 @@ fn svg(body: String) -> Response {
         .into_response()
 }
 
-fn plot_error(e: super::plots::PlotError) -> AppError {
+fn plot_error(e: wetgrip_core::plots::PlotError) -> AppError {
     AppError::Internal(e.to_string())
 }
 
@@ -922,7 +922,7 @@ async fn job_results_csv(State(s): Shared, Path(id): Path<String>) -> Result<Res
     Ok((
         StatusCode::OK,
         [(header::CONTENT_TYPE, "text/csv")],
-        super::plots::results_csv(&doc),
+        wetgrip_core::plots::results_csv(&doc),
     )
         .into_response())
 }
@@ -947,14 +947,14 @@ async fn job_plot(
     }
     let doc = result_document(&s, &id).await?;
     let out = match plot.as_str() {
-        "convergence.svg" => super::plots::convergence(&doc),
-        "friction.svg" => super::plots::friction(&doc),
-        "penetration.svg" => super::plots::penetration(&doc),
+        "convergence.svg" => wetgrip_core::plots::convergence(&doc),
+        "friction.svg" => wetgrip_core::plots::friction(&doc),
+        "penetration.svg" => wetgrip_core::plots::penetration(&doc),
         _ => {
             let v = query_f64(&q, "velocity")?
                 .or_else(|| doc.results.first().map(|r| r.velocity_m_s))
                 .unwrap_or(1.0);
-            super::plots::shape(&doc, v)
+            wetgrip_core::plots::shape(&doc, v)
         }
     };
     Ok(svg(out.map_err(plot_error)?))
@@ -974,15 +974,17 @@ async fn profile_plot(
         let x: Vec<f64> = p.prepared.x_m.iter().map(|v| v * 1e3).collect();
         let h: Vec<f64> = p.prepared.h_m.iter().map(|v| v * 1e3).collect();
         return Ok(svg(
-            super::plots::profile(&x, &h, &p.name).map_err(plot_error)?
+            wetgrip_core::plots::profile(&x, &h, &p.name).map_err(plot_error)?
         ));
     }
-    let b = texture::binned_spectrum(&p.prepared, 10).map_err(|e| AppError::Invalid {
+    let b = wetgrip_core::binned_spectrum(&p.prepared, 10).map_err(|e| AppError::Invalid {
         field: "profile".into(),
         detail: e.to_string(),
     })?;
-    let fit = texture::spectrum::fit_hurst(&b, 0.5e-3, 50e-3).ok();
-    Ok(svg(super::plots::psd(&b, fit.as_ref()).map_err(plot_error)?))
+    let fit = wetgrip_core::fit_hurst(&b, 0.5e-3, 50e-3).ok();
+    Ok(svg(
+        wetgrip_core::plots::psd(&b, fit.as_ref()).map_err(plot_error)?
+    ))
 }
 
 async fn material_plot(
@@ -1004,9 +1006,12 @@ async fn material_plot(
             field: "temperature_c".into(),
             detail: e.to_string(),
         })?;
-    Ok(svg(
-        super::plots::master_curve(&curve, m.name(), t_c).map_err(plot_error)?
-    ))
+    Ok(svg(wetgrip_core::plots::master_curve(
+        &curve,
+        m.name(),
+        t_c,
+    )
+    .map_err(plot_error)?))
 }
 
 /// Server-sent events of a job's status: the current statusInfo first, then

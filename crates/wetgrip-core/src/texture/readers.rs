@@ -709,7 +709,8 @@ mod tests {
 
     #[test]
     fn real_captif_file_reads() {
-        let bytes = include_bytes!("../../data/examples/captif_station_0.dat");
+        let bytes =
+            include_bytes!("../../../../data/profiles/captif/20211011_aylesbury_dec_station_0.dat");
         let p = read_profile(bytes, &ReadOptions::default()).unwrap();
         assert_eq!(p.len(), 51_067);
         assert!(p.x_m.windows(2).all(|w| w[0] < w[1]));

@@ -8,14 +8,11 @@
 //! - [`error`]: problem+json errors.
 
 pub mod error;
-pub mod plots;
+
 pub mod queue;
 pub mod routes;
 pub mod store;
 
-use crate::job::material_sha256;
-use crate::material::Material;
-use crate::texture::{analyze, example, read_profile, ReadOptions, TextureSettings};
 use sha2::{Digest, Sha256};
 use sqlx::SqlitePool;
 use std::collections::HashMap;
@@ -24,6 +21,9 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::Notify;
+use wetgrip_core::material_sha256;
+use wetgrip_core::Material;
+use wetgrip_core::{analyze, example, read_profile, ReadOptions, TextureSettings};
 
 /// The id of the built-in material, always present.
 pub const BUILTIN_MATERIAL: &str = "tread-default";
@@ -134,7 +134,7 @@ async fn preload(db: &SqlitePool) -> Result<(), ServiceError> {
         let s = TextureSettings {
             crop_start_m: Some(example::CROP_M.0),
             crop_end_m: Some(example::CROP_M.1),
-            mpd: crate::texture::MpdSettings {
+            mpd: wetgrip_core::MpdSettings {
                 spike_alpha: example::SPIKE_ALPHA,
                 ..Default::default()
             },

@@ -15,7 +15,7 @@ fn wetgrip(args: &[&str]) -> (i32, String, String) {
     )
 }
 
-const EXAMPLE: &str = "data/examples/captif_station_0.dat";
+const EXAMPLE: &str = "data/profiles/captif/20211011_aylesbury_dec_station_0.dat";
 
 #[test]
 fn texture_json_on_the_example_profile() {

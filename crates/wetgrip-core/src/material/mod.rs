@@ -181,7 +181,7 @@ pub struct Material {
 }
 
 /// The default tread compound document (MODEL.md 2.4).
-const BUILTIN_JSON: &str = include_str!("../../data/materials/tread-default.json");
+const BUILTIN_JSON: &str = include_str!("../../../../data/materials/tread-default.json");
 
 impl Material {
     /// Validates a document. Errors name the field path and the rule broken,

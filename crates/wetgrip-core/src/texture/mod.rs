@@ -14,8 +14,10 @@ pub mod synth;
 pub use error::TextureError;
 pub use mpd::{mean_profile_depth, MpdResult, MpdSettings};
 pub use profile::{PreparedProfile, Profile, Unit};
-pub use readers::{read_profile, Format, ReadOptions};
-pub use spectrum::{BinnedSpectrum, HurstFit, IsotropicSpectrum, ProfileSpectrum2d};
+pub use readers::{detect_format, read_profile, read_psd_csv, Format, ReadOptions};
+pub use spectrum::{
+    fit_hurst, BinnedSpectrum, HurstFit, IsotropicSpectrum, ProfileSpectrum2d, TabulatedSpectrum2d,
+};
 
 /// Settings of a texture analysis. Lengths in m.
 #[derive(Debug, Clone, PartialEq)]

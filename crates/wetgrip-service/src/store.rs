@@ -20,7 +20,7 @@ pub async fn open(path: &str) -> Result<SqlitePool, sqlx::Error> {
         .max_connections(8)
         .connect_with(opts)
         .await?;
-    sqlx::migrate!("./migrations").run(&pool).await?;
+    sqlx::migrate!("../../migrations").run(&pool).await?;
     Ok(pool)
 }
 

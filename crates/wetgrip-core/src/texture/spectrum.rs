@@ -249,6 +249,7 @@ impl PiecewisePowerLaw {
         s * self.c[i] * (k / self.q[i]).powf(s) / k
     }
 
+    #[cfg(test)]
     /// C1D at wavenumber k, m^3.
     pub fn c1d(&self, k: f64) -> f64 {
         let n = self.q.len();

@@ -1,0 +1,350 @@
+//! The HTTP service, started in this process on a random port with a
+//! temporary SQLite file, driven over HTTP.
+
+mod support;
+
+use serde_json::{json, Value};
+use std::time::{Duration, Instant};
+use support::*;
+use wetgrip_service::{Config, Server};
+
+struct Running {
+    base: String,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    task: Option<tokio::task::JoinHandle<()>>,
+    _dir: TempDir,
+}
+
+fn config(dir: &TempDir, workers: usize) -> Config {
+    Config {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        database: dir.0.join("wetgrip.db").to_string_lossy().into_owned(),
+        workers,
+        solver_threads: 1,
+        max_queue: 1000,
+        body_limit: 64 * 1024 * 1024,
+        max_attempts: 3,
+        grace: Duration::from_secs(2),
+    }
+}
+
+async fn start_with(tag: &str, f: impl FnOnce(&mut Config)) -> Running {
+    let dir = TempDir::new(tag);
+    let mut c = config(&dir, 2);
+    f(&mut c);
+    let server = Server::bind(c).await.unwrap();
+    let base = format!("http://{}", server.addr);
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(async move {
+        server
+            .run(async move {
+                let _ = rx.await;
+            })
+            .await
+            .unwrap();
+    });
+    Running {
+        base,
+        stop: Some(tx),
+        task: Some(task),
+        _dir: dir,
+    }
+}
+
+impl Running {
+    async fn shutdown(mut self) {
+        if let Some(tx) = self.stop.take() {
+            let _ = tx.send(());
+        }
+        if let Some(t) = self.task.take() {
+            let _ = tokio::time::timeout(Duration::from_secs(20), t).await;
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_input_gets_problem_details() {
+    // No workers: jobs stay queued, so "in use" and "queue full" can be seen.
+    let srv = start_with("bad", |c| {
+        c.workers = 0;
+        c.max_queue = 1;
+    })
+    .await;
+    let c = client();
+    let base = &srv.base;
+    let check = |r: reqwest::Response, status: u16| async move {
+        assert_eq!(r.status().as_u16(), status);
+        assert_eq!(r.headers()["content-type"], "application/problem+json");
+        let v: Value = r.json().await.unwrap();
+        assert_problem(&v, status);
+        v
+    };
+    // 400: malformed JSON.
+    let r = c
+        .post(format!("{base}/processes/wet-grip/execution"))
+        .header("content-type", "application/json")
+        .body("{nope")
+        .send()
+        .await
+        .unwrap();
+    check(r, 400).await;
+    // 404: unknown job, route.
+    check(
+        c.get(format!("{base}/jobs/none")).send().await.unwrap(),
+        404,
+    )
+    .await;
+    check(
+        c.get(format!("{base}/no/such/route")).send().await.unwrap(),
+        404,
+    )
+    .await;
+    // 415: an image as a profile.
+    let r = c
+        .post(format!("{base}/profiles"))
+        .header("content-type", "image/png")
+        .body(vec![0u8; 10])
+        .send()
+        .await
+        .unwrap();
+    check(r, 415).await;
+    // 422 with the field: a negative velocity, an unknown input, a bad cell.
+    let r = c
+        .post(format!("{base}/processes/wet-grip/execution"))
+        .json(&json!({"inputs": {"profile": "captif-station-0", "velocities_m_s": [1.0, -2.0]}}))
+        .send()
+        .await
+        .unwrap();
+    let v = check(r, 422).await;
+    assert_eq!(v["field"], "inputs.velocities_m_s[1]", "{v}");
+    let r = c
+        .post(format!("{base}/processes/wet-grip/execution"))
+        .json(&json!({"inputs": {"profile": "captif-station-0", "spacing_nm": 3}}))
+        .send()
+        .await
+        .unwrap();
+    let v = check(r, 422).await;
+    assert!(v["detail"].as_str().unwrap().contains("spacing_nm"), "{v}");
+    let r = c
+        .post(format!("{base}/profiles?spacing_mm=0.5"))
+        .header("content-type", "text/csv")
+        .body("1\n2\nx\n")
+        .send()
+        .await
+        .unwrap();
+    let v = check(r, 422).await;
+    assert!(v["detail"].as_str().unwrap().contains("line 3"), "{v}");
+    // 409: the profile is used by a queued job; 503 once the queue is full.
+    submit(&c, base, &small_job("captif-station-0")).await;
+    check(
+        c.delete(format!("{base}/profiles/captif-station-0"))
+            .send()
+            .await
+            .unwrap(),
+        409,
+    )
+    .await;
+    let r = c
+        .post(format!("{base}/processes/wet-grip/execution"))
+        .json(&small_job("captif-station-0"))
+        .send()
+        .await
+        .unwrap();
+    assert!(r.headers().contains_key("retry-after"));
+    check(r, 503).await;
+    // 413: 100 MB upload, and the server stays up.
+    let big = vec![b'1'; 100 * 1024 * 1024];
+    let r = c
+        .post(format!("{base}/profiles?spacing_mm=0.5"))
+        .header("content-type", "text/csv")
+        .body(big)
+        .send()
+        .await;
+    match r {
+        Ok(r) => {
+            check(r, 413).await;
+        }
+        // The server may close the connection before the client finished sending.
+        Err(e) => assert!(
+            e.is_request() || e.is_body() || e.is_connect() || e.to_string().contains("connection"),
+            "{e}"
+        ),
+    }
+    let h = c.get(format!("{base}/healthz")).send().await.unwrap();
+    assert_eq!(h.status(), 200);
+    srv.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dismissing_a_running_job_stops_it_and_the_worker_moves_on() {
+    let srv = start_with("cancel", |c| c.workers = 1).await;
+    let c = client();
+    let base = &srv.base;
+    // A long job: the paper's N at a long slide.
+    let long = json!({"inputs": {"profile": "captif-station-0", "elements": 30000, "slide_mm": 50.0, "velocities_m_s": [1.0]}});
+    let job = submit(&c, base, &long).await;
+    let next = submit(&c, base, &small_job("captif-station-0")).await;
+    wait_for(&c, base, &job, &["running"]).await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let t = Instant::now();
+    let r = c.delete(format!("{base}/jobs/{job}")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let st = wait_for(&c, base, &job, &["dismissed"]).await;
+    let took = t.elapsed();
+    eprintln!("dismissed a running job in {took:?}");
+    assert!(took < Duration::from_secs(2), "{took:?}");
+    assert_eq!(st["status"], "dismissed");
+    let st = wait_for(&c, base, &next, &["successful", "failed"]).await;
+    assert_eq!(st["status"], "successful");
+    srv.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn twenty_jobs_on_two_workers_all_finish_and_polls_stay_fast() {
+    let srv = start_with("many", |c| c.workers = 2).await;
+    let c = client();
+    let base = srv.base.clone();
+    // Jobs of about half a second each, so the workers stay busy for seconds.
+    let medium = json!({"inputs": {"profile": "captif-station-0", "elements": 2000, "spacing_um": 10.0, "slide_mm": 2.0, "velocities_m_s": [3.0], "profile_offset_mm": 100.0}});
+    let mut jobs = Vec::new();
+    for _ in 0..20 {
+        jobs.push(submit(&c, &base, &medium).await);
+    }
+    let mut worst = Duration::ZERO;
+    let mut polls = 0;
+    let t = Instant::now();
+    loop {
+        let mut done = 0;
+        for j in &jobs {
+            let p = Instant::now();
+            let s: Value = c
+                .get(format!("{base}/jobs/{j}"))
+                .send()
+                .await
+                .unwrap()
+                .json()
+                .await
+                .unwrap();
+            worst = worst.max(p.elapsed());
+            polls += 1;
+            if s["status"] == "successful" {
+                done += 1;
+            } else {
+                assert!(s["status"] != "failed", "{s}");
+            }
+        }
+        if done == jobs.len() {
+            break;
+        }
+        assert!(t.elapsed() < Duration::from_secs(300));
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    eprintln!(
+        "20 jobs done in {:?}; slowest of {polls} status polls {worst:?}",
+        t.elapsed()
+    );
+    assert!(worst < Duration::from_millis(100), "{worst:?}");
+    srv.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn events_stream_plots_and_dashboard() {
+    let srv = start_with("events", |c| c.workers = 1).await;
+    let c = client();
+    let base = &srv.base;
+    let job = submit(&c, base, &small_job("captif-station-0")).await;
+    // The event stream: statusInfo events until a terminal status, then the end.
+    let mut resp = c
+        .get(format!("{base}/jobs/{job}/events"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 200);
+    assert!(resp.headers()["content-type"]
+        .to_str()
+        .unwrap()
+        .starts_with("text/event-stream"));
+    let mut text = String::new();
+    while let Some(chunk) = tokio::time::timeout(Duration::from_secs(60), resp.chunk())
+        .await
+        .unwrap()
+        .unwrap()
+    {
+        text.push_str(&String::from_utf8_lossy(&chunk));
+    }
+    let events: Vec<Value> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("data: "))
+        .map(|d| serde_json::from_str(d).unwrap())
+        .collect();
+    assert!(!events.is_empty(), "{text}");
+    assert_eq!(events.last().unwrap()["status"], "successful", "{text}");
+    let ids: Vec<&str> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("id: "))
+        .collect();
+    assert_eq!(ids.len(), events.len());
+    // Resuming from the last id sends nothing new and ends.
+    let resp = c
+        .get(format!("{base}/jobs/{job}/events"))
+        .header("last-event-id", *ids.last().unwrap())
+        .send()
+        .await
+        .unwrap();
+    let rest = resp.text().await.unwrap();
+    assert!(!rest.contains("data: "), "{rest}");
+
+    // Plots, CSV and the dashboard.
+    for plot in [
+        "convergence.svg",
+        "friction.svg",
+        "penetration.svg",
+        "shape.svg?velocity=10",
+    ] {
+        let r = c
+            .get(format!("{base}/jobs/{job}/plots/{plot}"))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200, "{plot}");
+        assert_eq!(r.headers()["content-type"], "image/svg+xml");
+        assert!(r.text().await.unwrap().contains("<svg"));
+    }
+    for url in [
+        "/profiles/captif-station-0/plots/profile.svg",
+        "/profiles/captif-station-0/plots/psd.svg",
+        "/materials/tread-default/plots/master-curve.svg?temperature_c=0",
+    ] {
+        let r = c.get(format!("{base}{url}")).send().await.unwrap();
+        assert_eq!(r.status(), 200, "{url}");
+        assert_eq!(r.headers()["content-type"], "image/svg+xml");
+    }
+    let csv = c
+        .get(format!("{base}/jobs/{job}/results.csv"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(csv.lines().count(), 3);
+    let html = c
+        .get(format!("{base}/"))
+        .header("accept", "text/html")
+        .send()
+        .await
+        .unwrap();
+    assert!(html.headers()["content-type"]
+        .to_str()
+        .unwrap()
+        .starts_with("text/html"));
+    assert!(html.text().await.unwrap().contains("dashboard.js"));
+    let json_landing = c
+        .get(format!("{base}/"))
+        .header("accept", "application/json")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(json_landing.headers()["content-type"], "application/json");
+    srv.shutdown().await;
+}
