@@ -73,7 +73,7 @@ pub fn psd_1d(h: &[f64], dx_m: f64) -> Result<Psd1d, TextureError> {
 
 /// The PSD averaged in logarithmic bins: what is reported, plotted, fitted and
 /// used (MODEL.md 1.2).
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BinnedSpectrum {
     /// Bin centres sqrt(lo hi) of the clipped edges, rad/m, increasing.
     pub q_per_m: Vec<f64>,
@@ -116,7 +116,7 @@ pub fn bin_spectrum(psd: &Psd1d, bins_per_decade: usize) -> BinnedSpectrum {
 }
 
 /// A least-squares power-law fit C1D ~ q^-(1+2H) over a wavelength band.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct HurstFit {
     /// Hurst exponent H, clamped to [0.05, 0.95].
     pub hurst: f64,

@@ -1,5 +1,7 @@
-//! The service's one error type, answered as RFC 9457 problem details.
+//! The HTTP layer's one error type, answered as RFC 9457 problem details.
 
+use crate::catalog::CatalogError;
+use crate::store::StoreError;
 use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use serde_json::json;
@@ -27,7 +29,7 @@ pub enum AppError {
     /// The resource is in a state that forbids the request.
     #[error("{detail}")]
     Conflict {
-        /// Problem type suffix (`profile-in-use`, `result-not-ready`...).
+        /// Problem type suffix (`profile-in-use`...).
         kind: &'static str,
         /// Human text.
         detail: String,
@@ -49,9 +51,27 @@ pub enum AppError {
     Internal(String),
 }
 
-impl From<sqlx::Error> for AppError {
-    fn from(e: sqlx::Error) -> Self {
-        AppError::Internal(format!("database: {e}"))
+impl From<StoreError> for AppError {
+    fn from(e: StoreError) -> Self {
+        match e {
+            StoreError::NotFound(what) => AppError::NotFound(what),
+            e @ StoreError::ProfileInUse { .. } => AppError::Conflict {
+                kind: "profile-in-use",
+                detail: e.to_string(),
+            },
+            StoreError::QueueFull(n) => AppError::QueueFull(n),
+            e @ StoreError::Database(_) => AppError::Internal(e.to_string()),
+        }
+    }
+}
+
+impl From<CatalogError> for AppError {
+    fn from(e: CatalogError) -> Self {
+        match e {
+            CatalogError::Invalid { field, detail } => AppError::Invalid { field, detail },
+            e @ CatalogError::Corrupt { .. } => AppError::Internal(e.to_string()),
+            CatalogError::Store(e) => e.into(),
+        }
     }
 }
 

@@ -1,86 +1,18 @@
 //! The worker pool: claims queued jobs atomically, runs the solver on
 //! blocking threads, reports progress at most once a second with a lease
-//! heartbeat, and stores results and failures.
+//! heartbeat, and stores results and failures. Every change it writes is
+//! published to the job's followers.
 
-use super::error::AppError;
-use super::store;
-use super::AppState;
+use crate::catalog::{self, parse_inputs, CatalogError};
+use crate::state::AppState;
+use crate::store::{self, JobRow, JobStatus, StoreError};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use wetgrip_core::{read_profile, Format, ReadOptions, Unit};
-use wetgrip_core::{run_job, JobInputs, JobProfile};
-use wetgrip_core::{Control, Progress};
-use wetgrip_core::{Material, MaterialDoc};
+use wetgrip_core::{run_job, Control, Progress};
 
 /// Seconds a claimed job's lease lasts without a heartbeat.
 pub const LEASE_S: i64 = 30;
-
-/// The execution inputs as stored: the profile and material ids and the rest.
-pub struct StoredInputs {
-    /// Profile id.
-    pub profile: String,
-    /// Material id.
-    pub material: String,
-    /// Model inputs.
-    pub inputs: JobInputs,
-}
-
-/// Splits the stored inputs document into ids and model inputs.
-pub fn parse_inputs(v: &serde_json::Value) -> Result<StoredInputs, String> {
-    let mut map = v.as_object().cloned().ok_or("inputs must be an object")?;
-    let profile = map
-        .remove("profile")
-        .and_then(|p| p.as_str().map(str::to_string))
-        .ok_or("inputs.profile: a profile id is required")?;
-    let material = match map.remove("material") {
-        None | Some(serde_json::Value::Null) => super::BUILTIN_MATERIAL.to_string(),
-        Some(serde_json::Value::String(s)) => s,
-        Some(_) => return Err("inputs.material: must be a material id".into()),
-    };
-    let de = serde_json::Value::Object(map);
-    let inputs: JobInputs = serde_path_to_error::deserialize(de).map_err(|e| {
-        let path = e.path().to_string();
-        format!("inputs.{path}: {}", e.into_inner())
-    })?;
-    Ok(StoredInputs {
-        profile,
-        material,
-        inputs,
-    })
-}
-
-/// Loads a stored profile as a job profile (its crop applied). A missing
-/// profile is `NotFound`; a stored one that no longer reads is internal.
-pub async fn load_profile(state: &AppState, id: &str) -> Result<JobProfile, AppError> {
-    let row = store::get_profile(&state.db, id).await?;
-    let raw = store::get_profile_raw(&state.db, id).await?;
-    let opts = ReadOptions {
-        format: Format::parse(&row.format),
-        unit: row.unit.as_deref().and_then(Unit::parse),
-        spacing_m: row.spacing_mm.map(|s| s / 1e3),
-        channel: None,
-    };
-    let internal =
-        |e: &dyn std::fmt::Display| AppError::Internal(format!("stored profile '{id}': {e}"));
-    let p = read_profile(&raw, &opts).map_err(|e| internal(&e))?;
-    JobProfile::new(
-        &row.name,
-        &p,
-        row.crop_start_mm.map(|v| v / 1e3),
-        row.crop_end_mm.map(|v| v / 1e3),
-    )
-    .map_err(|e| internal(&e))
-}
-
-/// Loads a stored material.
-pub async fn load_material(state: &AppState, id: &str) -> Result<Material, AppError> {
-    let row = store::get_material(&state.db, id).await?;
-    let internal =
-        |e: &dyn std::fmt::Display| AppError::Internal(format!("stored material '{id}': {e}"));
-    let doc: MaterialDoc = serde_json::from_value(row.document).map_err(|e| internal(&e))?;
-    Material::from_doc(doc).map_err(|e| internal(&e))
-}
 
 /// One worker: claim, run, store, until shutdown.
 pub async fn worker(state: Arc<AppState>, index: usize) {
@@ -90,6 +22,7 @@ pub async fn worker(state: Arc<AppState>, index: usize) {
         match store::claim_job(&state.db, LEASE_S).await {
             Ok(Some(job)) => {
                 tracing::info!(job = %job.id, attempt = job.attempts, "job running");
+                state.events.changed(&job.id);
                 run_one(&state, job).await;
             }
             Ok(None) => {
@@ -108,24 +41,29 @@ pub async fn worker(state: Arc<AppState>, index: usize) {
     tracing::info!(worker = index, "worker stopped");
 }
 
-async fn run_one(state: &Arc<AppState>, job: store::JobRow) {
+/// Publishes a store write of job `id` to its followers, or logs why it failed.
+fn written(state: &AppState, id: &str, what: &str, r: Result<(), StoreError>) {
+    match r {
+        Ok(()) => state.events.changed(id),
+        Err(e) => tracing::error!(job = %id, error = %e, "{what} failed"),
+    }
+}
+
+async fn run_one(state: &Arc<AppState>, job: JobRow) {
     let id = job.id.clone();
     let prepared = async {
-        let stored = parse_inputs(&job.inputs)?;
-        let profile = load_profile(state, &stored.profile)
-            .await
-            .map_err(|e| e.to_string())?;
-        let material = load_material(state, &stored.material)
-            .await
-            .map_err(|e| e.to_string())?;
-        Ok::<_, String>((profile, material, stored.inputs))
+        let stored = parse_inputs(&job.inputs.0)?;
+        let profile = catalog::load_profile(&state.db, &stored.profile).await?;
+        let material = catalog::load_material(&state.db, &stored.material).await?;
+        Ok::<_, CatalogError>((profile, material, stored.inputs))
     }
     .await;
     let (profile, material, inputs) = match prepared {
         Ok(p) => p,
         Err(e) => {
             tracing::warn!(job = %id, error = %e, "job failed before running");
-            let _ = store::end_job(&state.db, &id, "failed", &e).await;
+            let r = store::end_job(&state.db, &id, JobStatus::Failed, &e.to_string()).await;
+            written(state, &id, "recording the failure", r);
             return;
         }
     };
@@ -164,10 +102,13 @@ async fn run_one(state: &Arc<AppState>, job: store::JobRow) {
                 let frac = f64::from_bits(progress.load(Ordering::Relaxed));
                 let msg = stage.lock().map(|s| s.clone()).unwrap_or_default();
                 let pct = ((frac * 100.0).floor() as i64).clamp(0, 99);
-                let _ = store::heartbeat(&state.db, &id, pct, &msg, LEASE_S).await;
+                let r = store::heartbeat(&state.db, &id, pct, &msg, LEASE_S).await;
+                written(state, &id, "the heartbeat", r);
                 // A dismissal from another process reaches us through the database.
-                if let Ok(true) = cancel_requested(state, &id).await {
-                    cancel.store(true, Ordering::SeqCst);
+                match store::cancel_requested(&state.db, &id).await {
+                    Ok(true) => cancel.store(true, Ordering::SeqCst),
+                    Ok(false) => {}
+                    Err(e) => tracing::error!(job = %id, error = %e, "reading the dismissal flag failed"),
                 }
                 if state.shutting_down.load(Ordering::SeqCst) {
                     let deadline = *shutdown_deadline.get_or_insert_with(|| Instant::now() + state.config.grace);
@@ -184,19 +125,29 @@ async fn run_one(state: &Arc<AppState>, job: store::JobRow) {
     match outcome {
         Ok(Ok(doc)) => {
             let text = serde_json::to_string(&doc).unwrap_or_default();
-            match store::finish_job(&state.db, &id, &text).await {
-                Ok(()) => tracing::info!(job = %id, seconds = elapsed, "job successful"),
-                Err(e) => tracing::error!(job = %id, error = %e, "storing the result failed"),
+            let r = store::finish_job(&state.db, &id, &text).await;
+            if r.is_ok() {
+                tracing::info!(job = %id, seconds = elapsed, "job successful");
             }
+            written(state, &id, "storing the result", r);
         }
         Ok(Err(e)) if e.is_cancelled() => {
-            if cancel_requested(state, &id).await.unwrap_or(false) {
-                let _ =
-                    store::end_job(&state.db, &id, "dismissed", "dismissed while running").await;
+            if store::cancel_requested(&state.db, &id)
+                .await
+                .unwrap_or(false)
+            {
+                let r = store::end_job(
+                    &state.db,
+                    &id,
+                    JobStatus::Dismissed,
+                    "dismissed while running",
+                )
+                .await;
                 tracing::info!(job = %id, "job dismissed");
+                written(state, &id, "recording the dismissal", r);
             } else {
                 // Stopped by shutdown: back to the queue for the next start.
-                let _ = store::requeue_job(
+                let r = store::requeue_job(
                     &state.db,
                     &id,
                     state.config.max_attempts,
@@ -204,29 +155,24 @@ async fn run_one(state: &Arc<AppState>, job: store::JobRow) {
                 )
                 .await;
                 tracing::info!(job = %id, "job returned to the queue at shutdown");
+                written(state, &id, "returning the job to the queue", r);
             }
         }
         Ok(Err(e)) => {
-            let _ = store::end_job(&state.db, &id, "failed", &e.to_string()).await;
+            let r = store::end_job(&state.db, &id, JobStatus::Failed, &e.to_string()).await;
             tracing::info!(job = %id, error = %e, "job failed");
+            written(state, &id, "recording the failure", r);
         }
         Err(join) => {
-            let _ = store::end_job(
+            let r = store::end_job(
                 &state.db,
                 &id,
-                "failed",
+                JobStatus::Failed,
                 &format!("the solver panicked: {join}"),
             )
             .await;
             tracing::error!(job = %id, "solver panicked");
+            written(state, &id, "recording the panic", r);
         }
     }
-}
-
-async fn cancel_requested(state: &AppState, id: &str) -> Result<bool, sqlx::Error> {
-    let v: Option<i64> = sqlx::query_scalar("SELECT cancel_requested FROM jobs WHERE id = ?")
-        .bind(id)
-        .fetch_optional(&state.db)
-        .await?;
-    Ok(v.unwrap_or(1) != 0)
 }

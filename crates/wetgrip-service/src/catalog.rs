@@ -1,0 +1,364 @@
+//! What the service knows of its inputs: a profile upload is read, checked,
+//! prepared and analysed once here (`ingest_profile`, shared by uploads and
+//! the built-in example), and stored prepared; jobs, plots and data routes
+//! load the prepared samples, never the upload. Materials likewise.
+
+use crate::store::{self, MaterialRow, PreparedRow, ProfileRow, StoreError};
+use serde_json::json;
+use sha2::{Digest, Sha256};
+use sqlx::types::Json;
+use sqlx::SqlitePool;
+use wetgrip_core::{
+    analyze, binned_spectrum, detect_format, example, fit_hurst, material_sha256, read_profile,
+    BinnedSpectrum, Format, HurstFit, JobInputs, JobProfile, Material, MaterialDoc,
+    PreparedProfile, ReadOptions, TextureError, TextureSettings, Unit,
+};
+
+/// The id of the built-in material, always present.
+pub const BUILTIN_MATERIAL: &str = "tread-default";
+/// The id of the example profile preloaded at start.
+pub const EXAMPLE_PROFILE: &str = "captif-station-0";
+
+/// Wavelength band of the Hurst fit reported with a profile's spectrum, m.
+const HURST_BAND_M: (f64, f64) = (0.5e-3, 50e-3);
+/// Spectrum bins per decade of a profile's PSD document (MODEL.md 1.2).
+const PSD_BINS_PER_DECADE: usize = 10;
+
+/// The catalog's one error type.
+#[derive(Debug, thiserror::Error)]
+pub enum CatalogError {
+    /// An input the catalog refuses; `field` names it.
+    #[error("{field}: {detail}")]
+    Invalid {
+        /// The field (`body`, `crop_start_mm`, `inputs.elements`...).
+        field: String,
+        /// What is wrong and what is allowed.
+        detail: String,
+    },
+    /// Something stored no longer reads: ours to fix, not the client's.
+    #[error("stored {what}: {detail}")]
+    Corrupt {
+        /// Which record.
+        what: String,
+        /// Why.
+        detail: String,
+    },
+    /// The store failed.
+    #[error(transparent)]
+    Store(#[from] StoreError),
+}
+
+fn invalid(field: &str, detail: impl std::fmt::Display) -> CatalogError {
+    CatalogError::Invalid {
+        field: field.to_string(),
+        detail: detail.to_string(),
+    }
+}
+
+/// How an upload is to be read, from its query and media type.
+#[derive(Debug, Clone, Default)]
+pub struct UploadOptions {
+    /// A name for people.
+    pub name: Option<String>,
+    /// The format, when given or implied by the media type.
+    pub format: Option<Format>,
+    /// The unit as given (kept verbatim in the row).
+    pub unit: Option<String>,
+    /// Sample spacing of a heights-only upload, mm.
+    pub spacing_mm: Option<f64>,
+    /// Crop start, mm in the file's distances.
+    pub crop_start_mm: Option<f64>,
+    /// Crop end, mm.
+    pub crop_end_mm: Option<f64>,
+    /// Spike threshold factor of the MPD procedure.
+    pub spike_alpha: Option<f64>,
+}
+
+/// A profile read, checked and prepared: the rows to store.
+pub struct Ingested {
+    /// Metadata and texture report.
+    pub row: ProfileRow,
+    /// Prepared samples and spectrum.
+    pub prepared: PreparedRow,
+    /// Samples read.
+    pub samples: usize,
+}
+
+/// Reads, checks, analyses and prepares an upload (MODEL.md 1): everything a
+/// job, a plot or a data route will need, computed once. CPU-heavy: call it
+/// off the async runtime.
+pub fn ingest_profile(
+    id: String,
+    bytes: &[u8],
+    o: &UploadOptions,
+    created: String,
+) -> Result<Ingested, CatalogError> {
+    let unit = match &o.unit {
+        Some(u) => Some(
+            Unit::parse(u)
+                .ok_or_else(|| invalid("unit", format!("'{u}' is not one of {}", Unit::ALLOWED)))?,
+        ),
+        None => None,
+    };
+    let opts = ReadOptions {
+        format: o.format,
+        unit,
+        spacing_m: o.spacing_mm.map(|v| v / 1e3),
+        channel: None,
+    };
+    let profile = read_profile(bytes, &opts).map_err(|e| invalid("body", e))?;
+    let text = std::str::from_utf8(bytes).unwrap_or("");
+    let detected = o.format.unwrap_or_else(|| detect_format(text));
+    let mut settings = TextureSettings {
+        crop_start_m: o.crop_start_mm.map(|v| v / 1e3),
+        crop_end_m: o.crop_end_mm.map(|v| v / 1e3),
+        ..Default::default()
+    };
+    if let Some(a) = o.spike_alpha {
+        settings.mpd.spike_alpha = a;
+    }
+    let metrics = analyze(&profile, &settings).map_err(|e| {
+        let field = match &e {
+            TextureError::Invalid { field, .. } => field.clone(),
+            _ => "body".into(),
+        };
+        invalid(&field, e)
+    })?;
+    let report = metrics.report(&settings);
+    let name = o.name.clone().unwrap_or_else(|| "profile".into());
+    let job_profile = JobProfile::new(&name, &profile, settings.crop_start_m, settings.crop_end_m)
+        .map_err(|e| invalid("body", e))?;
+    let row = ProfileRow {
+        id,
+        name,
+        format: serde_json::to_value(detected)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default(),
+        unit: o.unit.clone(),
+        spacing_mm: o.spacing_mm,
+        crop_start_mm: o.crop_start_mm,
+        crop_end_mm: o.crop_end_mm,
+        sha256: hex(&Sha256::digest(bytes)),
+        metrics: Json(serde_json::to_value(report).map_err(|e| invalid("body", e))?),
+        created,
+    };
+    Ok(Ingested {
+        row,
+        prepared: prepared_row(&job_profile),
+        samples: profile.len(),
+    })
+}
+
+/// Lower-case hex of bytes.
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+fn prepared_row(p: &JobProfile) -> PreparedRow {
+    let mut samples = Vec::with_capacity(p.prepared.x_m.len() * 16);
+    for (x, h) in p.prepared.x_m.iter().zip(&p.prepared.h_m) {
+        samples.extend_from_slice(&x.to_le_bytes());
+        samples.extend_from_slice(&h.to_le_bytes());
+    }
+    let (spectrum, spectrum_error) = match binned_spectrum(&p.prepared, PSD_BINS_PER_DECADE) {
+        Ok(b) => {
+            let fit = fit_hurst(&b, HURST_BAND_M.0, HURST_BAND_M.1).ok();
+            let doc = json!({"q_per_m": b.q_per_m, "c1d_m3": b.c1d_m3, "counts": b.counts, "hurst": fit.as_ref().map(|f| f.hurst), "hurst_fit": fit});
+            (Some(doc.to_string()), None)
+        }
+        Err(e) => (None, Some(e.to_string())),
+    };
+    PreparedRow {
+        samples,
+        dropouts: p.prepared.dropouts as i64,
+        cropped_sha256: p.sha256.clone(),
+        spectrum,
+        spectrum_error,
+    }
+}
+
+/// Stores an ingested profile.
+pub async fn store_profile(
+    db: &SqlitePool,
+    ingested: &Ingested,
+    raw: &[u8],
+) -> Result<(), CatalogError> {
+    Ok(store::insert_profile(db, &ingested.row, raw, &ingested.prepared).await?)
+}
+
+/// A stored profile as a job runs on it: the prepared samples as stored at
+/// upload, bitwise, with the crop and hash that identify them.
+pub async fn load_profile(db: &SqlitePool, id: &str) -> Result<JobProfile, CatalogError> {
+    let row = store::get_profile(db, id).await?;
+    let prepared = store::get_prepared(db, id)
+        .await?
+        .ok_or_else(|| corrupt(id, "its prepared samples are missing"))?;
+    if prepared.samples.len() % 16 != 0 {
+        return Err(corrupt(id, "its samples are not (x, h) pairs of f64"));
+    }
+    let pairs = prepared.samples.chunks_exact(16).map(|c| {
+        let (x, h) = c.split_at(8);
+        (
+            f64::from_le_bytes(x.try_into().expect("8 bytes")),
+            f64::from_le_bytes(h.try_into().expect("8 bytes")),
+        )
+    });
+    let (x_m, h_m) = pairs.unzip();
+    Ok(JobProfile {
+        name: row.name,
+        prepared: PreparedProfile {
+            x_m,
+            h_m,
+            dropouts: prepared.dropouts as usize,
+        },
+        crop_start_m: row.crop_start_mm.map(|v| v / 1e3),
+        crop_end_m: row.crop_end_mm.map(|v| v / 1e3),
+        sha256: prepared.cropped_sha256,
+    })
+}
+
+fn corrupt(id: &str, detail: &str) -> CatalogError {
+    CatalogError::Corrupt {
+        what: format!("profile '{id}'"),
+        detail: detail.into(),
+    }
+}
+
+/// A profile's spectrum document as computed at upload (the PSD route's
+/// JSON body), or the reason it has none.
+pub async fn load_spectrum(
+    db: &SqlitePool,
+    id: &str,
+) -> Result<Result<String, String>, CatalogError> {
+    let prepared = store::get_prepared(db, id)
+        .await?
+        .ok_or_else(|| corrupt(id, "its prepared samples are missing"))?;
+    Ok(match (prepared.spectrum, prepared.spectrum_error) {
+        (Some(doc), _) => Ok(doc),
+        (None, e) => Err(e.unwrap_or_else(|| "no spectrum".into())),
+    })
+}
+
+/// The parts of a spectrum document the PSD plot draws.
+#[derive(serde::Deserialize)]
+pub struct SpectrumDoc {
+    /// The binned spectrum.
+    #[serde(flatten)]
+    pub binned: BinnedSpectrum,
+    /// Its Hurst fit, when the band had points.
+    pub hurst_fit: Option<HurstFit>,
+}
+
+/// Prepares the rows stored before samples were kept, from their uploads
+/// (once, at start).
+pub async fn backfill(db: &SqlitePool) -> Result<usize, CatalogError> {
+    let ids = store::profiles_without_samples(db).await?;
+    for id in &ids {
+        let row = store::get_profile(db, id).await?;
+        let raw = store::get_profile_raw(db, id).await?;
+        let opts = ReadOptions {
+            format: Format::parse(&row.format),
+            unit: row.unit.as_deref().and_then(Unit::parse),
+            spacing_m: row.spacing_mm.map(|s| s / 1e3),
+            channel: None,
+        };
+        let bad = |e: &dyn std::fmt::Display| corrupt(id, &e.to_string());
+        let p = read_profile(&raw, &opts).map_err(|e| bad(&e))?;
+        let jp = JobProfile::new(
+            &row.name,
+            &p,
+            row.crop_start_mm.map(|v| v / 1e3),
+            row.crop_end_mm.map(|v| v / 1e3),
+        )
+        .map_err(|e| bad(&e))?;
+        store::set_prepared(db, id, &prepared_row(&jp)).await?;
+    }
+    Ok(ids.len())
+}
+
+/// A stored material.
+pub async fn load_material(db: &SqlitePool, id: &str) -> Result<Material, CatalogError> {
+    let row = store::get_material(db, id).await?;
+    let bad = |e: &dyn std::fmt::Display| CatalogError::Corrupt {
+        what: format!("material '{id}'"),
+        detail: e.to_string(),
+    };
+    let doc: MaterialDoc = serde_json::from_value(row.document.0).map_err(|e| bad(&e))?;
+    Material::from_doc(doc).map_err(|e| bad(&e))
+}
+
+/// The row of a checked material.
+pub fn material_row(id: String, m: &Material, builtin: bool, created: String) -> MaterialRow {
+    MaterialRow {
+        id,
+        name: m.name().into(),
+        document: Json(serde_json::to_value(m.doc()).unwrap_or_default()),
+        sha256: material_sha256(m),
+        builtin,
+        created,
+    }
+}
+
+/// Stores the built-in material and the example profile if absent.
+pub async fn preload(db: &SqlitePool) -> Result<(), CatalogError> {
+    let m = Material::builtin();
+    store::insert_material(
+        db,
+        &material_row(BUILTIN_MATERIAL.into(), &m, true, store::now()),
+    )
+    .await?;
+    if let Err(StoreError::NotFound(_)) = store::get_profile(db, EXAMPLE_PROFILE).await {
+        let o = UploadOptions {
+            name: Some("CAPTIF station 0 (example)".into()),
+            format: Some(Format::Captif),
+            unit: Some("mm".into()),
+            crop_start_mm: Some(example::CROP_M.0 * 1e3),
+            crop_end_mm: Some(example::CROP_M.1 * 1e3),
+            spike_alpha: Some(example::SPIKE_ALPHA),
+            ..Default::default()
+        };
+        let ingested = ingest_profile(EXAMPLE_PROFILE.into(), example::BYTES, &o, store::now())?;
+        store_profile(db, &ingested, example::BYTES).await?;
+    }
+    Ok(())
+}
+
+/// The execution inputs as stored: the profile and material ids and the rest.
+#[derive(Debug, Clone)]
+pub struct StoredInputs {
+    /// Profile id.
+    pub profile: String,
+    /// Material id.
+    pub material: String,
+    /// Model inputs.
+    pub inputs: JobInputs,
+}
+
+/// Splits an execution's inputs document into ids and model inputs; errors
+/// name the field as `inputs.<path>`.
+pub fn parse_inputs(v: &serde_json::Value) -> Result<StoredInputs, CatalogError> {
+    let mut map = v
+        .as_object()
+        .cloned()
+        .ok_or_else(|| invalid("inputs", "must be an object"))?;
+    let profile = map
+        .remove("profile")
+        .and_then(|p| p.as_str().map(str::to_string))
+        .ok_or_else(|| invalid("inputs.profile", "a profile id is required"))?;
+    let material = match map.remove("material") {
+        None | Some(serde_json::Value::Null) => BUILTIN_MATERIAL.to_string(),
+        Some(serde_json::Value::String(s)) => s,
+        Some(_) => return Err(invalid("inputs.material", "must be a material id")),
+    };
+    let de = serde_json::Value::Object(map);
+    let inputs: JobInputs = serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        invalid(&format!("inputs.{path}"), e.into_inner())
+    })?;
+    Ok(StoredInputs {
+        profile,
+        material,
+        inputs,
+    })
+}

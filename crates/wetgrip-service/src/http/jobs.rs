@@ -1,0 +1,391 @@
+//! Jobs (OGC API - Processes): execution, status, the job list, results and
+//! their CSV, dismissal, and each job's event stream.
+
+use super::error::AppError;
+use super::extract::{integer_text, Body, Query};
+use super::{content_type, json_response, located, typed, Shared};
+use crate::catalog::{self, parse_inputs};
+use crate::state::{AppState, PROCESS_ID};
+use crate::store::{self, JobRow, JobStatus};
+use axum::extract::Path;
+use axum::http::{HeaderMap, HeaderValue, StatusCode};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::Response;
+use axum::routing::{get, post};
+use axum::Router;
+use serde::Deserialize;
+use serde_json::{json, Value};
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::Duration;
+use wetgrip_core::ResultDocument;
+
+/// Largest job (ERE x arm x step units over all velocities) answered
+/// synchronously under `Prefer: respond-sync`; about ten seconds of solver.
+const SYNC_WORK_LIMIT: f64 = 5e9;
+
+pub fn router() -> Router<Arc<AppState>> {
+    Router::new()
+        .route("/processes/{id}/execution", post(execute))
+        .route("/jobs", get(list_jobs))
+        .route("/jobs/{id}", get(job_status).delete(dismiss))
+        .route("/jobs/{id}/results", get(job_results))
+        .route("/jobs/{id}/results.csv", get(job_results_csv))
+        .route("/jobs/{id}/events", get(job_events))
+}
+
+/// A job's OGC statusInfo document.
+fn status_info(j: &JobRow) -> Value {
+    let mut links =
+        vec![json!({"href": format!("/jobs/{}", j.id), "rel": "self", "type": "application/json"})];
+    if j.status == JobStatus::Successful {
+        links.push(json!({"href": format!("/jobs/{}/results", j.id), "rel": "http://www.opengis.net/def/rel/ogc/1.0/results", "type": "application/json"}));
+    }
+    json!({
+        "jobID": j.id,
+        "processID": j.process_id,
+        "type": "process",
+        "status": j.status,
+        "message": j.message,
+        "progress": j.progress,
+        "created": j.created,
+        "started": j.started,
+        "finished": j.finished,
+        "updated": j.updated,
+        "attempts": j.attempts,
+        "links": links
+    })
+}
+
+async fn execute(
+    axum::extract::State(s): Shared,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    Body(body): Body,
+) -> Result<Response, AppError> {
+    if id != PROCESS_ID {
+        return Err(AppError::NotFound(format!("process '{id}'")));
+    }
+    let ct = content_type(&headers);
+    if !ct.is_empty() && !ct.starts_with("application/json") {
+        return Err(AppError::UnsupportedMediaType(format!(
+            "execution requests are application/json, got '{ct}'"
+        )));
+    }
+    let doc: Value = serde_json::from_slice(&body).map_err(|e| {
+        AppError::BadRequest(format!(
+            "the body is not JSON: {e} (expected {{\"inputs\": {{...}}}})"
+        ))
+    })?;
+    let inputs = doc.get("inputs").ok_or_else(|| AppError::Invalid {
+        field: "inputs".into(),
+        detail: "an execute request needs an \"inputs\" object".into(),
+    })?;
+    let stored = parse_inputs(inputs)?;
+    // Everything the solver would refuse is refused now, before queueing.
+    // An unknown id is an invalid input of this request, not a missing route.
+    let as_input = |field: &str| {
+        let field = field.to_string();
+        move |e: catalog::CatalogError| match AppError::from(e) {
+            AppError::NotFound(what) => AppError::Invalid {
+                field,
+                detail: format!("{what} not found"),
+            },
+            other => other,
+        }
+    };
+    let profile = catalog::load_profile(&s.db, &stored.profile)
+        .await
+        .map_err(as_input("inputs.profile"))?;
+    let material = catalog::load_material(&s.db, &stored.material)
+        .await
+        .map_err(as_input("inputs.material"))?;
+    wetgrip_core::validate(&profile, &material, &stored.inputs).map_err(|e| AppError::Invalid {
+        field: format!("inputs.{}", e.field().unwrap_or_default())
+            .trim_end_matches('.')
+            .to_string(),
+        detail: e.to_string(),
+    })?;
+    let mut canonical =
+        serde_json::to_value(&stored.inputs).map_err(|e| AppError::Internal(e.to_string()))?;
+    canonical["profile"] = json!(stored.profile);
+    canonical["material"] = json!(stored.material);
+    let now = store::now();
+    let row = JobRow {
+        id: uuid::Uuid::new_v4().to_string(),
+        process_id: PROCESS_ID.into(),
+        status: JobStatus::Accepted,
+        message: None,
+        progress: 0,
+        inputs: sqlx::types::Json(canonical),
+        profile_id: Some(stored.profile.clone()),
+        material_id: stored.material.clone(),
+        created: now.clone(),
+        started: None,
+        finished: None,
+        updated: now,
+        attempts: 0,
+    };
+    store::insert_job(&s.db, &row, s.config.max_queue).await?;
+    s.wake.notify_one();
+    tracing::info!(job = %row.id, profile = %stored.profile, "job accepted");
+    let prefer = headers
+        .get("prefer")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("");
+    // Synchronous execution only for small jobs: a big one would hold the
+    // connection for minutes, so it is answered asynchronously instead.
+    let chain = stored.inputs.chain_settings();
+    let work = (chain.elements
+        * material.terms().len()
+        * (chain.penetration_steps + chain.friction_steps())) as f64
+        * stored.inputs.velocities_m_s.len() as f64;
+    if prefer.contains("respond-sync") && work <= SYNC_WORK_LIMIT {
+        // Wait for the job (the solver is the worker pool's; this only waits).
+        let mut watch = s.events.subscribe();
+        loop {
+            let j = store::get_job(&s.db, &row.id).await?;
+            if j.status.is_terminal() {
+                let resp = if j.status == JobStatus::Successful {
+                    let doc = store::get_result(&s.db, &j.id).await?.unwrap_or_default();
+                    typed("application/json", doc)
+                } else {
+                    json_response(StatusCode::OK, status_info(&j))
+                };
+                let mut resp = located(resp, &format!("/jobs/{}", j.id));
+                resp.headers_mut().insert(
+                    "preference-applied",
+                    HeaderValue::from_static("respond-sync"),
+                );
+                return Ok(resp);
+            }
+            watch.changed(&row.id, Duration::from_millis(500)).await;
+        }
+    }
+    let j = store::get_job(&s.db, &row.id).await?;
+    let mut resp = located(
+        json_response(StatusCode::CREATED, status_info(&j)),
+        &format!("/jobs/{}", j.id),
+    );
+    if prefer.contains("respond-async") {
+        resp.headers_mut().insert(
+            "preference-applied",
+            HeaderValue::from_static("respond-async"),
+        );
+    }
+    Ok(resp)
+}
+
+/// `GET /jobs` query.
+#[derive(Deserialize)]
+struct ListQuery {
+    status: Option<String>,
+    #[serde(default, deserialize_with = "integer_text")]
+    limit: Option<String>,
+    #[serde(default, deserialize_with = "integer_text")]
+    offset: Option<String>,
+}
+
+fn bounded(field: &str, v: Option<&str>, default: i64, max: i64) -> Result<i64, AppError> {
+    match v {
+        None => Ok(default),
+        Some(v) => v
+            .parse::<i64>()
+            .ok()
+            .filter(|n| (0..=max).contains(n))
+            .ok_or_else(|| AppError::Invalid {
+                field: field.into(),
+                detail: format!("must be an integer from 0 to {max}, got '{v}'"),
+            }),
+    }
+}
+
+async fn list_jobs(
+    axum::extract::State(s): Shared,
+    Query(q): Query<ListQuery>,
+) -> Result<Response, AppError> {
+    let statuses = q
+        .status
+        .as_deref()
+        .map(|v| {
+            v.split(',')
+                .map(|st| {
+                    JobStatus::parse(st).ok_or_else(|| AppError::Invalid {
+                        field: "status".into(),
+                        detail: format!(
+                            "'{st}' is not one of accepted, running, successful, failed, dismissed"
+                        ),
+                    })
+                })
+                .collect::<Result<Vec<_>, _>>()
+        })
+        .transpose()?
+        .unwrap_or_default();
+    let limit = bounded("limit", q.limit.as_deref(), 10, 10_000)?.max(1);
+    let offset = bounded("offset", q.offset.as_deref(), 0, i64::MAX)?;
+    let jobs = store::list_jobs(&s.db, &statuses, limit + 1, offset).await?;
+    let more = jobs.len() as i64 > limit;
+    let status_q = if statuses.is_empty() {
+        String::new()
+    } else {
+        let names: Vec<&str> = statuses.iter().map(|s| s.as_str()).collect();
+        format!("&status={}", names.join(","))
+    };
+    let mut links = vec![
+        json!({"href": format!("/jobs?limit={limit}&offset={offset}{status_q}"), "rel": "self", "type": "application/json"}),
+    ];
+    if more {
+        links.push(json!({"href": format!("/jobs?limit={limit}&offset={}{status_q}", offset + limit), "rel": "next", "type": "application/json"}));
+    }
+    let list: Vec<Value> = jobs.iter().take(limit as usize).map(status_info).collect();
+    Ok(json_response(
+        StatusCode::OK,
+        json!({"jobs": list, "links": links}),
+    ))
+}
+
+async fn job_status(
+    axum::extract::State(s): Shared,
+    Path(id): Path<String>,
+) -> Result<Response, AppError> {
+    let j = store::get_job(&s.db, &id).await?;
+    Ok(json_response(StatusCode::OK, status_info(&j)))
+}
+
+/// A successful job's stored result document, as stored.
+async fn result_text(s: &AppState, id: &str, what: &str) -> Result<String, AppError> {
+    let j = store::get_job(&s.db, id).await?;
+    if j.status != JobStatus::Successful {
+        return Err(AppError::ResultNotReady(format!(
+            "job '{id}' is {}; {what} exist once it is successful",
+            j.status
+        )));
+    }
+    store::get_result(&s.db, id)
+        .await?
+        .ok_or_else(|| AppError::ResultNotReady(format!("job '{id}' has no stored result")))
+}
+
+/// A successful job's result document, parsed (for plots and CSV).
+pub(super) async fn result_document(
+    s: &AppState,
+    id: &str,
+    what: &str,
+) -> Result<ResultDocument, AppError> {
+    let text = result_text(s, id, what).await?;
+    serde_json::from_str(&text)
+        .map_err(|e| AppError::Internal(format!("stored result of job '{id}': {e}")))
+}
+
+async fn job_results(
+    axum::extract::State(s): Shared,
+    Path(id): Path<String>,
+) -> Result<Response, AppError> {
+    Ok(typed(
+        "application/json",
+        result_text(&s, &id, "results").await?,
+    ))
+}
+
+async fn job_results_csv(
+    axum::extract::State(s): Shared,
+    Path(id): Path<String>,
+) -> Result<Response, AppError> {
+    let doc = result_document(&s, &id, "plots").await?;
+    Ok(typed("text/csv", wetgrip_core::plots::results_csv(&doc)))
+}
+
+async fn dismiss(
+    axum::extract::State(s): Shared,
+    Path(id): Path<String>,
+) -> Result<Response, AppError> {
+    let before = store::request_dismiss(&s.db, &id).await?;
+    s.events.changed(&id);
+    match before {
+        JobStatus::Running => {
+            if let Some(flag) = s.running.lock().expect("running map").get(&id) {
+                flag.store(true, Ordering::SeqCst);
+            }
+            // The worker stops the solver at its next check (a few hundred
+            // steps) and records the dismissal; wait for it briefly.
+            let mut watch = s.events.subscribe();
+            let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+            while tokio::time::Instant::now() < deadline {
+                if store::get_job(&s.db, &id).await?.status != JobStatus::Running {
+                    break;
+                }
+                watch.changed(&id, Duration::from_millis(100)).await;
+            }
+        }
+        JobStatus::Accepted => {}
+        _ => store::delete_job(&s.db, &id).await?,
+    }
+    match store::get_job(&s.db, &id).await {
+        Ok(j) => Ok(json_response(StatusCode::OK, status_info(&j))),
+        Err(store::StoreError::NotFound(_)) => Ok(json_response(
+            StatusCode::OK,
+            json!({"jobID": id, "processID": PROCESS_ID, "type": "process", "status": "dismissed", "message": "deleted with its result", "links": []}),
+        )),
+        Err(e) => Err(e.into()),
+    }
+}
+
+/// Server-sent events of a job's status: the current statusInfo first, then
+/// one per change, ending at a terminal status. Event ids are the job's
+/// `updated` time, so `Last-Event-ID` resumes without a repeat. Changes
+/// arrive through the state's [`crate::events::JobEvents`]; the stream reads
+/// the job from the store, which stays the record.
+async fn job_events(
+    axum::extract::State(s): Shared,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Result<Sse<impl futures_util::Stream<Item = Result<Event, std::convert::Infallible>>>, AppError>
+{
+    store::get_job(&s.db, &id).await?;
+    let last_id = headers
+        .get("last-event-id")
+        .and_then(|v| v.to_str().ok())
+        .map(str::to_string);
+    struct Cursor {
+        state: Arc<AppState>,
+        watch: crate::events::JobWatch,
+        id: String,
+        last_id: Option<String>,
+        done: bool,
+    }
+    let start = Cursor {
+        watch: s.events.subscribe(),
+        state: s,
+        id,
+        last_id,
+        done: false,
+    };
+    let stream = futures_util::stream::unfold(start, |mut c| async move {
+        if c.done {
+            return None;
+        }
+        loop {
+            if c.state.shutting_down.load(Ordering::SeqCst) {
+                return None;
+            }
+            let j = store::get_job(&c.state.db, &c.id).await.ok()?;
+            let terminal = j.status.is_terminal();
+            if c.last_id.as_deref() != Some(j.updated.as_str()) {
+                c.last_id = Some(j.updated.clone());
+                c.done = terminal;
+                let ev = Event::default()
+                    .id(j.updated.clone())
+                    .event("status")
+                    .data(status_info(&j).to_string());
+                return Some((Ok(ev), c));
+            }
+            if terminal {
+                return None;
+            }
+            // A change published by this process wakes the stream at once;
+            // the timeout catches writes by any other (recovery at start).
+            c.watch.changed(&c.id, Duration::from_millis(1000)).await;
+        }
+    });
+    Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(Duration::from_secs(10))))
+}

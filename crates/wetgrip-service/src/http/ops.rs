@@ -1,0 +1,65 @@
+//! Operations: liveness, readiness and Prometheus metrics.
+
+use super::error::AppError;
+use super::{json_response, typed, Shared};
+use crate::state::AppState;
+use crate::store::{self, JobStatus};
+use axum::http::StatusCode;
+use axum::response::Response;
+use axum::routing::get;
+use axum::Router;
+use serde_json::json;
+use std::fmt::Write as _;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+
+pub fn router() -> Router<Arc<AppState>> {
+    Router::new()
+        .route("/healthz", get(healthz))
+        .route("/readyz", get(readyz))
+        .route("/metrics", get(metrics))
+}
+
+async fn healthz() -> Response {
+    json_response(StatusCode::OK, json!({"status": "ok"}))
+}
+
+async fn readyz(axum::extract::State(s): Shared) -> Response {
+    let db_ok = sqlx::query("SELECT 1").execute(&s.db).await.is_ok();
+    let workers = s.workers_alive.load(Ordering::SeqCst);
+    let ready = db_ok && workers > 0 && !s.shutting_down.load(Ordering::SeqCst);
+    let status = if ready {
+        StatusCode::OK
+    } else {
+        StatusCode::SERVICE_UNAVAILABLE
+    };
+    json_response(
+        status,
+        json!({"database": db_ok, "workers_alive": workers, "ready": ready}),
+    )
+}
+
+async fn metrics(axum::extract::State(s): Shared) -> Result<Response, AppError> {
+    let counts = store::job_counts(&s.db).await?;
+    let count = |st: JobStatus| counts.iter().find(|(k, _)| *k == st).map_or(0, |c| c.1);
+    let mut out = String::from("# HELP wetgrip_jobs Jobs by status.\n# TYPE wetgrip_jobs gauge\n");
+    for st in JobStatus::ALL {
+        let _ = writeln!(out, "wetgrip_jobs{{status=\"{st}\"}} {}", count(st));
+    }
+    let _ = write!(
+        out,
+        "# HELP wetgrip_queue_depth Jobs waiting.\n# TYPE wetgrip_queue_depth gauge\nwetgrip_queue_depth {}\n",
+        count(JobStatus::Accepted)
+    );
+    let _ = write!(
+        out,
+        "# HELP wetgrip_solver_seconds_total Wall time spent in the solver.\n# TYPE wetgrip_solver_seconds_total counter\nwetgrip_solver_seconds_total {}\n",
+        s.solver_seconds()
+    );
+    let _ = write!(
+        out,
+        "# HELP wetgrip_workers_alive Worker tasks alive.\n# TYPE wetgrip_workers_alive gauge\nwetgrip_workers_alive {}\n",
+        s.workers_alive.load(Ordering::SeqCst)
+    );
+    Ok(typed("text/plain; version=0.0.4", out))
+}

@@ -1,0 +1,204 @@
+//! Texture profiles: upload (read, checked and prepared once by the
+//! catalog), list, metadata, deletion, the prepared samples and the spectrum.
+
+use super::error::AppError;
+use super::extract::{finite, Body, Query};
+use super::{content_type, json_response, located, typed, Shared};
+use crate::catalog::{self, UploadOptions};
+use crate::state::AppState;
+use crate::store::{self, ProfileRow};
+use axum::extract::{FromRequest, Path, Request};
+use axum::http::{header, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use axum::Router;
+use serde::Deserialize;
+use serde_json::{json, Value};
+use std::fmt::Write as _;
+use std::sync::Arc;
+use wetgrip_core::{Format, Unit};
+
+pub fn router() -> Router<Arc<AppState>> {
+    Router::new()
+        .route("/profiles", get(list_profiles).post(upload_profile))
+        .route("/profiles/{id}", get(profile).delete(delete_profile))
+        .route("/profiles/{id}/data", get(profile_data))
+        .route("/profiles/{id}/psd", get(profile_psd))
+}
+
+fn profile_doc(p: &ProfileRow) -> Value {
+    let mut v = serde_json::to_value(p).unwrap_or_default();
+    v["links"] = json!([
+        {"href": format!("/profiles/{}", p.id), "rel": "self", "type": "application/json"},
+        {"href": format!("/profiles/{}/data", p.id), "rel": "data", "type": "text/csv"},
+        {"href": format!("/profiles/{}/psd", p.id), "rel": "psd", "type": "application/json"}
+    ]);
+    v
+}
+
+/// `POST /profiles` query: how to read the upload.
+#[derive(Deserialize)]
+struct UploadQuery {
+    name: Option<String>,
+    unit: Option<String>,
+    format: Option<String>,
+    #[serde(default, deserialize_with = "finite")]
+    spacing_mm: Option<f64>,
+    #[serde(default, deserialize_with = "finite")]
+    crop_start_mm: Option<f64>,
+    #[serde(default, deserialize_with = "finite")]
+    crop_end_mm: Option<f64>,
+    #[serde(default, deserialize_with = "finite")]
+    spike_alpha: Option<f64>,
+}
+
+async fn upload_profile(
+    axum::extract::State(s): Shared,
+    Query(q): Query<UploadQuery>,
+    req: Request,
+) -> Result<Response, AppError> {
+    let ct = content_type(req.headers());
+    let (bytes, filename) = if ct.starts_with("multipart/form-data") {
+        multipart_file(req, &s).await?
+    } else if ct.is_empty()
+        || ct.starts_with("text/csv")
+        || ct.starts_with("application/json")
+        || ct.starts_with("text/plain")
+        || ct.starts_with("application/octet-stream")
+    {
+        let Body(body) = Body::from_request(req, &s).await?;
+        (body.to_vec(), None)
+    } else {
+        return Err(AppError::UnsupportedMediaType(format!(
+            "profiles are text/csv, application/json, text/plain (CAPTIF, ERD) or multipart/form-data; got '{ct}'"
+        )));
+    };
+    if let Some(u) = &q.unit {
+        if Unit::parse(u).is_none() {
+            return Err(AppError::Invalid {
+                field: "unit".into(),
+                detail: format!("'{u}' is not one of {}", Unit::ALLOWED),
+            });
+        }
+    }
+    let format = match &q.format {
+        Some(f) => Some(Format::parse(f).ok_or_else(|| AppError::Invalid {
+            field: "format".into(),
+            detail: format!("'{f}' is not one of csv, json, captif, erd"),
+        })?),
+        None if ct.starts_with("text/csv") => Some(Format::Csv),
+        None if ct.starts_with("application/json") => Some(Format::Json),
+        None => None,
+    };
+    let options = UploadOptions {
+        name: q.name.or(filename),
+        format,
+        unit: q.unit,
+        spacing_mm: q.spacing_mm,
+        crop_start_mm: q.crop_start_mm,
+        crop_end_mm: q.crop_end_mm,
+        spike_alpha: q.spike_alpha,
+    };
+    // Reading, analysing and preparing a profile is CPU work: off the runtime.
+    let (ingested, bytes) = tokio::task::spawn_blocking(move || {
+        let id = uuid::Uuid::new_v4().to_string();
+        let ingested = catalog::ingest_profile(id, &bytes, &options, store::now());
+        (ingested, bytes)
+    })
+    .await
+    .map_err(|e| AppError::Internal(format!("reading the profile: {e}")))?;
+    let ingested = ingested?;
+    catalog::store_profile(&s.db, &ingested, &bytes).await?;
+    tracing::info!(profile = %ingested.row.id, samples = ingested.samples, "profile stored");
+    Ok(located(
+        json_response(StatusCode::CREATED, profile_doc(&ingested.row)),
+        &format!("/profiles/{}", ingested.row.id),
+    ))
+}
+
+/// The first file part (or the part named `file`) of a multipart/form-data body.
+async fn multipart_file(
+    req: Request,
+    s: &Arc<AppState>,
+) -> Result<(Vec<u8>, Option<String>), AppError> {
+    let limit = s.config.body_limit;
+    let mut form = axum::extract::Multipart::from_request(req, s)
+        .await
+        .map_err(|e| AppError::BadRequest(format!("multipart/form-data: {e}")))?;
+    let too_large = |e: axum::extract::multipart::MultipartError| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            AppError::PayloadTooLarge { limit }
+        } else {
+            AppError::BadRequest(format!("multipart/form-data: {e}"))
+        }
+    };
+    while let Some(field) = form.next_field().await.map_err(too_large)? {
+        let filename = field.file_name().map(str::to_string);
+        if filename.is_some() || field.name() == Some("file") {
+            let data = field.bytes().await.map_err(too_large)?;
+            return Ok((data.to_vec(), filename));
+        }
+    }
+    Err(AppError::Invalid {
+        field: "file".into(),
+        detail: "the multipart body has no file part".into(),
+    })
+}
+
+async fn list_profiles(axum::extract::State(s): Shared) -> Result<Response, AppError> {
+    let list: Vec<Value> = store::list_profiles(&s.db)
+        .await?
+        .iter()
+        .map(profile_doc)
+        .collect();
+    Ok(json_response(StatusCode::OK, json!({"profiles": list})))
+}
+
+async fn profile(
+    axum::extract::State(s): Shared,
+    Path(id): Path<String>,
+) -> Result<Response, AppError> {
+    Ok(json_response(
+        StatusCode::OK,
+        profile_doc(&store::get_profile(&s.db, &id).await?),
+    ))
+}
+
+async fn delete_profile(
+    axum::extract::State(s): Shared,
+    Path(id): Path<String>,
+) -> Result<Response, AppError> {
+    store::delete_profile(&s.db, &id).await?;
+    Ok(StatusCode::NO_CONTENT.into_response())
+}
+
+async fn profile_data(
+    axum::extract::State(s): Shared,
+    Path(id): Path<String>,
+) -> Result<Response, AppError> {
+    let p = catalog::load_profile(&s.db, &id).await?;
+    // Formatting millions of samples is CPU work: off the runtime.
+    let csv = tokio::task::spawn_blocking(move || {
+        let mut csv = String::from("distance_mm,height_mm\n");
+        for (x, h) in p.prepared.x_m.iter().zip(&p.prepared.h_m) {
+            let _ = writeln!(csv, "{},{}", x * 1e3, h * 1e3);
+        }
+        csv
+    })
+    .await
+    .map_err(|e| AppError::Internal(format!("writing the profile: {e}")))?;
+    Ok((StatusCode::OK, [(header::CONTENT_TYPE, "text/csv")], csv).into_response())
+}
+
+async fn profile_psd(
+    axum::extract::State(s): Shared,
+    Path(id): Path<String>,
+) -> Result<Response, AppError> {
+    match catalog::load_spectrum(&s.db, &id).await? {
+        Ok(doc) => Ok(typed("application/json", doc)),
+        Err(why) => Err(AppError::Invalid {
+            field: "profile".into(),
+            detail: why,
+        }),
+    }
+}
