@@ -8,7 +8,7 @@ use wetgrip_core::internals::ArmTable;
 use wetgrip_core::internals::ChainModel;
 use wetgrip_core::internals::FullSystem;
 use wetgrip_core::internals::Road;
-use wetgrip_core::internals::{Chain, GenAlpha, RimDrive};
+use wetgrip_core::internals::{Chain, GenAlpha, RimDrive, StepParams};
 use wetgrip_core::Material;
 use wetgrip_core::{run_job, JobInputs, JobProfile};
 use wetgrip_core::{ChainSettings, Control};
@@ -76,19 +76,21 @@ fn main() {
         let force = f_n * k as f64 / settings.penetration_steps as f64;
         chain
             .step(
-                &model,
-                &table,
+                &StepParams {
+                    model: &model,
+                    table: &table,
+                    dt_s: dt_p,
+                    integrator: ga,
+                    max_iterations: 100,
+                    two_threads: false,
+                },
                 &w,
                 RimDrive::Load(force),
-                dt_p,
-                &ga,
-                100,
-                false,
             )
             .unwrap();
     }
     let dt = shift / v;
-    let mut table = ArmTable::new(&model, 293.15, dt, chain.fast);
+    let mut table = ArmTable::new(&model, 293.15, dt, chain.fast());
     chain.relayout(&model, table.fast());
     table.ensure(0, &model);
     chain.refresh_history(&model, &table);
@@ -99,7 +101,18 @@ fn main() {
     for k in 1..=steps {
         road.fill(k, &mut w);
         iterations += chain
-            .step(&model, &table, &w, RimDrive::Load(f_n), dt, &ga, 100, false)
+            .step(
+                &StepParams {
+                    model: &model,
+                    table: &table,
+                    dt_s: dt,
+                    integrator: ga,
+                    max_iterations: 100,
+                    two_threads: false,
+                },
+                &w,
+                RimDrive::Load(f_n),
+            )
             .unwrap()
             .iterations;
     }
@@ -120,7 +133,7 @@ fn main() {
     let t = Instant::now();
     for k in 1..=reps {
         road.fill(k, &mut w);
-        let active = state.active.clone();
+        let active = state.active().to_vec();
         full.step(
             &model,
             &table,
@@ -133,7 +146,18 @@ fn main() {
         )
         .unwrap();
         state
-            .step(&model, &table, &w, RimDrive::Load(f_n), dt, &ga, 100, false)
+            .step(
+                &StepParams {
+                    model: &model,
+                    table: &table,
+                    dt_s: dt,
+                    integrator: ga,
+                    max_iterations: 100,
+                    two_threads: false,
+                },
+                &w,
+                RimDrive::Load(f_n),
+            )
             .unwrap();
     }
     let full_step = t.elapsed().as_secs_f64() / reps as f64 - per_step;

@@ -80,9 +80,11 @@ pub mod plots {
 /// only: not an API, and free to change with any commit.
 #[doc(hidden)]
 pub mod internals {
-    pub use crate::chain::arm::ArmTable;
     pub use crate::chain::full::FullSystem;
+    pub use crate::chain::integrator::GenAlpha;
     pub use crate::chain::model::ChainModel;
     pub use crate::chain::road::Road;
-    pub use crate::chain::structured::{Chain, GenAlpha, RimDrive};
+    pub use crate::chain::state::Chain;
+    pub use crate::chain::step::{RimDrive, StepParams};
+    pub use crate::chain::table::ArmTable;
 }

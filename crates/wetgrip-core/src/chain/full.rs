@@ -3,12 +3,14 @@
 //! plus the rim as unknowns, solved by faer's sparse LU (symbolic
 //! factorisation once, numeric per step).
 //!
-//! It exists to prove the structured step ([`super::structured`]) right and
+//! It exists to prove the structured step ([`super::step`]) right and
 //! to measure what the structure buys; the solver itself never uses it.
 
-use super::arm::ArmTable;
+use super::integrator::GenAlpha;
 use super::model::ChainModel;
-use super::structured::{Chain, GenAlpha, RimDrive};
+use super::state::Chain;
+use super::step::RimDrive;
+use super::table::ArmTable;
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
 use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat};

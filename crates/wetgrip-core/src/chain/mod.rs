@@ -1,26 +1,40 @@
 //! The ERE chain (MODEL.md 3-5): the paper's multi-body system of elementary
 //! rubber elements, pressed into the texture (penetration module) and slid
-//! over it (friction module).
+//! over it (friction module). One file per concern, in MODEL.md's order:
 //!
-//! - [`model`]: spring, damper and mass constants from a material;
-//! - [`arm`]: the exact exponential arm update and its dissipation;
-//! - [`structured`]: the chain state and its O(N) structured step;
-//! - [`full`]: the same step as one assembled sparse system (faer), the
-//!   general method the structured step is proven against;
+//! - [`model`]: spring, damper and mass constants from a material (3);
+//! - [`arm`]: the exact exponential arm update and its dissipation (3);
+//! - [`table`]: the arm coefficients by temperature bin for a step size;
+//! - [`state`]: the chain's state and its operations between steps;
+//! - [`step`]: one step: the structured solve and the arm update;
+//! - [`tridiag`]: the bordered tridiagonal solve of a step;
+//! - [`passes`]: the fused arm passes of a step;
+//! - [`integrator`]: generalized-alpha for the node masses;
+//! - [`thermal`]: the flash-layer temperature of each ERE;
 //! - [`road`]: the texture under the chain;
-//! - [`run`]: the penetration and friction modules, thermal and strain
-//!   coupling, the energy balance, and the parallel run over velocities.
+//! - [`penetration`] (4) and [`friction`] (5): the two modules;
+//! - [`run`]: validation, one velocity, and the parallel run over velocities;
+//! - [`full`]: the same step as one assembled sparse system (faer), the
+//!   general method the structured step is proven against.
 
 // The chain's arrays are index-parallel (node j, link j, arm block j): loops
 // over indices say that more plainly than zipped iterators.
 #![allow(clippy::needless_range_loop)]
 
 pub mod arm;
+mod friction;
 pub mod full;
+pub mod integrator;
 pub mod model;
+mod passes;
+mod penetration;
 pub mod road;
 pub mod run;
-pub mod structured;
+pub mod state;
+pub mod step;
+pub mod table;
+mod thermal;
+mod tridiag;
 
 pub use run::{run_velocities, run_velocity, Control, Progress, Stage};
 

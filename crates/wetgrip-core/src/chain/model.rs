@@ -1,6 +1,6 @@
 //! The constants of the ERE chain (MODEL.md 3), per unit width b = 1 m.
 
-use super::arm::{ArmPass, ArmRow, ArmStep, FastLump, FAST_A};
+use super::arm::{ArmStep, FAST_A};
 use super::ChainSettings;
 use crate::material::Material;
 
@@ -77,31 +77,6 @@ impl ChainModel {
     /// Number of Prony arms per column (and per link).
     pub fn arms(&self) -> usize {
         self.c_arm.len()
-    }
-
-    /// Arm coefficients at temperature `t_k` (K) for step `dt_s` (s), the
-    /// first `fast` arms lumped as pure dampers (see [`super::arm::FastLump`]).
-    pub fn arm_row(&self, t_k: f64, dt_s: f64, fast: usize) -> ArmRow {
-        let shift = self.material.wlf_shift(t_k);
-        let arms: Vec<ArmStep> = self
-            .tau_ref_s
-            .iter()
-            .map(|tau| ArmStep::new(tau * shift, dt_s))
-            .collect();
-        let column_stiffness = arms.iter().zip(&self.c_arm).map(|(a, c)| c * a.g).sum();
-        let link_stiffness = arms.iter().zip(&self.ck_arm).map(|(a, c)| c * a.g).sum();
-        let ca = |c: &[f64]| arms.iter().zip(c).map(|(s, c)| c * s.da).sum::<f64>();
-        let column = ArmPass::new(&arms[fast..], &self.c_arm[fast..], ca(&self.c_arm));
-        let lump = |c: &[f64]| FastLump::new(&arms[..fast], &c[..fast], &self.tau_ref_s[..fast]);
-        ArmRow {
-            column_fast: lump(&self.c_arm),
-            link_fast: lump(&self.ck_arm),
-            fast_rate: shift / dt_s,
-            arms,
-            column_stiffness,
-            link_stiffness,
-            column,
-        }
     }
 
     /// The number of arms, fastest first, that are pure dampers at step

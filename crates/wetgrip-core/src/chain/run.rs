@@ -1,15 +1,16 @@
-//! The penetration and friction modules (MODEL.md 4, 5) with thermal and
-//! strain coupling and the energy balance, and the parallel run over
-//! velocities.
+//! A run: every setting validated, then per velocity the penetration
+//! module and the friction module from its end state (MODEL.md 4, 5, 7),
+//! and the parallel run over velocities.
 
-use super::arm::ArmTable;
+use super::integrator::GenAlpha;
 use super::model::ChainModel;
 use super::road::Road;
-use super::structured::{Chain, GenAlpha, RimDrive, StepFailure};
-use super::{
-    invalid, ChainError, ChainSettings, Conditions, FrictionResult, PenetrationResult, RimControl,
-    VelocityResult, Window,
-};
+use super::state::Chain;
+use super::step::{RimDrive, StepFailure, StepOutcome, StepParams};
+use super::table::ArmTable;
+use super::thermal::Thermal;
+use super::{friction, penetration};
+use super::{invalid, ChainError, ChainSettings, Conditions, VelocityResult};
 use crate::material::Material;
 use crate::texture::PreparedProfile;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -59,69 +60,8 @@ impl Control<'_> {
     /// Steps between checks of the flag and progress reports.
     pub const CHECK_EVERY: usize = 64;
 
-    fn cancelled(&self) -> bool {
+    pub(super) fn cancelled(&self) -> bool {
         self.cancel.is_some_and(|c| c.load(Ordering::Relaxed))
-    }
-}
-
-/// The per-ERE temperature model (MODEL.md 3, flash layer).
-struct Thermal {
-    on: bool,
-    t0_k: f64,
-    /// rho c_p dx b d_h, J/K per ERE.
-    heat_capacity: f64,
-    /// tau_th, s.
-    tau_s: f64,
-}
-
-impl Thermal {
-    fn new(model: &ChainModel, s: &ChainSettings, c: &Conditions) -> Thermal {
-        let m = &model.material;
-        let rho_cp = m.density_kg_m3() * m.specific_heat_j_kg_k();
-        let kappa = m.conductivity_w_m_k();
-        let t_c = s.contact_length_m() / c.velocity_m_s;
-        let d_h = s
-            .thermal_layer_m
-            .unwrap_or_else(|| (kappa * t_c / rho_cp).sqrt());
-        Thermal {
-            on: s.thermal,
-            t0_k: c.temperature_k,
-            heat_capacity: rho_cp * s.spacing_m * d_h,
-            tau_s: d_h * d_h * rho_cp / kappa,
-        }
-    }
-
-    /// Heats each ERE by its share of the step's dissipation, relaxes it
-    /// toward T0, and moves columns and links whose temperature bin changed
-    /// onto their new arm coefficients.
-    fn apply(&self, chain: &mut Chain, model: &ChainModel, table: &mut ArmTable, dt: f64) {
-        if !self.on {
-            return;
-        }
-        let relax = (-dt / self.tau_s).exp();
-        let inv_capacity = 1.0 / self.heat_capacity;
-        let n = chain.n;
-        // One pass: link j - 1 takes its bin once both its ends are heated.
-        for j in 0..n {
-            let left = if j > 0 { chain.diss_link[j - 1] } else { 0.0 };
-            let right = if j + 1 < n { chain.diss_link[j] } else { 0.0 };
-            let heat = chain.diss_col[j] + 0.5 * (left + right);
-            chain.temp[j] = self.t0_k + (chain.temp[j] - self.t0_k) * relax + heat * inv_capacity;
-            let bin = table.bin_of(chain.temp[j]);
-            if bin != chain.bin_col[j] {
-                table.ensure(bin, model);
-                chain.bin_col[j] = bin;
-                chain.refresh_column(model, table, j);
-            }
-            if j > 0 {
-                let bin = table.bin_of(0.5 * (chain.temp[j - 1] + chain.temp[j]));
-                if bin != chain.bin_link[j - 1] {
-                    table.ensure(bin, model);
-                    chain.bin_link[j - 1] = bin;
-                    chain.refresh_link(model, table, j - 1);
-                }
-            }
-        }
     }
 }
 
@@ -275,7 +215,7 @@ fn step_counts(material: &Material, s: &ChainSettings, v: f64) -> (usize, usize)
     (pen, cells * sub)
 }
 
-fn fail(v: f64, stage: Stage, t: f64, e: StepFailure) -> ChainError {
+pub(super) fn fail(v: f64, stage: Stage, t: f64, e: StepFailure) -> ChainError {
     let reason = match e {
         StepFailure::ActiveSet { iterations } => {
             format!("the contact active set did not settle in {iterations} iterations")
@@ -291,10 +231,65 @@ fn fail(v: f64, stage: Stage, t: f64, e: StepFailure) -> ChainError {
     }
 }
 
+/// What both modules of one velocity share.
+pub(super) struct Velocity<'a> {
+    /// The chain's constants.
+    pub(super) model: ChainModel,
+    /// The settings.
+    pub(super) s: &'a ChainSettings,
+    /// Velocity, temperature and pressure.
+    pub(super) c: &'a Conditions,
+    /// Generalized-alpha parameters (inertia only).
+    pub(super) integrator: GenAlpha,
+    /// The texture under the chain over the whole slide.
+    pub(super) road: Road,
+    /// The temperature model.
+    pub(super) thermal: Thermal,
+    /// Whether the springs follow Kraus softening.
+    pub(super) strain: bool,
+    /// Penetration load steps.
+    pub(super) pen_steps: usize,
+    /// Friction steps.
+    pub(super) friction_steps: usize,
+    /// The normal load F_N, N.
+    pub(super) f_n: f64,
+    /// Cancellation and progress.
+    pub(super) control: &'a Control<'a>,
+    /// Idle cores a step may borrow.
+    pub(super) cores: &'a Cores,
+}
+
+impl Velocity<'_> {
+    /// One step of `chain` on `table`, borrowing an idle core for the link
+    /// pass when there is one.
+    pub(super) fn step(
+        &self,
+        chain: &mut Chain,
+        table: &ArmTable,
+        w: &[f64],
+        drive: RimDrive,
+        dt_s: f64,
+    ) -> Result<StepOutcome, StepFailure> {
+        let lease = self.cores.take();
+        chain.step(
+            &StepParams {
+                model: &self.model,
+                table,
+                dt_s,
+                integrator: self.integrator,
+                max_iterations: self.s.max_active_set_iterations,
+                two_threads: lease.is_some(),
+            },
+            w,
+            drive,
+        )
+    }
+}
+
 /// Default largest number of shape points stored (MODEL.md 4).
 pub const SHAPE_POINTS: usize = 2000;
 
-fn strain_scales(
+pub(super) fn strain_scales(
     model: &ChainModel,
     strain: bool,
     eps: impl Iterator<Item = f64>,
@@ -374,286 +369,40 @@ pub fn run_velocity_on(
         c.pressure_pa,
         &[c.velocity_m_s],
     )?;
-    let v = c.velocity_m_s;
     let model = ChainModel::new(material, s);
-    let n = model.n;
+    let (pen_steps, friction_steps) = step_counts(material, s, c.velocity_m_s);
     let l = s.contact_length_m();
-    let f_n = c.pressure_pa * l;
-    let ga = GenAlpha::new(s.rho_inf);
-    let (pen_steps, n_s) = step_counts(material, s, v);
-    let strain = s.strain && material.kraus().is_some();
-    let maxit = s.max_active_set_iterations;
-
-    let shift = s.slide_m / n_s as f64;
     let road = Road::new(
         profile,
         s.offset_m,
         l + s.slide_m,
-        shift,
+        s.slide_m / friction_steps as f64,
         s.spacing_m,
         s.periodic,
     )?;
-    let mut w = vec![0.0; n];
-    road.fill(0, &mut w);
-
-    // Penetration (MODEL.md 4): touch the highest peak, ramp the load.
-    let w_max = w.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-    let mut chain = Chain::new(&model, w_max, c.temperature_k);
-    chain.set_road(&model, &w);
-    let thermal = Thermal::new(&model, s, c);
-    let t_load = s.loading_time_s.unwrap_or(l / v);
-    let dt_p = t_load / pen_steps as f64;
-    let mut table = ArmTable::new(&model, c.temperature_k, dt_p, usize::MAX);
-    chain.relayout(&model, table.fast());
-    table.ensure(0, &model);
-    chain.refresh_history(&model, &table);
-    let mut scales = vec![1.0; n];
-    let mut history = Vec::with_capacity(pen_steps.min(10_000));
-    let hist_every = pen_steps.div_ceil(1000).max(1);
-    let mut max_it_p = 0;
-    for k in 1..=pen_steps {
-        if k.is_multiple_of(Control::CHECK_EVERY) && control.cancelled() {
-            return Err(ChainError::Cancelled);
-        }
-        let force = f_n * k as f64 / pen_steps as f64;
-        let lease = cores.take();
-        let out = chain
-            .step(
-                &model,
-                &table,
-                &w,
-                RimDrive::Load(force),
-                dt_p,
-                &ga,
-                maxit,
-                lease.is_some(),
-            )
-            .map_err(|e| fail(v, super::Stage::Penetration, k as f64 * dt_p, e))?;
-        drop(lease);
-        max_it_p = max_it_p.max(out.iterations);
-        thermal.apply(&mut chain, &model, &mut table, dt_p);
-        if strain {
-            strain_scales(
-                &model,
-                true,
-                chain.u.iter().map(|u| u.abs() / model.l0_m),
-                &mut scales,
-            );
-            chain.rescale_and_refresh(&model, &table, &scales);
-        }
-        if k.is_multiple_of(hist_every) || k == pen_steps {
-            let depth = w_max - chain.y.iter().cloned().fold(f64::INFINITY, f64::min);
-            history.push((k as f64 * dt_p, k as f64 / pen_steps as f64, depth));
-        }
-        on_step(super::Stage::Penetration, k, pen_steps + n_s);
-    }
-    let penetration = penetration_result(&chain, w_max, s, t_load, pen_steps, history, max_it_p);
-
-    // Friction (MODEL.md 5): the texture slides under the loaded rubber.
-    let dt = s.slide_m / (n_s as f64 * v);
-    // The friction step is the shorter: its pure dampers are among the
-    // penetration's, whose lumped forces carry over.
-    let mut table = ArmTable::new(&model, c.temperature_k, dt, chain.fast);
-    chain.relayout(&model, table.fast());
-    for j in 0..n {
-        table.ensure(chain.bin_col[j], &model);
-    }
-    for j in 0..n.saturating_sub(1) {
-        table.ensure(chain.bin_link[j], &model);
-    }
-    chain.refresh_history(&model, &table);
-    let drive = match s.rim {
-        RimControl::Load => RimDrive::Load(f_n),
-        RimControl::Displacement => RimDrive::Position(chain.rim),
+    let velocity = Velocity {
+        thermal: Thermal::new(&model, s, c),
+        model,
+        s,
+        c,
+        integrator: GenAlpha::new(s.rho_inf),
+        road,
+        strain: s.strain && material.kraus().is_some(),
+        pen_steps,
+        friction_steps,
+        f_n: c.pressure_pa * l,
+        control,
+        cores,
     };
-    let ends: Vec<usize> = (1..=s.windows)
-        .map(|k| ((k * n_s) as f64 / s.windows as f64 + 0.5).floor() as usize)
-        .collect();
-    chain.reset_range();
-    let mut windows = Vec::with_capacity(s.windows);
-    let mut energy_before = chain.stored_energy(&model);
-    let mut softening = 0.0;
-    let (mut diss, mut road_work, mut load_work, mut fn_sum) = (0.0, 0.0, 0.0, 0.0);
-    let mut window_start = 0usize;
-    let mut total_diss = 0.0;
-    let (mut max_it, mut it_sum) = (0usize, 0usize);
-    for step in 1..=n_s {
-        if step.is_multiple_of(Control::CHECK_EVERY) && control.cancelled() {
-            return Err(ChainError::Cancelled);
-        }
-        road.fill(step, &mut w);
-        let lease = cores.take();
-        let out = chain
-            .step(&model, &table, &w, drive, dt, &ga, maxit, lease.is_some())
-            .map_err(|e| fail(v, super::Stage::Friction, step as f64 * dt, e))?;
-        drop(lease);
-        max_it = max_it.max(out.iterations);
-        it_sum += out.iterations;
-        thermal.apply(&mut chain, &model, &mut table, dt);
-        diss += out.dissipation;
-        road_work += out.road_work;
-        load_work += out.load_work;
-        fn_sum += chain.rim_force;
-        on_step(super::Stage::Friction, pen_steps + step, pen_steps + n_s);
-        if ends.get(windows.len()) == Some(&step) {
-            let steps_in = step - window_start;
-            let duration = steps_in as f64 * dt;
-            let energy_end = chain.stored_energy(&model);
-            let normal = match s.rim {
-                RimControl::Load => f_n,
-                RimControl::Displacement => fn_sum / steps_in as f64,
-            };
-            let stored_change = energy_end - energy_before;
-            let input = road_work + load_work;
-            let residual = input - diss - stored_change - softening;
-            let t_max = chain.temp.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-            windows.push(Window {
-                t_end_s: step as f64 * dt,
-                duration_s: duration,
-                mu_energy: diss / (normal * v * duration),
-                mu_work: road_work / (normal * v * duration),
-                dissipation_j: diss,
-                road_work_j: road_work,
-                load_work_j: load_work,
-                stored_change_j: stored_change,
-                softening_j: softening,
-                residual_j: residual,
-                residual_rel: if input.abs() > 0.0 {
-                    residual / input
-                } else {
-                    0.0
-                },
-                normal_force_n: normal,
-                temperature_rise_max_k: t_max - c.temperature_k,
-            });
-            total_diss += diss;
-            window_start = step;
-            diss = 0.0;
-            road_work = 0.0;
-            load_work = 0.0;
-            fn_sum = 0.0;
-            energy_before = energy_end;
-            softening = 0.0;
-            if strain && step < n_s {
-                // The next window's springs follow this window's dynamic strain amplitude.
-                strain_scales(
-                    &model,
-                    true,
-                    chain
-                        .u_max
-                        .iter()
-                        .zip(&chain.u_min)
-                        .map(|(a, b)| (a - b) / (2.0 * model.l0_m)),
-                    &mut scales,
-                );
-                let jump = chain.rescale(&model, &scales, true);
-                chain.refresh_history(&model, &table);
-                // The balance stays referred to the stored energy before the
-                // jump: input = D + (E_end - E_before_jump) + softening.
-                softening = -jump;
-                chain.reset_range();
-            }
-        }
-    }
-    let friction = friction_result(
-        &chain, &model, c, windows, total_diss, n_s, dt, max_it, it_sum,
-    );
+    let mut w = vec![0.0; velocity.model.n];
+    velocity.road.fill(0, &mut w);
+    let (chain, penetration) = penetration::run(&velocity, &w, on_step)?;
+    let friction = friction::run(&velocity, chain, &mut w, on_step)?;
     Ok(VelocityResult {
-        velocity_m_s: v,
+        velocity_m_s: c.velocity_m_s,
         penetration,
         friction,
     })
-}
-
-fn penetration_result(
-    chain: &Chain,
-    w_max: f64,
-    s: &ChainSettings,
-    t_load: f64,
-    steps: usize,
-    history: Vec<(f64, f64, f64)>,
-    max_iterations: usize,
-) -> PenetrationResult {
-    let n = chain.n;
-    let y_min = chain.y.iter().cloned().fold(f64::INFINITY, f64::min);
-    let compression = chain.u.iter().sum::<f64>() / n as f64;
-    let sep: f64 = chain
-        .y
-        .iter()
-        .zip(&chain.w)
-        .map(|(y, w)| y - w)
-        .sum::<f64>()
-        / n as f64;
-    let contact = chain.active.iter().filter(|&&a| a).count() as f64 / n as f64;
-    let stride = n.div_ceil(s.shape_points.max(1)).max(1);
-    let idx: Vec<usize> = (0..n).step_by(stride).collect();
-    PenetrationResult {
-        depth_m: w_max - y_min,
-        mean_separation_m: sep,
-        contact_ratio: contact,
-        mean_compression_m: compression,
-        loading_time_s: t_load,
-        steps,
-        shape_x_m: idx.iter().map(|&j| j as f64 * s.spacing_m).collect(),
-        shape_y_m: idx.iter().map(|&j| chain.y[j]).collect(),
-        shape_w_m: idx.iter().map(|&j| chain.w[j]).collect(),
-        history,
-        max_iterations,
-    }
-}
-
-#[allow(clippy::too_many_arguments)]
-fn friction_result(
-    chain: &Chain,
-    model: &ChainModel,
-    c: &Conditions,
-    windows: Vec<Window>,
-    total_diss: f64,
-    steps: usize,
-    dt: f64,
-    max_iterations: usize,
-    it_sum: usize,
-) -> FrictionResult {
-    let half = &windows[windows.len() / 2..];
-    let mus: Vec<f64> = half.iter().map(|w| w.mu_energy).collect();
-    let k = mus.len() as f64;
-    let mu = mus.iter().sum::<f64>() / k;
-    let mu_std = if mus.len() > 1 {
-        (mus.iter().map(|m| (m - mu).powi(2)).sum::<f64>() / (k - 1.0)).sqrt()
-    } else {
-        0.0
-    };
-    let n = chain.n as f64;
-    // The dynamic range of the last report window.
-    let amp: Vec<f64> = chain
-        .u_max
-        .iter()
-        .zip(&chain.u_min)
-        .map(|(a, b)| (a - b) / (2.0 * model.l0_m))
-        .collect();
-    FrictionResult {
-        mu,
-        mu_std,
-        mu_min: mus.iter().cloned().fold(f64::INFINITY, f64::min),
-        mu_max: mus.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
-        mu_work: half.iter().map(|w| w.mu_work).sum::<f64>() / k,
-        dissipated_energy_j: total_diss,
-        temperature_rise_max_k: chain.temp.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
-            - c.temperature_k,
-        temperature_rise_mean_k: chain.temp.iter().sum::<f64>() / n - c.temperature_k,
-        strain_amplitude_mean: amp.iter().sum::<f64>() / n,
-        strain_amplitude_max: amp.iter().cloned().fold(0.0, f64::max),
-        storage_factor_mean: chain.scale.iter().sum::<f64>() / n,
-        energy_residual_max_rel: windows
-            .iter()
-            .map(|w| w.residual_rel.abs())
-            .fold(0.0, f64::max),
-        windows,
-        steps,
-        dt_s: dt,
-        max_iterations,
-        mean_iterations: it_sum as f64 / steps as f64,
-    }
 }
 
 /// Runs every velocity (in parallel on `threads` threads, each velocity on

@@ -1,11 +1,13 @@
 //! The chain's physics tests (MODEL.md 8), against analytic results, the
 //! general method and the reference table.
 
-use super::arm::ArmTable;
 use super::full::FullSystem;
+use super::integrator::GenAlpha;
 use super::model::ChainModel;
 use super::run::{run_velocity, Control};
-use super::structured::{Chain, GenAlpha, RimDrive};
+use super::state::Chain;
+use super::step::{RimDrive, StepParams};
+use super::table::ArmTable;
 use super::*;
 use crate::material::{Material, MaterialDoc};
 use crate::texture::synth::SelfAffine;
@@ -241,7 +243,18 @@ fn structured_matches_full(inertia: bool) {
             road.fill(k - 40, &mut w);
         }
         chain
-            .step(&model, &table, &w, drive, dt, &ga, 100, k % 2 == 0)
+            .step(
+                &StepParams {
+                    model: &model,
+                    table: &table,
+                    dt_s: dt,
+                    integrator: ga,
+                    max_iterations: 100,
+                    two_threads: k % 2 == 0,
+                },
+                &w,
+                drive,
+            )
             .unwrap();
         let sol = full
             .step(&model, &table, &before, &chain.active, &w, drive, dt, &ga)

@@ -1,0 +1,165 @@
+//! The arm passes of a step (MODEL.md 3): every column's and every link's
+//! arms updated exactly, with their dissipation and next step's history
+//! terms, fused in one pass over the arm state (the step's main memory
+//! traffic). Columns and links are independent and may run on two threads.
+
+use super::arm;
+use super::model::ChainModel;
+use super::table::ArmTable;
+
+/// The column half of the arm update: every column's arms, its dissipation,
+/// history term and total force.
+pub(super) struct ColumnPass<'a> {
+    pub(super) model: &'a ChainModel,
+    pub(super) table: &'a ArmTable,
+    pub(super) rim: f64,
+    pub(super) y_new: &'a [f64],
+    pub(super) bins: &'a [u32],
+    pub(super) scale: &'a [f64],
+    pub(super) inv_scale: &'a [f64],
+    pub(super) stride: usize,
+    pub(super) u: &'a mut [f64],
+    pub(super) range: Option<(&'a mut [f64], &'a mut [f64])>,
+    pub(super) span: usize,
+    pub(super) f: &'a mut [f64],
+    pub(super) w: &'a mut [f64],
+    pub(super) diss: &'a mut [f64],
+    pub(super) stiffness: &'a [f64],
+    pub(super) history: &'a mut [f64],
+}
+
+impl ColumnPass<'_> {
+    /// Returns (dissipation, rim reaction): sums over the columns in order.
+    pub(super) fn run(self) -> (f64, f64) {
+        #[cfg(target_arch = "x86_64")]
+        if arm::simd_available() {
+            // SAFETY: AVX and FMA are present.
+            return unsafe { self.run_avx() };
+        }
+        // SAFETY: the portable kernel has no requirement.
+        unsafe { self.run_with::<false>() }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx,fma")]
+    unsafe fn run_avx(self) -> (f64, f64) {
+        // SAFETY: this function's features are the kernel's requirement.
+        unsafe { self.run_with::<true>() }
+    }
+
+    /// # Safety
+    /// With `SIMD` the CPU must have AVX and FMA.
+    #[inline(always)]
+    unsafe fn run_with<const SIMD: bool>(mut self) -> (f64, f64) {
+        let l0 = self.model.l0_m;
+        let (na, span) = (self.stride, self.span);
+        let f = &mut *self.f;
+        let (mut diss, mut force) = (0.0, 0.0);
+        for j in 0..self.u.len() {
+            let u_new = self.y_new[j] - self.rim + l0;
+            let du = u_new - self.u[j];
+            let row = self.table.row(self.bins[j]);
+            let s = self.scale[j];
+            // SAFETY: passed on from the caller.
+            let inv_s = self.inv_scale[j];
+            let (d, h) = unsafe {
+                row.column
+                    .kernel::<SIMD>(&mut f[j * na..j * na + span], du, s, inv_s)
+            };
+            // The fast arms: old forces c_i tau_i W, new ones c_i tau_i W'.
+            let (lump, w_old) = (&row.column_fast, self.w[j]);
+            let d = d + (du * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
+            let w_new = row.fast_rate * (s * du);
+            self.w[j] = w_new;
+            let h = h + w_new * lump.q_a;
+            self.diss[j] = d;
+            diss += d;
+            self.u[j] = u_new;
+            if let Some((lo, hi)) = &mut self.range {
+                lo[j] = lo[j].min(u_new);
+                hi[j] = hi[j].max(u_new);
+            }
+            // The new forces sum to kc u' + hc with this step's kc and hc.
+            force += self.stiffness[j] * u_new + self.history[j];
+            self.history[j] = h - s * row.column_stiffness * u_new;
+        }
+        (diss, force)
+    }
+}
+
+/// The link half of the arm update.
+pub(super) struct LinkPass<'a> {
+    pub(super) model: &'a ChainModel,
+    pub(super) table: &'a ArmTable,
+    pub(super) y: &'a [f64],
+    pub(super) y_new: &'a [f64],
+    pub(super) bins: &'a [u32],
+    pub(super) scale: &'a [f64],
+    pub(super) inv_scale: &'a [f64],
+    pub(super) stride: usize,
+    pub(super) span: usize,
+    pub(super) f: &'a mut [f64],
+    pub(super) w: &'a mut [f64],
+    pub(super) diss: &'a mut [f64],
+    pub(super) history: &'a mut [f64],
+}
+
+impl LinkPass<'_> {
+    /// Returns the dissipation summed over the links in order.
+    pub(super) fn run(self) -> f64 {
+        if !self.model.has_links() {
+            return 0.0;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if arm::simd_available() {
+            // SAFETY: AVX and FMA are present.
+            return unsafe { self.run_avx() };
+        }
+        // SAFETY: the portable kernel has no requirement.
+        unsafe { self.run_with::<false>() }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx,fma")]
+    unsafe fn run_avx(self) -> f64 {
+        // SAFETY: this function's features are the kernel's requirement.
+        unsafe { self.run_with::<true>() }
+    }
+
+    /// # Safety
+    /// With `SIMD` the CPU must have AVX and FMA.
+    #[inline(always)]
+    unsafe fn run_with<const SIMD: bool>(self) -> f64 {
+        let (na, span) = (self.stride, self.span);
+        let (ratio, inv_ratio) = (self.model.link_ratio, 1.0 / self.model.link_ratio);
+        let f = &mut *self.f;
+        let mut diss = 0.0;
+        for j in 0..self.history.len() {
+            let d_old = self.y[j + 1] - self.y[j];
+            let d_new = self.y_new[j + 1] - self.y_new[j];
+            let row = self.table.row(self.bins[j]);
+            let s = self.scale[j];
+            // SAFETY: passed on from the caller.
+            let (dd, inv_s) = (d_new - d_old, self.inv_scale[j]);
+            // The column coefficients with the link springs' ratio folded
+            // into the scale: c_ki g s = c_i g (ratio s).
+            let (d, h) = unsafe {
+                row.column.kernel::<SIMD>(
+                    &mut f[j * na..j * na + span],
+                    dd,
+                    s * ratio,
+                    inv_s * inv_ratio,
+                )
+            };
+            let (lump, w_old) = (&row.link_fast, self.w[j]);
+            let d = d + (dd * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
+            let w_new = row.fast_rate * (s * dd);
+            self.w[j] = w_new;
+            let h = h + w_new * lump.q_a;
+            self.diss[j] = d;
+            diss += d;
+            self.history[j] = h - s * row.link_stiffness * d_new;
+        }
+        diss
+    }
+}

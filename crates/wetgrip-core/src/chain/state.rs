@@ -1,0 +1,471 @@
+//! The state of an ERE chain (MODEL.md 3): node heights, column
+//! compressions, arm forces, strain scales, temperatures, contact, and the
+//! workspace of its step; the operations on it between steps (layout,
+//! history refresh, Kraus rescale, stored energy).
+
+// The chain's arrays are index-parallel.
+#![allow(clippy::needless_range_loop)]
+
+use super::arm::LANES;
+use super::model::ChainModel;
+use super::table::ArmTable;
+use super::tridiag::SUM_BLOCK;
+
+/// The state of a chain and the workspace of its step.
+#[derive(Debug, Clone)]
+pub struct Chain {
+    /// EREs.
+    pub(super) n: usize,
+    /// Arms per column and per link.
+    pub(super) na: usize,
+    /// Arms lumped as pure dampers (fastest first; see [`arm::FAST_A`]):
+    /// their forces are c_i tau_ref_i times `w_col` or `w_link`.
+    pub(super) fast: usize,
+    /// Stride of the arm blocks in `f_col` and `f_link`: the arms after the
+    /// fast ones, no padding (the arm state is the step's main memory traffic).
+    pub(super) stride: usize,
+    /// The arm kernel's block span (`na` in whole chunks of four).
+    pub(super) span: usize,
+    /// Node heights y_j, m.
+    pub(super) y: Vec<f64>,
+    /// Column compressions u_j = y_j - R + L0, m.
+    pub(super) u: Vec<f64>,
+    /// Rim height R, m.
+    pub(super) rim: f64,
+    /// Least column compression since [`Chain::reset_range`], m.
+    pub(super) u_min: Vec<f64>,
+    /// Greatest column compression since [`Chain::reset_range`], m.
+    pub(super) u_max: Vec<f64>,
+    pub(super) track_range: bool,
+    /// Column arm forces f_ij of the arms after the fast ones, N, row-major
+    /// by ERE, `stride` per ERE.
+    pub(super) f_col: Vec<f64>,
+    /// Link arm forces g_ij likewise, N, row-major by link (n - 1 links).
+    pub(super) f_link: Vec<f64>,
+    /// The fast column arms' common factor W (force c_i tau_ref_i W), m/s.
+    pub(super) w_col: Vec<f64>,
+    /// The fast link arms' common factor, m/s.
+    pub(super) w_link: Vec<f64>,
+    /// `ChainModel::fast_sums` of the fast arms.
+    pub(super) fast_sums: [f64; 4],
+    /// Node velocities, m/s (inertia only).
+    pub(super) vel: Vec<f64>,
+    /// Node accelerations, m/s^2 (inertia only).
+    pub(super) acc: Vec<f64>,
+    /// Net internal force on each node at the last step (inertia only), N.
+    pub(super) f_int: Vec<f64>,
+    /// Kraus storage factor s'_j per ERE (set through [`Chain::rescale`]).
+    pub(super) scale: Vec<f64>,
+    pub(super) inv_scale: Vec<f64>,
+    pub(super) link_s: Vec<f64>,
+    pub(super) inv_link_s: Vec<f64>,
+    /// Temperature of each ERE, K.
+    pub(super) temp: Vec<f64>,
+    /// Arm-table bin of each column.
+    pub(super) bin_col: Vec<u32>,
+    /// Arm-table bin of each link.
+    pub(super) bin_link: Vec<u32>,
+    /// Contact active set.
+    pub(super) active: Vec<bool>,
+    /// Road heights under the nodes, m.
+    pub(super) w: Vec<f64>,
+    /// Contact force on each node, N (up).
+    pub(super) fc: Vec<f64>,
+    /// Rim reaction sum_j f_col_j, N.
+    pub(super) rim_force: f64,
+    /// Dissipation of each column in the last step, J.
+    pub(super) diss_col: Vec<f64>,
+    /// Dissipation of each link in the last step, J.
+    pub(super) diss_link: Vec<f64>,
+    // History terms valid for the table, bins and scales in force.
+    pub(super) hc: Vec<f64>,
+    pub(super) hl: Vec<f64>,
+    pub(super) kc: Vec<f64>,
+    pub(super) kl: Vec<f64>,
+    /// The step's scratch and what it keeps between steps.
+    pub(super) ws: Workspace,
+}
+
+/// The step's workspace: the system's rows and their factorisation kept
+/// across solves, the heights before the last step, the contact changes
+/// and sweep windows (room for every row, so the step never allocates).
+#[derive(Debug, Clone)]
+pub(super) struct Workspace {
+    pub(super) diag: Vec<f64>,
+    pub(super) rhs: Vec<f64>,
+    pub(super) cp: Vec<f64>,
+    pub(super) p: Vec<f64>,
+    pub(super) q: Vec<f64>,
+    pub(super) y_new: Vec<f64>,
+    pub(super) w_prev: Vec<f64>,
+    pub(super) fc_prev: Vec<f64>,
+    pub(super) mass_rhs: Vec<f64>,
+    pub(super) inv: Vec<f64>,
+    pub(super) dprev: Vec<f64>,
+    pub(super) pf: Vec<f64>,
+    pub(super) qf: Vec<f64>,
+    pub(super) kp_block: Vec<f64>,
+    pub(super) kq_block: Vec<f64>,
+    pub(super) dirty_block: Vec<bool>,
+    pub(super) changes: Vec<usize>,
+    pub(super) windows: Vec<(usize, usize)>,
+    pub(super) has_previous: bool,
+}
+
+impl Chain {
+    /// Arms lumped as pure dampers.
+    pub fn fast(&self) -> usize {
+        self.fast
+    }
+
+    /// The contact active set, one flag per node.
+    pub fn active(&self) -> &[bool] {
+        &self.active
+    }
+
+    /// A chain at rest with its nodes at height `y0_m` (the rim L0 above):
+    /// no compression, arms relaxed, all at `t0_k`.
+    pub fn new(model: &ChainModel, y0_m: f64, t0_k: f64) -> Chain {
+        let rim_m = y0_m + model.l0_m;
+        let n = model.n;
+        let na = model.arms();
+        let stride = na;
+        // A block's last chunk reads past it: the arrays end in that many spare zeros.
+        let span = na.div_ceil(LANES) * LANES;
+        let nl = n.saturating_sub(1);
+        Chain {
+            n,
+            na,
+            fast: 0,
+            stride,
+            span,
+            w_col: vec![0.0; n],
+            w_link: vec![0.0; nl],
+            fast_sums: [0.0; 4],
+            y: vec![y0_m; n],
+            u: vec![0.0; n],
+            rim: rim_m,
+            u_min: vec![0.0; n],
+            u_max: vec![0.0; n],
+            track_range: false,
+            f_col: vec![0.0; n * stride + span - na],
+            f_link: vec![0.0; nl * stride + span - na],
+            vel: vec![0.0; n],
+            acc: vec![0.0; n],
+            f_int: vec![0.0; n],
+            scale: vec![1.0; n],
+            inv_scale: vec![1.0; n],
+            link_s: vec![1.0; nl],
+            inv_link_s: vec![1.0; nl],
+            temp: vec![t0_k; n],
+            bin_col: vec![0; n],
+            bin_link: vec![0; nl],
+            active: vec![false; n],
+            w: vec![0.0; n],
+            fc: vec![0.0; n],
+            rim_force: 0.0,
+            diss_col: vec![0.0; n],
+            diss_link: vec![0.0; nl],
+            hc: vec![0.0; n],
+            hl: vec![0.0; nl],
+            kc: vec![0.0; n],
+            kl: vec![0.0; nl],
+            ws: Workspace {
+                diag: vec![0.0; n],
+                rhs: vec![0.0; n],
+                cp: vec![0.0; n],
+                p: vec![0.0; n],
+                q: vec![0.0; n],
+                y_new: vec![0.0; n],
+                w_prev: vec![0.0; n],
+                fc_prev: vec![0.0; n],
+                mass_rhs: vec![0.0; n],
+                inv: vec![0.0; n],
+                // NaN never equals a diagonal: the first solve factorises every row.
+                dprev: vec![f64::NAN; n],
+                pf: vec![0.0; n],
+                qf: vec![0.0; n],
+                kp_block: vec![0.0; n.div_ceil(SUM_BLOCK)],
+                kq_block: vec![0.0; n.div_ceil(SUM_BLOCK)],
+                dirty_block: vec![false; n.div_ceil(SUM_BLOCK)],
+                // Room for every row up front: the step never allocates.
+                changes: Vec::with_capacity(n),
+                windows: Vec::with_capacity(n),
+                has_previous: false,
+            },
+        }
+    }
+
+    /// Force of column arm `i` (model order) of ERE `j`, N.
+    pub fn column_arm_force(&self, model: &ChainModel, j: usize, i: usize) -> f64 {
+        if i < self.fast {
+            model.c_arm[i] * model.tau_ref_s[i] * self.w_col[j]
+        } else {
+            self.f_col[j * self.stride + i - self.fast]
+        }
+    }
+
+    /// Force of link arm `i` of link `j`, N.
+    pub fn link_arm_force(&self, model: &ChainModel, j: usize, i: usize) -> f64 {
+        if i < self.fast {
+            model.ck_arm[i] * model.tau_ref_s[i] * self.w_link[j]
+        } else {
+            self.f_link[j * self.stride + i - self.fast]
+        }
+    }
+
+    /// Every column arm force, N, row-major by ERE.
+    pub fn column_arm_forces(&self, model: &ChainModel) -> Vec<f64> {
+        (0..self.n)
+            .flat_map(|j| (0..self.na).map(move |i| self.column_arm_force(model, j, i)))
+            .collect()
+    }
+
+    /// Every link arm force, N, row-major by link.
+    pub fn link_arm_forces(&self, model: &ChainModel) -> Vec<f64> {
+        (0..self.n.saturating_sub(1))
+            .flat_map(|j| (0..self.na).map(move |i| self.link_arm_force(model, j, i)))
+            .collect()
+    }
+
+    /// Starts tracking each column's compression range (`u_min`, `u_max`)
+    /// from the current compressions; every step widens it.
+    pub fn reset_range(&mut self) {
+        self.u_min.copy_from_slice(&self.u);
+        self.u_max.copy_from_slice(&self.u);
+        self.track_range = true;
+    }
+
+    /// Moves to a table that lumps `fast` arms (its [`ArmTable::fast`]).
+    /// Arms that stop being lumped get their forces back as state; arms can
+    /// start being lumped only while the chain is relaxed (no arm force),
+    /// since a lump holds forces of one fixed shape.
+    pub fn relayout(&mut self, model: &ChainModel, fast: usize) {
+        if fast == self.fast {
+            return;
+        }
+        let relaxed = self.f_col.iter().chain(&self.f_link).all(|&f| f == 0.0)
+            && self.w_col.iter().chain(&self.w_link).all(|&w| w == 0.0);
+        assert!(
+            fast < self.fast || relaxed,
+            "arms can start being lumped only on a relaxed chain"
+        );
+        let (na, nl) = (self.na, self.n.saturating_sub(1));
+        let col = self.column_arm_forces(model);
+        let link = self.link_arm_forces(model);
+        let stride = na - fast;
+        let span = stride.div_ceil(LANES) * LANES;
+        let pad = span - stride;
+        self.f_col = vec![0.0; self.n * stride + pad];
+        self.f_link = vec![0.0; nl * stride + pad];
+        for j in 0..self.n {
+            self.f_col[j * stride..(j + 1) * stride]
+                .copy_from_slice(&col[j * na + fast..(j + 1) * na]);
+        }
+        for j in 0..nl {
+            self.f_link[j * stride..(j + 1) * stride]
+                .copy_from_slice(&link[j * na + fast..(j + 1) * na]);
+        }
+        self.fast = fast;
+        self.stride = stride;
+        self.span = span;
+        self.fast_sums = model.fast_sums(fast);
+    }
+
+    /// Link stretch d_j = y_(j+1) - y_j, m.
+    #[inline]
+    pub fn stretch(&self, j: usize) -> f64 {
+        self.y[j + 1] - self.y[j]
+    }
+
+    /// Mean strain scale of link j.
+    #[inline]
+    fn link_scale(&self, j: usize) -> f64 {
+        0.5 * (self.scale[j] + self.scale[j + 1])
+    }
+
+    /// Recomputes every history term and algorithmic stiffness for `table`
+    /// (after a change of step size, scales or many bins).
+    pub fn refresh_history(&mut self, model: &ChainModel, table: &ArmTable) {
+        for j in 0..self.n {
+            self.refresh_column(model, table, j);
+        }
+        for j in 0..self.n.saturating_sub(1) {
+            self.refresh_link(model, table, j);
+        }
+    }
+
+    /// History and stiffness of column j: f_col^(n+1) = kc u^(n+1) + hc.
+    pub fn refresh_column(&mut self, model: &ChainModel, table: &ArmTable, j: usize) {
+        let row = table.row(self.bin_col[j]);
+        let s = self.scale[j];
+        let f = &self.f_col[j * self.stride..(j + 1) * self.stride];
+        let h = row.column.dot_a(f) + self.w_col[j] * row.column_fast.q_a;
+        self.hc[j] = h - s * row.column_stiffness * self.u[j];
+        self.kc[j] = s * (model.c0 + row.column_stiffness);
+    }
+
+    /// History and stiffness of link j: g^(n+1) = kl d^(n+1) + hl.
+    pub fn refresh_link(&mut self, model: &ChainModel, table: &ArmTable, j: usize) {
+        let row = table.row(self.bin_link[j]);
+        let s = self.link_scale(j);
+        let g = &self.f_link[j * self.stride..(j + 1) * self.stride];
+        let h = row.column.dot_a(g) + self.w_link[j] * row.link_fast.q_a;
+        self.hl[j] = h - s * row.link_stiffness * self.stretch(j);
+        self.kl[j] = s * (model.ck0 + row.link_stiffness);
+    }
+
+    /// Sets the road heights under the nodes and recomputes contact forces
+    /// for the current heights (used before the first step).
+    pub fn set_road(&mut self, model: &ChainModel, w: &[f64]) {
+        self.w.copy_from_slice(w);
+        for j in 0..self.n {
+            let pen = self.w[j] - self.y[j];
+            self.active[j] = pen > 0.0;
+            self.fc[j] = if pen > 0.0 { model.c_asp * pen } else { 0.0 };
+        }
+    }
+
+    /// Total column force of ERE j at the current state, N.
+    pub fn column_force(&self, model: &ChainModel, j: usize) -> f64 {
+        let f: f64 = self.f_col[j * self.stride..(j + 1) * self.stride]
+            .iter()
+            .sum::<f64>()
+            + self.w_col[j] * self.fast_sums[0];
+        self.scale[j] * model.c0 * self.u[j] + f
+    }
+
+    /// Net internal force per node, f_col - (g_j - g_(j-1)) - f_contact (inertia's history).
+    pub fn update_internal_forces(&mut self, model: &ChainModel) {
+        let n = self.n;
+        let lanes = self.stride;
+        for j in 0..n {
+            let f: f64 = self.f_col[j * lanes..(j + 1) * lanes].iter().sum::<f64>()
+                + self.w_col[j] * self.fast_sums[0];
+            self.f_int[j] = self.scale[j] * model.c0 * self.u[j] + f - self.fc[j];
+        }
+        for j in 0..n.saturating_sub(1) {
+            let s = self.link_scale(j);
+            let g: f64 = self.f_link[j * lanes..(j + 1) * lanes].iter().sum::<f64>()
+                + self.w_link[j] * self.fast_sums[2]
+                + s * model.ck0 * self.stretch(j);
+            self.f_int[j] -= g;
+            self.f_int[j + 1] += g;
+        }
+    }
+
+    /// Energy stored in springs (equilibrium, arm, link, contact) and, with
+    /// inertia, the nodes' kinetic energy, J.
+    pub fn stored_energy(&self, model: &ChainModel) -> f64 {
+        let lanes = self.stride;
+        let mut e = 0.0;
+        for j in 0..self.n {
+            let s = self.scale[j];
+            e += 0.5 * s * model.c0 * self.u[j] * self.u[j];
+            for (f, c) in self.f_col[j * lanes..(j + 1) * lanes]
+                .iter()
+                .zip(&model.c_arm[self.fast..])
+            {
+                e += 0.5 * f * f / (s * c);
+            }
+            // Fast arms: sum (c_i tau_i W)^2 / (2 s c_i).
+            e += 0.5 * self.w_col[j] * self.w_col[j] * self.fast_sums[1] / s;
+            let pen = self.w[j] - self.y[j];
+            if self.active[j] {
+                e += 0.5 * model.c_asp * pen * pen;
+            }
+            e += 0.5 * model.mass_kg * self.vel[j] * self.vel[j];
+        }
+        let links = if model.has_links() {
+            self.n.saturating_sub(1)
+        } else {
+            0
+        };
+        for j in 0..links {
+            let s = self.link_scale(j);
+            let d = self.stretch(j);
+            e += 0.5 * s * model.ck0 * d * d;
+            for (g, c) in self.f_link[j * lanes..(j + 1) * lanes]
+                .iter()
+                .zip(&model.ck_arm[self.fast..])
+            {
+                e += 0.5 * g * g / (s * c);
+            }
+            e += 0.5 * self.w_link[j] * self.w_link[j] * self.fast_sums[3] / s;
+        }
+        e
+    }
+
+    /// [`Chain::rescale`] without booking, then [`Chain::refresh_history`]
+    /// for `table`, in one pass over the arm blocks (each scaled, summed and
+    /// refreshed while in cache): the penetration module's every step.
+    /// The numbers are those of the two calls, bit for bit.
+    pub fn rescale_and_refresh(&mut self, model: &ChainModel, table: &ArmTable, new_scale: &[f64]) {
+        self.rescale_pass(model, new_scale, Some(table));
+    }
+
+    /// The one pass of [`Chain::rescale`] and [`Chain::rescale_and_refresh`]:
+    /// ERE j's forces scale with its springs, then link j - 1's (both its
+    /// EREs have their new scales by then), each refreshed for `refresh`
+    /// when given; the rim force is summed in the same order.
+    fn rescale_pass(&mut self, model: &ChainModel, new_scale: &[f64], refresh: Option<&ArmTable>) {
+        let lanes = self.stride;
+        let mut prev_old = 0.0;
+        let mut rf = 0.0;
+        for j in 0..self.n {
+            let old = self.scale[j];
+            let r = new_scale[j] / old;
+            if r != 1.0 {
+                self.f_col[j * lanes..(j + 1) * lanes]
+                    .iter_mut()
+                    .for_each(|f| *f *= r);
+                self.w_col[j] *= r;
+            }
+            self.scale[j] = new_scale[j];
+            self.inv_scale[j] = 1.0 / self.scale[j];
+            if j > 0 {
+                let l = j - 1;
+                let old_link = 0.5 * (prev_old + old);
+                self.link_s[l] = self.link_scale(l);
+                self.inv_link_s[l] = 1.0 / self.link_s[l];
+                let r = self.link_s[l] / old_link;
+                if r != 1.0 {
+                    self.f_link[l * lanes..(l + 1) * lanes]
+                        .iter_mut()
+                        .for_each(|g| *g *= r);
+                    self.w_link[l] *= r;
+                }
+                if let Some(table) = refresh {
+                    self.refresh_link(model, table, l);
+                }
+            }
+            rf += self.column_force(model, j);
+            if let Some(table) = refresh {
+                self.refresh_column(model, table, j);
+            }
+            prev_old = old;
+        }
+        self.rim_force = rf;
+        if model.mass_kg > 0.0 {
+            self.update_internal_forces(model);
+        }
+    }
+
+    /// Sets new Kraus scales, keeping the arms' inner displacements: forces
+    /// scale with their springs. With `book`, returns the jump of stored
+    /// energy (J) that the change of stiffness caused (the caller books it as
+    /// softening); without, 0.
+    /// History terms must be refreshed afterwards.
+    pub fn rescale(&mut self, model: &ChainModel, new_scale: &[f64], book: bool) -> f64 {
+        let before = if book { self.stored_energy(model) } else { 0.0 };
+        self.rescale_pass(model, new_scale, None);
+        if book {
+            self.stored_energy(model) - before
+        } else {
+            0.0
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

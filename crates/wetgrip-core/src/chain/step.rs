@@ -1,0 +1,357 @@
+//! One time step of the chain (MODEL.md 3): the system with the arms
+//! eliminated, solved with the contact active set iterated to consistency,
+//! then the arms' exact update. O(N x arms), no allocation.
+
+// The node arrays are index-parallel.
+#![allow(clippy::needless_range_loop)]
+
+use super::integrator::GenAlpha;
+use super::model::ChainModel;
+use super::passes::{ColumnPass, LinkPass};
+use super::state::Chain;
+use super::table::ArmTable;
+use super::tridiag::{backward, forward, Back, Rows, Sweep};
+
+/// What a step needs besides the chain and the road: the model, the arm
+/// table of this step size, the step, the integrator and the solver limits.
+#[derive(Debug, Clone, Copy)]
+pub struct StepParams<'a> {
+    /// The chain's constants.
+    pub model: &'a ChainModel,
+    /// Arm coefficients for this step size, by temperature bin.
+    pub table: &'a ArmTable,
+    /// The step, s.
+    pub dt_s: f64,
+    /// Generalized-alpha parameters (used with inertia only).
+    pub integrator: GenAlpha,
+    /// Most active-set solves before the step fails.
+    pub max_iterations: usize,
+    /// Run the link pass on a second thread.
+    pub two_threads: bool,
+}
+
+/// How the rim is driven in a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RimDrive {
+    /// Total column force equals this load, N.
+    Load(f64),
+    /// Rim held at this height, m.
+    Position(f64),
+}
+
+/// What one step did, for the energy balance. Energies in J (per b = 1 m).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepOutcome {
+    /// Dissipation of all arms over the step.
+    pub dissipation: f64,
+    /// Work of the road on the rubber, sum of mean contact force x road rise.
+    pub road_work: f64,
+    /// Work of the rim load, mean rim force x rim descent.
+    pub load_work: f64,
+    /// Active-set iterations the step needed.
+    pub iterations: usize,
+}
+
+/// The step failed; the caller adds the velocity.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StepFailure {
+    /// The active set kept changing.
+    ActiveSet {
+        /// Iterations made.
+        iterations: usize,
+    },
+    /// A non-finite state appeared.
+    NonFinite,
+    /// Load control with nothing in contact has no equilibrium.
+    NoContact,
+}
+
+impl Chain {
+    /// One step of length `dt` to road heights `w_new`, rim driven by `drive`.
+    ///
+    /// With inertia (`model.mass_kg > 0`) the node balance is integrated by
+    /// generalized-alpha `ga`; without, it is quasi-static.
+    pub fn step(
+        &mut self,
+        params: &StepParams<'_>,
+        w_new: &[f64],
+        drive: RimDrive,
+    ) -> Result<StepOutcome, StepFailure> {
+        let StepParams {
+            model,
+            table,
+            dt_s: dt,
+            ref integrator,
+            max_iterations,
+            two_threads,
+        } = *params;
+        let ga = integrator;
+        assert_eq!(
+            table.fast(),
+            self.fast,
+            "the chain is laid out for its table"
+        );
+        let n = self.n;
+        let l0 = model.l0_m;
+        let c_asp = model.c_asp;
+        let m = model.mass_kg;
+        let rim_old = self.rim;
+        let rim_force_old = self.rim_force;
+
+        // Inertia: the mass term's diagonal and the known part of its right side.
+        let mass_diag = if m > 0.0 {
+            ga.mass_diagonal(m, dt)
+        } else {
+            0.0
+        };
+        if m > 0.0 {
+            ga.mass_rhs(
+                m,
+                dt,
+                (&self.y, &self.vel, &self.acc, &self.f_int),
+                &mut self.ws.mass_rhs,
+            );
+        }
+
+        // The parts of A and b that do not depend on the contact set, in one
+        // pass: row j takes link j - 1, then link j (link j joins rows j and
+        // j + 1), then the mass term, the order of separate passes per link.
+        let nl = n.saturating_sub(1);
+        let (kc, hc, kl, hl) = (&self.kc[..n], &self.hc[..n], &self.kl[..nl], &self.hl[..nl]);
+        let (diag, rhs, mass_rhs) = (
+            &mut self.ws.diag[..n],
+            &mut self.ws.rhs[..n],
+            &self.ws.mass_rhs[..n],
+        );
+        for j in 0..n {
+            let mut d = kc[j] + mass_diag;
+            let mut b = -kc[j] * l0 - hc[j];
+            if j > 0 {
+                d += kl[j - 1];
+                b -= hl[j - 1];
+            }
+            if j < nl {
+                d += kl[j];
+                b += hl[j];
+            }
+            if m > 0.0 {
+                b += mass_rhs[j];
+            }
+            diag[j] = d;
+            rhs[j] = b;
+        }
+        // Four partial sums: a single one is a chain of dependent adds.
+        let mut part = [0.0f64; 4];
+        let (kc4, kc_rest) = kc.as_chunks::<4>();
+        let (hc4, hc_rest) = hc.as_chunks::<4>();
+        for (k, h) in kc4.iter().zip(hc4) {
+            for l in 0..4 {
+                part[l] += h[l] + k[l] * l0;
+            }
+        }
+        for (l, (k, h)) in kc_rest.iter().zip(hc_rest).enumerate() {
+            part[l] += h + k * l0;
+        }
+        let fixed = (part[0] + part[1]) + (part[2] + part[3]);
+
+        // Active set: start from the nodes the road reaches at their heights
+        // extrapolated from the last two steps (at the first step, the old
+        // heights and the old contacts). The converged set does not depend on
+        // the start; a start near it saves solves (about 3 instead of 6.5).
+        if self.ws.has_previous {
+            for j in 0..n {
+                // After the last step's swap, y_new holds the heights before it.
+                let predicted = 2.0 * self.y[j] - self.ws.y_new[j];
+                self.active[j] = w_new[j] >= predicted;
+            }
+        } else {
+            for j in 0..n {
+                self.active[j] = self.active[j] || w_new[j] >= self.y[j];
+            }
+        }
+        let mut iterations = 0;
+        // After the first solve of a step (a new right side everywhere), only
+        // the contact set changes: the re-solves sweep around its changes.
+        let mut full = true;
+        loop {
+            iterations += 1;
+            if iterations > max_iterations {
+                return Err(StepFailure::ActiveSet {
+                    iterations: max_iterations,
+                });
+            }
+            if matches!(drive, RimDrive::Load(_)) && m == 0.0 && !self.active.iter().any(|&a| a) {
+                // Under load control something must touch: start from the
+                // node nearest to the road at the latest estimate.
+                let estimate = if iterations == 1 {
+                    &self.y
+                } else {
+                    &self.ws.y_new
+                };
+                let nearest = (0..n)
+                    .max_by(|&a, &b| (w_new[a] - estimate[a]).total_cmp(&(w_new[b] - estimate[b])))
+                    .ok_or(StepFailure::NoContact)?;
+                self.active[nearest] = true;
+                full = true;
+            }
+            forward(
+                (!full).then_some(&self.ws.changes[..]),
+                c_asp,
+                w_new,
+                &self.active,
+                Rows {
+                    diag: &self.ws.diag,
+                    rhs: &self.ws.rhs,
+                    kc: &self.kc,
+                    kl: &self.kl,
+                },
+                Sweep {
+                    cp: &mut self.ws.cp,
+                    inv: &mut self.ws.inv,
+                    dprev: &mut self.ws.dprev,
+                    pf: &mut self.ws.pf,
+                    qf: &mut self.ws.qf,
+                },
+                &mut self.ws.windows,
+            );
+            let (kp, kq) = backward(
+                &self.ws.windows,
+                &self.kc,
+                &self.ws.cp,
+                &self.ws.pf,
+                &self.ws.qf,
+                Back {
+                    p: &mut self.ws.p,
+                    q: &mut self.ws.q,
+                    kp: &mut self.ws.kp_block,
+                    kq: &mut self.ws.kq_block,
+                    dirty: &mut self.ws.dirty_block,
+                },
+            );
+            // The rim: y = p + R q; load control closes sum_j f_col_j = F.
+            let rim = match drive {
+                RimDrive::Position(r) => r,
+                RimDrive::Load(force) => (force - fixed - kp) / kq,
+            };
+            if !rim.is_finite() {
+                return Err(StepFailure::NonFinite);
+            }
+            self.ws.changes.clear();
+            let (p, q, y_new, active) = (
+                &self.ws.p[..n],
+                &self.ws.q[..n],
+                &mut self.ws.y_new[..n],
+                &mut self.active[..n],
+            );
+            for ((y, p), q) in y_new.iter_mut().zip(p).zip(q) {
+                *y = p + rim * q;
+            }
+            for (j, ((a, w), y)) in active.iter_mut().zip(&w_new[..n]).zip(&*y_new).enumerate() {
+                let now = w - y > 0.0;
+                if now != *a {
+                    self.ws.changes.push(j);
+                    *a = now;
+                }
+            }
+            if self.ws.changes.is_empty() {
+                self.rim = rim;
+                break;
+            }
+            full = false;
+        }
+
+        // Inertia bookkeeping (Newmark relations).
+        if m > 0.0 {
+            ga.advance(dt, &self.y, &self.ws.y_new, &mut self.vel, &mut self.acc);
+        }
+
+        // Arms: exact update, dissipation, and next step's history, fused in
+        // one pass over the arm states; columns and links are independent
+        // and may run on two threads. Each pass sums its own totals in ERE
+        // order, so the numbers do not depend on that choice.
+        let columns = ColumnPass {
+            model,
+            table,
+            rim: self.rim,
+            y_new: &self.ws.y_new,
+            bins: &self.bin_col,
+            scale: &self.scale,
+            inv_scale: &self.inv_scale,
+            stride: self.stride,
+            span: self.span,
+            u: &mut self.u,
+            range: self
+                .track_range
+                .then_some((&mut self.u_min[..], &mut self.u_max[..])),
+            f: &mut self.f_col,
+            w: &mut self.w_col,
+            diss: &mut self.diss_col,
+            stiffness: &self.kc,
+            history: &mut self.hc,
+        };
+        let links = LinkPass {
+            model,
+            table,
+            y: &self.y,
+            y_new: &self.ws.y_new,
+            bins: &self.bin_link,
+            scale: &self.link_s,
+            inv_scale: &self.inv_link_s,
+            stride: self.stride,
+            span: self.span,
+            f: &mut self.f_link,
+            w: &mut self.w_link,
+            diss: &mut self.diss_link,
+            history: &mut self.hl,
+        };
+        let ((diss_col, rim_force), diss_link) = if two_threads {
+            std::thread::scope(|sc| {
+                let l = sc.spawn(move || links.run());
+                let c = columns.run();
+                (c, l.join().expect("the link pass does not panic"))
+            })
+        } else {
+            (columns.run(), links.run())
+        };
+        let dissipation = diss_col + diss_link;
+
+        // Contact forces and the road's work (trapezoid in the road's rise).
+        std::mem::swap(&mut self.ws.w_prev, &mut self.w);
+        std::mem::swap(&mut self.ws.fc_prev, &mut self.fc);
+        self.w.copy_from_slice(w_new);
+        std::mem::swap(&mut self.y, &mut self.ws.y_new);
+        self.ws.has_previous = true;
+        let mut part = [0.0f64; 4];
+        let (w, y, active, fc, fc_prev, w_prev) = (
+            &self.w[..n],
+            &self.y[..n],
+            &self.active[..n],
+            &mut self.fc[..n],
+            &self.ws.fc_prev[..n],
+            &self.ws.w_prev[..n],
+        );
+        for j in 0..n {
+            let pen = w[j] - y[j];
+            fc[j] = if active[j] { c_asp * pen } else { 0.0 };
+            part[j % 4] += 0.5 * (fc_prev[j] + fc[j]) * (w[j] - w_prev[j]);
+        }
+        let road_work = (part[0] + part[1]) + (part[2] + part[3]);
+        if m > 0.0 {
+            self.update_internal_forces(model);
+        }
+        self.rim_force = rim_force;
+        let load_work = 0.5 * (rim_force_old + rim_force) * (rim_old - self.rim);
+        if !(dissipation.is_finite() && road_work.is_finite()) {
+            return Err(StepFailure::NonFinite);
+        }
+        Ok(StepOutcome {
+            dissipation,
+            road_work,
+            load_work,
+            iterations,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests;

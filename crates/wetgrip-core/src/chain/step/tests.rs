@@ -1,0 +1,135 @@
+use super::*;
+use crate::chain::road::Road;
+use crate::chain::tridiag::{backward, forward, Back, Rows, Sweep};
+use crate::chain::ChainSettings;
+use crate::material::Material;
+use crate::texture::synth::SelfAffine;
+use crate::texture::{PreparedProfile, Profile};
+
+/// The local re-solves (forward sweep ending where its outputs repeat,
+/// back substitution ending where they repeat, rim sums per block) give
+/// bitwise the solution of a sweep from scratch, on a chain long enough
+/// for many sum blocks and many contact changes per step.
+#[test]
+fn local_resolves_equal_a_solve_from_scratch() {
+    let material = Material::builtin();
+    let s = ChainSettings {
+        elements: 6000,
+        spacing_m: 5e-6,
+        ..ChainSettings::default()
+    };
+    let model = ChainModel::new(&material, &s);
+    let n = model.n;
+    let dx = 2.5e-6;
+    let count = (0.05 / dx) as usize;
+    let h = SelfAffine {
+        n: count,
+        dx_m: dx,
+        hurst: 0.8,
+        rolloff_wavelength_m: 5e-3,
+        rms_m: 0.5e-3,
+        seed: 5,
+    }
+    .generate();
+    let profile = Profile::from_pairs((0..count).map(|i| i as f64 * dx).collect(), h).unwrap();
+    let prepared = PreparedProfile::new(&profile, 0.1).unwrap();
+    let road = Road::new(&prepared, 0.0, 0.04, 2.5e-6, s.spacing_m, false).unwrap();
+    let mut w = vec![0.0; n];
+    road.fill(0, &mut w);
+    let w_max = w.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let mut chain = Chain::new(&model, w_max, 293.15);
+    chain.set_road(&model, &w);
+    let mut table = ArmTable::new(&model, 293.15, 1e-6, usize::MAX);
+    chain.relayout(&model, table.fast());
+    table.ensure(0, &model);
+    chain.refresh_history(&model, &table);
+    let ga = GenAlpha::new(0.8);
+    let f_n = 0.2e6 * s.contact_length_m();
+    let mut resolves = 0;
+    for k in 1..=80 {
+        if k > 40 {
+            road.fill(k - 40, &mut w);
+        }
+        let force = f_n * (k.min(40) as f64 / 40.0);
+        let out = chain
+            .step(
+                &StepParams {
+                    model: &model,
+                    table: &table,
+                    dt_s: 1e-6,
+                    integrator: ga,
+                    max_iterations: 100,
+                    two_threads: false,
+                },
+                &w,
+                RimDrive::Load(force),
+            )
+            .unwrap();
+        resolves += out.iterations - 1;
+        // The step's last system (its diagonal, right side and final
+        // contact set are still in the workspace), solved from scratch.
+        let mut fresh = chain.clone();
+        fresh.ws.dprev.fill(f64::NAN);
+        let mut windows = Vec::new();
+        forward(
+            None,
+            model.c_asp,
+            &fresh.w,
+            &fresh.active,
+            Rows {
+                diag: &fresh.ws.diag,
+                rhs: &fresh.ws.rhs,
+                kc: &chain.kc,
+                kl: &chain.kl,
+            },
+            Sweep {
+                cp: &mut fresh.ws.cp,
+                inv: &mut fresh.ws.inv,
+                dprev: &mut fresh.ws.dprev,
+                pf: &mut fresh.ws.pf,
+                qf: &mut fresh.ws.qf,
+            },
+            &mut windows,
+        );
+        assert_eq!(windows, vec![(0, n)]);
+        fresh.ws.dirty_block.fill(true);
+        let sums = backward(
+            &windows,
+            &chain.kc,
+            &fresh.ws.cp,
+            &fresh.ws.pf,
+            &fresh.ws.qf,
+            Back {
+                p: &mut fresh.ws.p,
+                q: &mut fresh.ws.q,
+                kp: &mut fresh.ws.kp_block,
+                kq: &mut fresh.ws.kq_block,
+                dirty: &mut fresh.ws.dirty_block,
+            },
+        );
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&fresh.ws.p), bits(&chain.ws.p), "p at step {k}");
+        assert_eq!(bits(&fresh.ws.q), bits(&chain.ws.q), "q at step {k}");
+        assert_eq!(
+            bits(&fresh.ws.kp_block),
+            bits(&chain.ws.kp_block),
+            "sums at step {k}"
+        );
+        let (kp, kq) = (
+            chain.ws.kp_block.iter().sum::<f64>(),
+            chain.ws.kq_block.iter().sum::<f64>(),
+        );
+        assert_eq!(
+            (sums.0.to_bits(), sums.1.to_bits()),
+            (kp.to_bits(), kq.to_bits())
+        );
+        for j in 0..n {
+            assert_eq!(
+                chain.y[j].to_bits(),
+                (chain.ws.p[j] + chain.rim * chain.ws.q[j]).to_bits()
+            );
+        }
+    }
+    // The test is only worth something if steps did re-solve.
+    assert!(resolves > 40, "only {resolves} re-solves in 80 steps");
+}

@@ -1,0 +1,211 @@
+//! The bordered tridiagonal solve of a step (MODEL.md 3): with the arms
+//! eliminated, the node heights y = p + R q solve A p = b and A q = kc, A
+//! tridiagonal in the nodes (columns, links, contact springs, mass), and the
+//! rim R closes the load. Pure functions over slices; re-solves after a
+//! contact change sweep only windows around the changes, bitwise as a solve
+//! from scratch.
+
+/// The rows of the bordered tridiagonal system that do not depend on contact.
+pub(super) struct Rows<'a> {
+    pub(super) diag: &'a [f64],
+    pub(super) rhs: &'a [f64],
+    pub(super) kc: &'a [f64],
+    pub(super) kl: &'a [f64],
+}
+
+/// The forward elimination's outputs: super-diagonal factors and the two
+/// eliminated right sides, with the pivots' inverses and the diagonal they
+/// came from, kept across solves.
+pub(super) struct Sweep<'a> {
+    pub(super) cp: &'a mut [f64],
+    pub(super) inv: &'a mut [f64],
+    pub(super) dprev: &'a mut [f64],
+    pub(super) pf: &'a mut [f64],
+    pub(super) qf: &'a mut [f64],
+}
+
+/// Forward elimination of the Thomas algorithm for A p = b and A q = kc,
+/// contact springs `c_asp` added on the active rows. A is a diagonally
+/// dominant M-matrix: no pivoting.
+///
+/// The pivots depend only on the diagonal: where a row's diagonal and the
+/// row above's factor are bitwise what the last solve saw, its pivot inverse
+/// and factor are reused, so the division chain runs only where the contact
+/// set or the stiffnesses changed (and until its effect has died out to the
+/// last bit). The results are bitwise those of a full sweep.
+///
+/// With `changes` (the rows whose contact flipped since the last sweep, in
+/// order; nothing else changed), only windows are swept: each starts at a
+/// changed row and ends at the first row past the changes it met whose
+/// outputs come out bitwise as before (every later row would too, up to
+/// the next change). The windows swept, `[start, end)` with `end` the
+/// matching row or n, are left in `windows`. Without, every row is swept.
+#[inline(never)]
+pub(super) fn forward(
+    changes: Option<&[usize]>,
+    c_asp: f64,
+    w: &[f64],
+    active: &[bool],
+    r: Rows<'_>,
+    s: Sweep<'_>,
+    windows: &mut Vec<(usize, usize)>,
+) {
+    let n = r.diag.len();
+    let (diag, rhs, kc, kl) = (
+        r.diag,
+        &r.rhs[..n],
+        &r.kc[..n],
+        &r.kl[..n.saturating_sub(1)],
+    );
+    let (cp, inv, dprev, pf, qf) = (
+        &mut s.cp[..n],
+        &mut s.inv[..n],
+        &mut s.dprev[..n],
+        &mut s.pf[..n],
+        &mut s.qf[..n],
+    );
+    let (w, active) = (&w[..n], &active[..n]);
+    windows.clear();
+    let all = [0usize];
+    let (starts, local) = match changes {
+        Some(c) => (c, true),
+        None => (&all[..], false),
+    };
+    let mut next = 0;
+    while next < starts.len() {
+        let start = starts[next];
+        let (mut cp_prev, mut pf_prev, mut qf_prev, mut kl_prev) = if start == 0 {
+            (0.0, 0.0, 0.0, 0.0)
+        } else {
+            (cp[start - 1], pf[start - 1], qf[start - 1], kl[start - 1])
+        };
+        // Whether the factor of the row above changed in this sweep.
+        let mut carry = start == 0 && dprev[0].is_nan();
+        let mut end = n;
+        for j in start..n {
+            while next < starts.len() && starts[next] <= j {
+                next += 1;
+            }
+            let cj = if active[j] { c_asp } else { 0.0 };
+            let d = diag[j] + cj;
+            let i = if carry || d.to_bits() != dprev[j].to_bits() {
+                let i = 1.0 / (d + kl_prev * cp_prev);
+                let c = if j + 1 < n { -kl[j] * i } else { 0.0 };
+                carry = c.to_bits() != cp[j].to_bits();
+                cp[j] = c;
+                inv[j] = i;
+                dprev[j] = d;
+                i
+            } else {
+                carry = false;
+                inv[j]
+            };
+            cp_prev = cp[j];
+            // kl_prev i is off the dependency chain: one multiply and one add
+            // per row on it instead of two multiplies and an add.
+            let b = kl_prev * i;
+            pf_prev = (rhs[j] + cj * w[j]) * i + b * pf_prev;
+            qf_prev = kc[j] * i + b * qf_prev;
+            let changed_here = starts.get(next.wrapping_sub(1)) == Some(&j);
+            if local
+                && !changed_here
+                && !carry
+                && pf_prev.to_bits() == pf[j].to_bits()
+                && qf_prev.to_bits() == qf[j].to_bits()
+            {
+                end = j;
+                break;
+            }
+            pf[j] = pf_prev;
+            qf[j] = qf_prev;
+            kl_prev = if j + 1 < n { kl[j] } else { 0.0 };
+        }
+        windows.push((start, end));
+        if end == n {
+            break;
+        }
+    }
+}
+
+/// Rows per block of the rim sums: a local re-solve recomputes only the
+/// blocks it touched, and the total adds the blocks in a fixed order.
+pub(super) const SUM_BLOCK: usize = 512;
+
+/// The back substitution's state kept across solves: p, q and the rim sums
+/// per block.
+pub(super) struct Back<'a> {
+    pub(super) p: &'a mut [f64],
+    pub(super) q: &'a mut [f64],
+    pub(super) kp: &'a mut [f64],
+    pub(super) kq: &'a mut [f64],
+    pub(super) dirty: &'a mut [bool],
+}
+
+/// Back substitution into p and q over the rows the forward `windows`
+/// changed; returns (sum kc p, sum kc (q - 1)) for the rim equation.
+///
+/// Above a window's end nothing changed; below its start the forward
+/// outputs are the old ones, so the substitution leaves the window at the
+/// first such row that comes out bitwise as before and goes on at the next
+/// window down. Only the sums of blocks it rewrote are recomputed.
+#[inline(never)]
+pub(super) fn backward(
+    windows: &[(usize, usize)],
+    kc: &[f64],
+    cp: &[f64],
+    pf: &[f64],
+    qf: &[f64],
+    b: Back<'_>,
+) -> (f64, f64) {
+    let n = kc.len();
+    let (kc, cp, pf, qf, p, q) = (
+        &kc[..n],
+        &cp[..n],
+        &pf[..n],
+        &qf[..n],
+        &mut b.p[..n],
+        &mut b.q[..n],
+    );
+    let mut wi = windows.len();
+    while wi > 0 {
+        wi -= 1;
+        let (mut lo, mut j) = windows[wi];
+        // cp[n - 1] is 0: the last row needs no value above it.
+        let (mut pn, mut qn) = if j == n { (0.0, 0.0) } else { (p[j], q[j]) };
+        while j > 0 {
+            j -= 1;
+            // Running into a lower window before settling: it merges.
+            while wi > 0 && j < windows[wi - 1].1 {
+                wi -= 1;
+                lo = lo.min(windows[wi].0);
+            }
+            let pj = pf[j] - cp[j] * pn;
+            let qj = qf[j] - cp[j] * qn;
+            if j < lo && pj.to_bits() == p[j].to_bits() && qj.to_bits() == q[j].to_bits() {
+                break;
+            }
+            pn = pj;
+            qn = qj;
+            p[j] = pn;
+            q[j] = qn;
+            b.dirty[j / SUM_BLOCK] = true;
+        }
+    }
+    for (blk, dirty) in b.dirty.iter_mut().enumerate() {
+        if !*dirty {
+            continue;
+        }
+        *dirty = false;
+        let (mut sp, mut sq) = (0.0, 0.0);
+        for j in blk * SUM_BLOCK..((blk + 1) * SUM_BLOCK).min(n) {
+            sp += kc[j] * p[j];
+            sq += kc[j] * (q[j] - 1.0);
+        }
+        b.kp[blk] = sp;
+        b.kq[blk] = sq;
+    }
+    (b.kp.iter().sum(), b.kq.iter().sum())
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,182 @@
+use super::*;
+use crate::texture::synth::SplitMix64;
+
+/// A random system of the step's shape: diagonal kc + links + extra, links
+/// kl > 0, some rows in contact.
+struct System {
+    diag: Vec<f64>,
+    rhs: Vec<f64>,
+    kc: Vec<f64>,
+    kl: Vec<f64>,
+    w: Vec<f64>,
+    active: Vec<bool>,
+}
+
+const C_ASP: f64 = 3.0e4;
+
+fn system(n: usize, seed: u64) -> System {
+    let mut rng = SplitMix64::new(seed);
+    let kc: Vec<f64> = (0..n).map(|_| 1.0 + rng.next_f64()).collect();
+    let kl: Vec<f64> = (0..n - 1).map(|_| 10.0 * rng.next_f64()).collect();
+    let diag = (0..n)
+        .map(|j| {
+            let left = if j > 0 { kl[j - 1] } else { 0.0 };
+            let right = if j + 1 < n { kl[j] } else { 0.0 };
+            kc[j] + left + right + rng.next_f64()
+        })
+        .collect();
+    System {
+        diag,
+        rhs: (0..n).map(|_| rng.next_f64() - 0.5).collect(),
+        kc,
+        kl,
+        w: (0..n).map(|_| rng.next_f64() * 1e-3).collect(),
+        active: (0..n).map(|_| rng.next_f64() < 0.3).collect(),
+    }
+}
+
+/// The solver's outputs kept across solves.
+struct Solver {
+    cp: Vec<f64>,
+    inv: Vec<f64>,
+    dprev: Vec<f64>,
+    pf: Vec<f64>,
+    qf: Vec<f64>,
+    p: Vec<f64>,
+    q: Vec<f64>,
+    kp: Vec<f64>,
+    kq: Vec<f64>,
+    dirty: Vec<bool>,
+    windows: Vec<(usize, usize)>,
+}
+
+impl Solver {
+    fn new(n: usize) -> Solver {
+        let blocks = n.div_ceil(SUM_BLOCK);
+        Solver {
+            cp: vec![0.0; n],
+            inv: vec![0.0; n],
+            dprev: vec![f64::NAN; n],
+            pf: vec![0.0; n],
+            qf: vec![0.0; n],
+            p: vec![0.0; n],
+            q: vec![0.0; n],
+            kp: vec![0.0; blocks],
+            kq: vec![0.0; blocks],
+            dirty: vec![false; blocks],
+            windows: Vec::new(),
+        }
+    }
+
+    fn solve(&mut self, sys: &System, changes: Option<&[usize]>) -> (f64, f64) {
+        forward(
+            changes,
+            C_ASP,
+            &sys.w,
+            &sys.active,
+            Rows {
+                diag: &sys.diag,
+                rhs: &sys.rhs,
+                kc: &sys.kc,
+                kl: &sys.kl,
+            },
+            Sweep {
+                cp: &mut self.cp,
+                inv: &mut self.inv,
+                dprev: &mut self.dprev,
+                pf: &mut self.pf,
+                qf: &mut self.qf,
+            },
+            &mut self.windows,
+        );
+        backward(
+            &self.windows,
+            &sys.kc,
+            &self.cp,
+            &self.pf,
+            &self.qf,
+            Back {
+                p: &mut self.p,
+                q: &mut self.q,
+                kp: &mut self.kp,
+                kq: &mut self.kq,
+                dirty: &mut self.dirty,
+            },
+        )
+    }
+}
+
+/// A x for the tridiagonal A of `sys`: diagonal diag + c_asp on contact
+/// rows, off-diagonals -kl.
+fn apply(sys: &System, x: &[f64]) -> Vec<f64> {
+    let n = x.len();
+    (0..n)
+        .map(|j| {
+            let d = sys.diag[j] + if sys.active[j] { C_ASP } else { 0.0 };
+            let mut r = d * x[j];
+            if j > 0 {
+                r -= sys.kl[j - 1] * x[j - 1];
+            }
+            if j + 1 < n {
+                r -= sys.kl[j] * x[j + 1];
+            }
+            r
+        })
+        .collect()
+}
+
+/// The sweeps solve A p = b + c_asp w (contact rows) and A q = kc: the
+/// residuals are at rounding level, and the rim sums are sum kc p and
+/// sum kc (q - 1).
+#[test]
+fn sweeps_solve_the_tridiagonal_systems() {
+    let n = 3 * SUM_BLOCK + 17;
+    let sys = system(n, 7);
+    let mut s = Solver::new(n);
+    let (kp, kq) = s.solve(&sys, None);
+    let ap = apply(&sys, &s.p);
+    let aq = apply(&sys, &s.q);
+    for j in 0..n {
+        let b = sys.rhs[j] + if sys.active[j] { C_ASP * sys.w[j] } else { 0.0 };
+        assert!((ap[j] - b).abs() <= 1e-12 * (1.0 + b.abs()), "p row {j}");
+        assert!((aq[j] - sys.kc[j]).abs() <= 1e-12 * sys.kc[j], "q row {j}");
+    }
+    let want_kp: f64 = (0..n).map(|j| sys.kc[j] * s.p[j]).sum();
+    let want_kq: f64 = (0..n).map(|j| sys.kc[j] * (s.q[j] - 1.0)).sum();
+    assert!((kp - want_kp).abs() <= 1e-12 * want_kp.abs().max(1.0));
+    assert!((kq - want_kq).abs() <= 1e-12 * want_kq.abs().max(1.0));
+}
+
+/// After contact flips at a few rows, the windowed re-solve gives bitwise
+/// what a solve from scratch of the new system gives, and sweeps fewer rows.
+#[test]
+fn windowed_resolves_equal_a_solve_from_scratch() {
+    let n = 4 * SUM_BLOCK;
+    let mut sys = system(n, 11);
+    let mut s = Solver::new(n);
+    s.solve(&sys, None);
+    let mut rng = SplitMix64::new(3);
+    for round in 0..20 {
+        let mut changes: Vec<usize> = (0..1 + round % 4)
+            .map(|_| (rng.next_f64() * n as f64) as usize % n)
+            .collect();
+        changes.sort_unstable();
+        changes.dedup();
+        for &j in &changes {
+            sys.active[j] = !sys.active[j];
+        }
+        let sums = s.solve(&sys, Some(&changes));
+        let swept: usize = s.windows.iter().map(|(a, b)| b - a).sum();
+        assert!(swept < n, "round {round}: the re-solve swept every row");
+        let mut fresh = Solver::new(n);
+        let fresh_sums = fresh.solve(&sys, None);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&s.p), bits(&fresh.p), "p, round {round}");
+        assert_eq!(bits(&s.q), bits(&fresh.q), "q, round {round}");
+        assert_eq!(
+            (sums.0.to_bits(), sums.1.to_bits()),
+            (fresh_sums.0.to_bits(), fresh_sums.1.to_bits()),
+            "sums, round {round}"
+        );
+    }
+}
