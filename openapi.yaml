@@ -490,32 +490,210 @@ components:
       type: object
       required: [inputs]
       properties:
-        inputs:
-          type: object
-          required: [profile]
-          description: |
-            `profile` (an id) and `material` (an id, default `tread-default`), and
-            every model setting with its MODEL.md default (see
-            GET /processes/wet-grip): velocities_m_s, temperature_c, pressure_mpa,
-            elements, spacing_um, tread_height_mm, coupling_length_mm,
-            road_modulus_gpa, slide_mm, windows, penetration_steps, substeps,
-            profile_offset_mm, loading_time_s, thermal, thermal_layer_mm, strain,
-            inertia, mass_scale, rho_inf, rim, periodic, persson_q1_max_per_m,
-            persson_points_per_decade, full_shape.
-          properties:
-            profile: {type: string}
-            material: {type: string}
-            velocities_m_s: {type: array, items: {type: number}}
-            temperature_c: {type: number}
-            pressure_mpa: {type: number}
-            elements: {type: integer}
-            spacing_um: {type: number}
-            slide_mm: {type: number}
-            windows: {type: integer}
-            profile_offset_mm: {type: number}
-            thermal: {type: boolean}
-            strain: {type: boolean}
-            inertia: {type: boolean}
+        inputs: {$ref: "#/components/schemas/ExecuteInputs"}
+    # BEGIN ExecuteInputs: generated from wetgrip_core::JobInputs (doc comments, defaults, ranges); UPDATE_OPENAPI=1 cargo test -p wetgrip-service openapi rewrites it
+    ExecuteInputs:
+      {
+        "additionalProperties": false,
+        "description": "The job inputs in API units, every one with its MODEL.md default; the\nnames are the `wetgrip simulate` flags with underscores.",
+        "properties": {
+          "coupling_length_mm": {
+            "default": 0.1,
+            "description": "Coupling length l_c, mm.",
+            "format": "double",
+            "minimum": 0.0,
+            "type": "number"
+          },
+          "elements": {
+            "default": 30000,
+            "description": "Number of EREs N.",
+            "maximum": 10000000,
+            "minimum": 1,
+            "type": "integer"
+          },
+          "full_shape": {
+            "default": false,
+            "description": "Store the deformed shape at full resolution instead of <= 2,000 points.",
+            "type": "boolean"
+          },
+          "inertia": {
+            "default": false,
+            "description": "Node masses (generalized-alpha); off is the quasi-static limit m = 0.",
+            "type": "boolean"
+          },
+          "loading_time_s": {
+            "default": null,
+            "description": "Penetration loading time, s (null: contact length / velocity).",
+            "format": "double",
+            "nullable": true,
+            "type": "number"
+          },
+          "mass_scale": {
+            "default": 1.0,
+            "description": "Factor on the node mass.",
+            "format": "double",
+            "type": "number"
+          },
+          "material": {
+            "default": "tread-default",
+            "description": "Material id (POST /materials).",
+            "type": "string"
+          },
+          "penetration_steps": {
+            "default": 200,
+            "description": "Penetration load steps.",
+            "maximum": 1000000,
+            "minimum": 1,
+            "type": "integer"
+          },
+          "periodic": {
+            "default": false,
+            "description": "Wrap the profile periodically.",
+            "type": "boolean"
+          },
+          "persson_points_per_decade": {
+            "default": 10,
+            "description": "Velocities of Persson's dense sweep per decade.",
+            "maximum": 100,
+            "minimum": 1,
+            "type": "integer"
+          },
+          "persson_q1_max_per_m": {
+            "default": 10000000.0,
+            "description": "Cap on Persson's upper wavenumber, rad/m.",
+            "format": "double",
+            "type": "number"
+          },
+          "pressure_mpa": {
+            "default": 0.2,
+            "description": "Nominal contact pressure, MPa.",
+            "format": "double",
+            "type": "number"
+          },
+          "profile": {
+            "description": "Profile id (POST /profiles).",
+            "type": "string"
+          },
+          "profile_offset_mm": {
+            "default": 0.0,
+            "description": "Contact window offset from the crop start, mm.",
+            "format": "double",
+            "minimum": 0.0,
+            "type": "number"
+          },
+          "rho_inf": {
+            "default": 0.8,
+            "description": "Generalized-alpha spectral radius.",
+            "format": "double",
+            "maximum": 1.0,
+            "minimum": 0.0,
+            "type": "number"
+          },
+          "rim": {
+            "default": "load",
+            "description": "Rim control: load or displacement.",
+            "oneOf": [
+              {
+                "description": "Massless rim under the normal load F_N (the paper's, default).",
+                "enum": [
+                  "load"
+                ],
+                "type": "string"
+              },
+              {
+                "description": "Rim held at its penetration-end height during friction; mu is then\nreferred to the window's mean normal force.",
+                "enum": [
+                  "displacement"
+                ],
+                "type": "string"
+              }
+            ]
+          },
+          "road_modulus_gpa": {
+            "default": 30.0,
+            "description": "Road modulus, GPa.",
+            "format": "double",
+            "type": "number"
+          },
+          "slide_mm": {
+            "default": 10.0,
+            "description": "Sliding distance S, mm.",
+            "format": "double",
+            "type": "number"
+          },
+          "spacing_um": {
+            "default": 3.3,
+            "description": "ERE spacing, um.",
+            "format": "double",
+            "minimum": 0.1,
+            "type": "number"
+          },
+          "strain": {
+            "default": true,
+            "description": "Kraus strain softening (when the material has Kraus parameters).",
+            "type": "boolean"
+          },
+          "substeps": {
+            "default": 2,
+            "description": "Friction steps per ERE spacing.",
+            "maximum": 1000,
+            "minimum": 1,
+            "type": "integer"
+          },
+          "temperature_c": {
+            "default": 20.0,
+            "description": "Rubber start temperature, degC.",
+            "format": "double",
+            "type": "number"
+          },
+          "thermal": {
+            "default": true,
+            "description": "Per-ERE temperature (flash layer).",
+            "type": "boolean"
+          },
+          "thermal_layer_mm": {
+            "default": null,
+            "description": "Flash layer thickness, mm (null: the thermal diffusion length).",
+            "format": "double",
+            "nullable": true,
+            "type": "number"
+          },
+          "tread_height_mm": {
+            "default": 10.0,
+            "description": "Tread height L0, mm.",
+            "format": "double",
+            "type": "number"
+          },
+          "velocities_m_s": {
+            "default": [
+              0.1,
+              1.0,
+              3.0,
+              10.0,
+              30.0
+            ],
+            "description": "Sliding velocities, m/s.",
+            "items": {
+              "format": "double",
+              "type": "number"
+            },
+            "maxItems": 100,
+            "minItems": 1,
+            "type": "array"
+          },
+          "windows": {
+            "default": 24,
+            "description": "Report windows.",
+            "minimum": 1,
+            "type": "integer"
+          }
+        },
+        "required": [
+          "profile"
+        ],
+        "type": "object"
+      }
+    # END ExecuteInputs
     StatusInfo:
       type: object
       required: [jobID, processID, type, status, links]

@@ -4,14 +4,15 @@
 use super::out;
 use super::profile_args::ProfileArgs;
 use super::{load_material, to_json};
-use anyhow::bail;
+use anyhow::{anyhow, bail, Context as _};
 use clap::Args;
 use std::fmt::Write as _;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Mutex;
 use std::time::Instant;
-use wetgrip_core::{run_job, Control, JobInputs, JobProfile, Progress, RimControl};
+use wetgrip_core::{run_job, Control, JobInputs, JobProfile, Progress};
+use wetgrip_service::catalog::BUILTIN_MATERIAL;
 
 /// The arguments.
 #[derive(Args)]
@@ -102,49 +103,117 @@ pub struct SimulateArgs {
     /// Worker threads for the velocities [default: the number of cores].
     #[arg(long)]
     pub threads: Option<usize>,
+    /// A job document (JSON): the service's execution request or its
+    /// `inputs` object; flags given override it.
+    #[arg(long)]
+    pub inputs: Option<PathBuf>,
+    /// Set any job input by name, its value as JSON (`--set windows=48`,
+    /// `--set rim=displacement`); repeatable, applied last.
+    #[arg(long, value_name = "NAME=VALUE")]
+    pub set: Vec<String>,
     /// Print the job result document (JSON) instead of a table.
     #[arg(long)]
     pub json: bool,
 }
 
 impl SimulateArgs {
+    /// The job inputs: the `--inputs` document (an execution request, or its
+    /// `inputs` object), then each flag given, then each `--set`, read by
+    /// the service's own rules (unknown names and bad values are errors
+    /// naming the field). The ids `profile` and `material` of a document
+    /// name the built-ins here; files come with `--profile`, `--material`.
     pub fn inputs(&self) -> anyhow::Result<JobInputs> {
-        let d = JobInputs::default();
-        let rim = match self.rim.as_deref() {
-            None => d.rim,
-            Some("load") => RimControl::Load,
-            Some("displacement") => RimControl::Displacement,
-            Some(other) => {
-                bail!("--rim: '{other}' is not one of load, displacement")
-            }
+        let mut map = match &self.inputs {
+            Some(path) => inputs_document(path)?,
+            None => serde_json::Map::new(),
         };
-        Ok(JobInputs {
-            velocities_m_s: self.velocity.clone().unwrap_or(d.velocities_m_s),
-            temperature_c: self.temperature_c.unwrap_or(d.temperature_c),
-            pressure_mpa: self.pressure_mpa.unwrap_or(d.pressure_mpa),
-            elements: self.elements.unwrap_or(d.elements),
-            spacing_um: self.spacing_um.unwrap_or(d.spacing_um),
-            tread_height_mm: self.tread_height_mm.unwrap_or(d.tread_height_mm),
-            coupling_length_mm: self.coupling_length_mm.unwrap_or(d.coupling_length_mm),
-            road_modulus_gpa: self.road_modulus_gpa.unwrap_or(d.road_modulus_gpa),
-            slide_mm: self.slide_mm.unwrap_or(d.slide_mm),
-            windows: self.windows.unwrap_or(d.windows),
-            penetration_steps: self.penetration_steps.unwrap_or(d.penetration_steps),
-            substeps: self.substeps.unwrap_or(d.substeps),
-            profile_offset_mm: self.profile_offset_mm.unwrap_or(d.profile_offset_mm),
-            loading_time_s: self.loading_time_s.or(d.loading_time_s),
-            thermal: !self.no_thermal && d.thermal,
-            thermal_layer_mm: self.thermal_layer_mm.or(d.thermal_layer_mm),
-            strain: !self.no_strain && d.strain,
-            inertia: self.inertia || (d.inertia && !self.no_inertia),
-            mass_scale: self.mass_scale.unwrap_or(d.mass_scale),
-            rho_inf: self.rho_inf.unwrap_or(d.rho_inf),
-            rim,
-            periodic: self.periodic || d.periodic,
-            persson_q1_max_per_m: self.persson_q1_max_per_m.unwrap_or(d.persson_q1_max_per_m),
-            persson_points_per_decade: d.persson_points_per_decade,
-            full_shape: self.full_shape,
+        for id in ["profile", "material"] {
+            if let Some(v) = map.remove(id) {
+                let builtin = match id {
+                    "profile" => wetgrip_core::example::NAME,
+                    _ => BUILTIN_MATERIAL,
+                };
+                if v != builtin {
+                    bail!("{id}: {v} is a service id; give the file with --{id} (the built-in is '{builtin}')");
+                }
+            }
+        }
+        let given: [(&str, Option<serde_json::Value>); 24] = [
+            ("velocities_m_s", self.velocity.clone().map(Into::into)),
+            ("temperature_c", self.temperature_c.map(Into::into)),
+            ("pressure_mpa", self.pressure_mpa.map(Into::into)),
+            ("elements", self.elements.map(Into::into)),
+            ("spacing_um", self.spacing_um.map(Into::into)),
+            ("tread_height_mm", self.tread_height_mm.map(Into::into)),
+            (
+                "coupling_length_mm",
+                self.coupling_length_mm.map(Into::into),
+            ),
+            ("road_modulus_gpa", self.road_modulus_gpa.map(Into::into)),
+            ("slide_mm", self.slide_mm.map(Into::into)),
+            ("windows", self.windows.map(Into::into)),
+            ("penetration_steps", self.penetration_steps.map(Into::into)),
+            ("substeps", self.substeps.map(Into::into)),
+            ("profile_offset_mm", self.profile_offset_mm.map(Into::into)),
+            ("loading_time_s", self.loading_time_s.map(Into::into)),
+            ("thermal_layer_mm", self.thermal_layer_mm.map(Into::into)),
+            ("mass_scale", self.mass_scale.map(Into::into)),
+            ("rho_inf", self.rho_inf.map(Into::into)),
+            ("rim", self.rim.clone().map(Into::into)),
+            (
+                "persson_q1_max_per_m",
+                self.persson_q1_max_per_m.map(Into::into),
+            ),
+            ("thermal", self.no_thermal.then_some(false.into())),
+            ("strain", self.no_strain.then_some(false.into())),
+            (
+                "inertia",
+                (self.inertia || self.no_inertia).then_some(self.inertia.into()),
+            ),
+            ("periodic", self.periodic.then_some(true.into())),
+            ("full_shape", self.full_shape.then_some(true.into())),
+        ];
+        for (name, value) in given {
+            if let Some(v) = value {
+                // serde_json writes a non-finite number as null.
+                let non_finite =
+                    v.is_null() || v.as_array().is_some_and(|a| a.iter().any(|x| x.is_null()));
+                if non_finite {
+                    bail!("{name}: must be a finite number");
+                }
+                map.insert(name.into(), v);
+            }
+        }
+        for set in &self.set {
+            let (name, value) = set
+                .split_once('=')
+                .ok_or_else(|| anyhow!("--set {set}: expected NAME=VALUE"))?;
+            // A value that is not JSON is a string (rim=load).
+            let value = serde_json::from_str(value).unwrap_or_else(|_| value.into());
+            map.insert(name.trim().into(), value);
+        }
+        serde_path_to_error::deserialize(serde_json::Value::Object(map)).map_err(|e| {
+            let path = e.path().to_string();
+            anyhow!("{path}: {}", e.into_inner())
         })
+    }
+}
+
+/// The inputs object of a job document: `{"inputs": {...}}` as the service
+/// takes it, or the inputs object itself.
+fn inputs_document(
+    path: &std::path::Path,
+) -> anyhow::Result<serde_json::Map<String, serde_json::Value>> {
+    let text = std::fs::read_to_string(path).with_context(|| path.display().to_string())?;
+    let doc: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let inputs = match doc.get("inputs") {
+        Some(inner) => inner.clone(),
+        None => doc,
+    };
+    match inputs {
+        serde_json::Value::Object(map) => Ok(map),
+        _ => bail!("{}: the inputs must be a JSON object", path.display()),
     }
 }
 

@@ -48,7 +48,7 @@ async function main() {
   await page.goto(`${base}/#/new`);
   await page.waitForSelector("#job-form");
   await page.selectOption('#job-form select[name="profile"]', profileId);
-  await page.fill('#job-form input[name="velocities"]', "1,10");
+  await page.fill('#job-form input[name="velocities_m_s"]', "1,10");
   await page.fill('#job-form input[name="elements"]', "300");
   await page.fill('#job-form input[name="spacing_um"]', "10");
   await page.fill('#job-form input[name="slide_mm"]', "0.5");

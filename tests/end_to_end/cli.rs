@@ -145,3 +145,70 @@ fn persson_from_profile_and_from_psd() {
     assert!((v["settings"]["q1_per_m"].as_f64().unwrap() / 1e5 - 1.0).abs() < 1e-9);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `simulate --inputs` takes the service's execution document; flags and
+/// `--set` override it, by the service's own rules.
+#[test]
+fn simulate_takes_the_services_job_document() {
+    let dir = std::env::temp_dir().join(format!("wetgrip-cli-inputs-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let job = dir.join("job.json");
+    std::fs::write(
+        &job,
+        r#"{"inputs": {"profile": "captif-station-0", "material": "tread-default", "elements": 300, "spacing_um": 10, "slide_mm": 0.5, "velocities_m_s": [10], "profile_offset_mm": 200}}"#,
+    )
+    .unwrap();
+    let job_s = job.to_str().unwrap();
+    let run = |args: &[&str]| {
+        let (code, out, err) = wetgrip(args);
+        assert_eq!(code, 0, "{err}");
+        serde_json::from_str::<serde_json::Value>(&out).unwrap()
+    };
+    let from_doc = run(&["simulate", "--inputs", job_s, "--json"]);
+    let from_flags = run(&[
+        "simulate",
+        "--elements",
+        "300",
+        "--spacing-um",
+        "10",
+        "--slide-mm",
+        "0.5",
+        "--velocity",
+        "10",
+        "--profile-offset-mm",
+        "200",
+        "--json",
+    ]);
+    assert_eq!(from_doc["settings"], from_flags["settings"]);
+    assert_eq!(from_doc["results"], from_flags["results"]);
+    let set = run(&[
+        "simulate",
+        "--inputs",
+        job_s,
+        "--set",
+        "windows=12",
+        "--set",
+        "rim=displacement",
+        "--json",
+    ]);
+    assert_eq!(set["settings"]["windows"], 12);
+    assert_eq!(set["settings"]["rim"], "displacement");
+    assert_eq!(set["settings"]["elements"], 300);
+    assert_eq!(
+        set["results"][0]["friction"]["windows"]
+            .as_array()
+            .unwrap()
+            .len(),
+        12
+    );
+    let (code, _, err) = wetgrip(&["simulate", "--inputs", job_s, "--set", "nonsense=1"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("nonsense"), "{err}");
+    let (code, _, err) = wetgrip(&["simulate", "--inputs", job_s, "--set", "rim=sideways"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("rim") && err.contains("sideways"), "{err}");
+    let (code, _, err) = wetgrip(&["simulate", "--temperature-c", "inf"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("temperature_c"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

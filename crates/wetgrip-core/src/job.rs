@@ -2,15 +2,19 @@
 //! result document (MODEL.md 7). Shared by the CLI and the service, so both
 //! return the same numbers for the same inputs.
 
-use crate::chain::{self, ChainError, ChainSettings, Control, RimControl, VelocityResult};
-use crate::material::{Material, MaterialError};
+use crate::chain::{self, ChainError, ChainSettings, Control, RimControl};
+use crate::material::{Material, MaterialError, KELVIN_OFFSET};
 use crate::persson::{self, PerssonError, PerssonSettings};
 use crate::texture::{self, PreparedProfile, Profile, TextureError, TextureSettings};
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 
-/// Celsius to kelvin offset.
-const KELVIN: f64 = 273.15;
+mod document;
+use document::velocity_document;
+pub use document::{
+    DepthPoint, FrictionDocument, PenetrationDocument, PerssonCurve, Provenance, ResultDocument,
+    ShapeDocument, VelocityDocument, WindowDocument,
+};
+use sha2::{Digest, Sha256};
 
 /// The job layer's one error type.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -63,34 +67,42 @@ fn default_velocities() -> Vec<f64> {
 
 /// The job inputs in API units, every one with its MODEL.md default; the
 /// names are the `wetgrip simulate` flags with underscores.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct JobInputs {
     /// Sliding velocities, m/s.
+    #[schemars(length(min = 1, max = 100))]
     pub velocities_m_s: Vec<f64>,
     /// Rubber start temperature, degC.
     pub temperature_c: f64,
     /// Nominal contact pressure, MPa.
     pub pressure_mpa: f64,
     /// Number of EREs N.
+    #[schemars(range(min = 1, max = 10_000_000))]
     pub elements: usize,
     /// ERE spacing, um.
+    #[schemars(range(min = 0.1))]
     pub spacing_um: f64,
     /// Tread height L0, mm.
     pub tread_height_mm: f64,
     /// Coupling length l_c, mm.
+    #[schemars(range(min = 0.0))]
     pub coupling_length_mm: f64,
     /// Road modulus, GPa.
     pub road_modulus_gpa: f64,
     /// Sliding distance S, mm.
     pub slide_mm: f64,
     /// Report windows.
+    #[schemars(range(min = 1))]
     pub windows: usize,
     /// Penetration load steps.
+    #[schemars(range(min = 1, max = 1_000_000))]
     pub penetration_steps: usize,
     /// Friction steps per ERE spacing.
+    #[schemars(range(min = 1, max = 1000))]
     pub substeps: usize,
     /// Contact window offset from the crop start, mm.
+    #[schemars(range(min = 0.0))]
     pub profile_offset_mm: f64,
     /// Penetration loading time, s (null: contact length / velocity).
     pub loading_time_s: Option<f64>,
@@ -105,6 +117,7 @@ pub struct JobInputs {
     /// Factor on the node mass.
     pub mass_scale: f64,
     /// Generalized-alpha spectral radius.
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub rho_inf: f64,
     /// Rim control: load or displacement.
     pub rim: RimControl,
@@ -113,6 +126,7 @@ pub struct JobInputs {
     /// Cap on Persson's upper wavenumber, rad/m.
     pub persson_q1_max_per_m: f64,
     /// Velocities of Persson's dense sweep per decade.
+    #[schemars(range(min = 1, max = 100))]
     pub persson_points_per_decade: usize,
     /// Store the deformed shape at full resolution instead of <= 2,000 points.
     pub full_shape: bool,
@@ -188,6 +202,33 @@ impl JobInputs {
     }
 }
 
+/// The JSON Schema of [`JobInputs`] in OpenAPI 3.0's dialect, subschemas
+/// inline: every input's description (its doc comment), type, range and
+/// default. The service's process description and `openapi.yaml` are
+/// derived from it.
+pub fn job_inputs_schema() -> serde_json::Value {
+    let mut settings = schemars::generate::SchemaSettings::openapi3();
+    settings.inline_subschemas = true;
+    let mut v = settings
+        .into_generator()
+        .into_root_schema_for::<JobInputs>()
+        .to_value();
+    if let Some(o) = v.as_object_mut() {
+        o.remove("$schema");
+        o.remove("title");
+        // schemars marks unsigned integers "uint", a format OpenAPI 3.0 does
+        // not define; the minimum says it.
+        if let Some(props) = o.get_mut("properties").and_then(|p| p.as_object_mut()) {
+            for p in props.values_mut().filter_map(|p| p.as_object_mut()) {
+                if p.get("format").is_some_and(|f| f != "double") {
+                    p.remove("format");
+                }
+            }
+        }
+    }
+    v
+}
+
 /// The profile of a job: cropped and prepared, with what identifies it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct JobProfile {
@@ -229,6 +270,11 @@ impl JobProfile {
     }
 }
 
+/// SHA-256 of `bytes` as lower-case hex: the content hashes results echo.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    hex(&Sha256::digest(bytes))
+}
+
 fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
@@ -236,254 +282,7 @@ fn hex(bytes: &[u8]) -> String {
 /// SHA-256 of a material's canonical JSON document.
 pub fn material_sha256(m: &Material) -> String {
     let json = serde_json::to_string(m.doc()).unwrap_or_default();
-    hex(&Sha256::digest(json.as_bytes()))
-}
-
-/// The result document of a job (API units in every name).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ResultDocument {
-    /// One entry per velocity, in the order asked.
-    pub results: Vec<VelocityDocument>,
-    /// Persson's dense sweep.
-    pub persson: PerssonCurve,
-    /// Things the user should know.
-    pub warnings: Vec<String>,
-    /// Every input with defaults filled, as used.
-    pub settings: JobInputs,
-    /// What produced the numbers.
-    pub provenance: Provenance,
-}
-
-/// Provenance of a result.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Provenance {
-    /// wetgrip version.
-    pub wetgrip_version: String,
-    /// Profile name.
-    pub profile: String,
-    /// SHA-256 of the cropped profile samples.
-    pub profile_sha256: String,
-    /// Crop start, mm (null: from the first sample).
-    pub crop_start_mm: Option<f64>,
-    /// Crop end, mm (null: to the last sample).
-    pub crop_end_mm: Option<f64>,
-    /// Cropped profile length, mm.
-    pub profile_length_mm: f64,
-    /// Mean sampling interval of the profile, mm.
-    pub profile_spacing_mm: f64,
-    /// Material name.
-    pub material: String,
-    /// SHA-256 of the material's canonical JSON.
-    pub material_sha256: String,
-    /// What the chain does with the Kraus loss factor.
-    pub strain_model: String,
-}
-
-/// Persson's sweep.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PerssonCurve {
-    /// Velocities, m/s.
-    pub velocities_m_s: Vec<f64>,
-    /// Friction coefficients.
-    pub mu: Vec<f64>,
-    /// Contact area ratios P(q1).
-    pub contact_ratio: Vec<f64>,
-    /// Lower wavenumber, rad/m.
-    pub q0_per_m: f64,
-    /// Upper wavenumber, rad/m.
-    pub q1_per_m: f64,
-}
-
-/// One velocity of the result document.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct VelocityDocument {
-    /// Velocity, m/s.
-    pub velocity_m_s: f64,
-    /// Penetration module.
-    pub penetration: PenetrationDocument,
-    /// Friction module.
-    pub friction: FrictionDocument,
-    /// Persson's mu at this velocity.
-    pub persson_mu: f64,
-    /// Persson's contact ratio at this velocity.
-    pub persson_contact_ratio: f64,
-}
-
-/// The penetration module's figures, mm.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PenetrationDocument {
-    /// How deep the rubber reaches below the highest peak, mm.
-    pub depth_mm: f64,
-    /// Mean rubber-road separation, mm.
-    pub mean_separation_mm: f64,
-    /// Fraction of EREs in contact.
-    pub contact_ratio: f64,
-    /// Mean column compression, mm.
-    pub mean_compression_mm: f64,
-    /// Loading time, s.
-    pub loading_time_s: f64,
-    /// Load steps.
-    pub steps: usize,
-    /// Deformed shape at the end of penetration.
-    pub shape: ShapeDocument,
-    /// Depth over the loading.
-    pub history: Vec<DepthPoint>,
-}
-
-/// The deformed rubber over the texture, mm.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ShapeDocument {
-    /// Position from the contact window's start, mm.
-    pub x_mm: Vec<f64>,
-    /// Rubber (node) heights, mm.
-    pub rubber_mm: Vec<f64>,
-    /// Texture heights, mm.
-    pub texture_mm: Vec<f64>,
-}
-
-/// One point of the depth history.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DepthPoint {
-    /// Time, s.
-    pub t_s: f64,
-    /// Load over F_N.
-    pub load_fraction: f64,
-    /// Depth, mm.
-    pub depth_mm: f64,
-}
-
-/// The friction module's figures.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct FrictionDocument {
-    /// Equilibrium mu (energy), mean over the second half of the windows.
-    pub mu: f64,
-    /// Its sample standard deviation.
-    pub mu_std: f64,
-    /// Smallest window mu of the second half.
-    pub mu_min: f64,
-    /// Largest window mu of the second half.
-    pub mu_max: f64,
-    /// Mean mu_work (horizontal force) over the second half.
-    pub mu_work: f64,
-    /// Per report window.
-    pub windows: Vec<WindowDocument>,
-    /// Dissipated energy over the slide, J per m of width.
-    pub dissipated_energy_j_per_m: f64,
-    /// Highest temperature rise, degC.
-    pub temperature_rise_max_c: f64,
-    /// Mean temperature rise, degC.
-    pub temperature_rise_mean_c: f64,
-    /// Mean dynamic strain amplitude (last window).
-    pub strain_amplitude_mean: f64,
-    /// Largest dynamic strain amplitude (last window).
-    pub strain_amplitude_max: f64,
-    /// Mean Kraus storage factor at the end.
-    pub storage_factor_mean: f64,
-    /// Largest |energy residual| of a window over its input.
-    pub energy_residual_max_rel: f64,
-    /// Friction steps.
-    pub steps: usize,
-    /// Step, s.
-    pub dt_s: f64,
-    /// Mean contact active-set iterations per friction step.
-    pub active_set_iterations_mean: f64,
-    /// Most active-set iterations in a friction step.
-    pub active_set_iterations_max: usize,
-}
-
-/// One report window.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct WindowDocument {
-    /// End time from the friction start, s.
-    pub t_end_s: f64,
-    /// mu from dissipation.
-    pub mu_energy: f64,
-    /// mu from the road's work.
-    pub mu_work: f64,
-    /// Dissipation, J/m.
-    pub dissipation_j_per_m: f64,
-    /// Road work, J/m.
-    pub road_work_j_per_m: f64,
-    /// Load work, J/m.
-    pub load_work_j_per_m: f64,
-    /// Stored energy change, J/m.
-    pub stored_change_j_per_m: f64,
-    /// Kraus softening, J/m.
-    pub softening_j_per_m: f64,
-    /// Residual over input.
-    pub residual_rel: f64,
-    /// Highest temperature rise at the window's end, degC.
-    pub temperature_rise_max_c: f64,
-}
-
-fn mm(v: &[f64]) -> Vec<f64> {
-    v.iter().map(|x| x * 1e3).collect()
-}
-
-fn velocity_document(r: &VelocityResult, persson: (f64, f64)) -> VelocityDocument {
-    let p = &r.penetration;
-    let f = &r.friction;
-    VelocityDocument {
-        velocity_m_s: r.velocity_m_s,
-        penetration: PenetrationDocument {
-            depth_mm: p.depth_m * 1e3,
-            mean_separation_mm: p.mean_separation_m * 1e3,
-            contact_ratio: p.contact_ratio,
-            mean_compression_mm: p.mean_compression_m * 1e3,
-            loading_time_s: p.loading_time_s,
-            steps: p.steps,
-            shape: ShapeDocument {
-                x_mm: mm(&p.shape_x_m),
-                rubber_mm: mm(&p.shape_y_m),
-                texture_mm: mm(&p.shape_w_m),
-            },
-            history: p
-                .history
-                .iter()
-                .map(|&(t_s, load_fraction, d)| DepthPoint {
-                    t_s,
-                    load_fraction,
-                    depth_mm: d * 1e3,
-                })
-                .collect(),
-        },
-        friction: FrictionDocument {
-            mu: f.mu,
-            mu_std: f.mu_std,
-            mu_min: f.mu_min,
-            mu_max: f.mu_max,
-            mu_work: f.mu_work,
-            windows: f
-                .windows
-                .iter()
-                .map(|w| WindowDocument {
-                    t_end_s: w.t_end_s,
-                    mu_energy: w.mu_energy,
-                    mu_work: w.mu_work,
-                    dissipation_j_per_m: w.dissipation_j,
-                    road_work_j_per_m: w.road_work_j,
-                    load_work_j_per_m: w.load_work_j,
-                    stored_change_j_per_m: w.stored_change_j,
-                    softening_j_per_m: w.softening_j,
-                    residual_rel: w.residual_rel,
-                    temperature_rise_max_c: w.temperature_rise_max_k,
-                })
-                .collect(),
-            dissipated_energy_j_per_m: f.dissipated_energy_j,
-            temperature_rise_max_c: f.temperature_rise_max_k,
-            temperature_rise_mean_c: f.temperature_rise_mean_k,
-            strain_amplitude_mean: f.strain_amplitude_mean,
-            strain_amplitude_max: f.strain_amplitude_max,
-            storage_factor_mean: f.storage_factor_mean,
-            energy_residual_max_rel: f.energy_residual_max_rel,
-            steps: f.steps,
-            dt_s: f.dt_s,
-            active_set_iterations_mean: f.mean_iterations,
-            active_set_iterations_max: f.max_iterations,
-        },
-        persson_mu: persson.0,
-        persson_contact_ratio: persson.1,
-    }
+    sha256_hex(json.as_bytes())
 }
 
 /// Checks a job before any work: everything the chain and Persson will refuse.
@@ -521,7 +320,7 @@ pub fn validate(
         &profile.prepared,
         material,
         &s,
-        inputs.temperature_c + KELVIN,
+        inputs.temperature_c + KELVIN_OFFSET,
         inputs.pressure_mpa * 1e6,
         &inputs.velocities_m_s,
     )?;
@@ -540,7 +339,7 @@ pub fn run_job(
     validate(profile, material, inputs)?;
     let s = inputs.chain_settings();
     let mut warnings = Vec::new();
-    let t_k = inputs.temperature_c + KELVIN;
+    let t_k = inputs.temperature_c + KELVIN_OFFSET;
     let sigma = inputs.pressure_mpa * 1e6;
     let sampling = profile.prepared.mean_spacing_m();
     if s.spacing_m < sampling {
@@ -624,23 +423,4 @@ pub fn run_job(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn defaults_match_the_chain_settings() {
-        // The API-unit defaults convert to the SI defaults (to the last bit
-        // or two: 3.3 um / 1e6 is one ulp from the literal 3.3e-6 m).
-        let a = serde_json::to_value(JobInputs::default().chain_settings()).unwrap();
-        let b = serde_json::to_value(ChainSettings::default()).unwrap();
-        let (a, b) = (a.as_object().unwrap(), b.as_object().unwrap());
-        assert_eq!(a.len(), b.len());
-        for (k, va) in a {
-            let vb = &b[k];
-            match (va.as_f64(), vb.as_f64()) {
-                (Some(x), Some(y)) => assert!((x - y).abs() <= 1e-15 * y.abs(), "{k}: {x} vs {y}"),
-                _ => assert_eq!(va, vb, "{k}"),
-            }
-        }
-    }
-}
+mod tests;

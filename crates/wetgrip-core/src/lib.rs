@@ -63,9 +63,9 @@ pub use chain::{
 
 // MODEL.md 7: a job.
 pub use job::{
-    material_sha256, run_job, validate, DepthPoint, FrictionDocument, JobError, JobInputs,
-    JobProfile, PenetrationDocument, PerssonCurve, Provenance, ResultDocument, ShapeDocument,
-    VelocityDocument, WindowDocument,
+    job_inputs_schema, material_sha256, run_job, sha256_hex, validate, DepthPoint,
+    FrictionDocument, JobError, JobInputs, JobProfile, PenetrationDocument, PerssonCurve,
+    Provenance, ResultDocument, ShapeDocument, VelocityDocument, WindowDocument,
 };
 
 /// SVG plots and CSV tables of result documents, profiles and materials.

@@ -5,12 +5,11 @@
 
 use crate::store::{self, MaterialRow, PreparedRow, ProfileRow, StoreError};
 use serde_json::json;
-use sha2::{Digest, Sha256};
 use sqlx::types::Json;
 use sqlx::SqlitePool;
 use wetgrip_core::{
     analyze, binned_spectrum, detect_format, example, fit_hurst, material_sha256, read_profile,
-    BinnedSpectrum, Format, HurstFit, JobInputs, JobProfile, Material, MaterialDoc,
+    sha256_hex, BinnedSpectrum, Format, HurstFit, JobInputs, JobProfile, Material, MaterialDoc,
     PreparedProfile, ReadOptions, TextureError, TextureSettings, Unit,
 };
 
@@ -139,7 +138,7 @@ pub fn ingest_profile(
         spacing_mm: o.spacing_mm,
         crop_start_mm: o.crop_start_mm,
         crop_end_mm: o.crop_end_mm,
-        sha256: hex(&Sha256::digest(bytes)),
+        sha256: sha256_hex(bytes),
         metrics: Json(serde_json::to_value(report).map_err(|e| invalid("body", e))?),
         created,
     };
@@ -148,11 +147,6 @@ pub fn ingest_profile(
         prepared: prepared_row(&job_profile),
         samples: profile.len(),
     })
-}
-
-/// Lower-case hex of bytes.
-pub fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 fn prepared_row(p: &JobProfile) -> PreparedRow {

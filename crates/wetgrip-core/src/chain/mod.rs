@@ -41,7 +41,7 @@ pub use run::{run_velocities, run_velocity, Control, Progress, Stage};
 use serde::{Deserialize, Serialize};
 
 /// How the rim is driven.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum RimControl {
     /// Massless rim under the normal load F_N (the paper's, default).

@@ -162,34 +162,62 @@ function field(label, input) {
   return el("label", {}, label, input);
 }
 
+// The inputs shown first; every other input of the process description is
+// under "All model settings". Titles, types and defaults come from the
+// server (GET /processes/wet-grip), derived from the job inputs themselves.
+const FIRST_INPUTS = ["velocities_m_s", "temperature_c", "pressure_mpa", "elements", "spacing_um", "slide_mm", "profile_offset_mm"];
+
+// An input element for one described input, named after it.
+function inputFor(name, schema) {
+  const d = schema.default;
+  if (schema.type === "boolean") {
+    const box = el("input", { name, type: "checkbox" });
+    box.checked = d === true;
+    return box;
+  }
+  if (schema.oneOf) {
+    const values = schema.oneOf.map((o) => o.enum[0]);
+    const sel = el("select", { name }, ...values.map((v) => el("option", { value: v }, v)));
+    sel.value = d;
+    return sel;
+  }
+  if (schema.type === "array") return el("input", { name, value: (d || []).join(","), "data-kind": "list" });
+  const attrs = { name, type: "number", step: schema.type === "integer" ? "1" : "any", "data-kind": schema.type };
+  if (d !== null && d !== undefined) attrs.value = String(d);
+  if (schema.nullable) attrs.placeholder = "default";
+  return el("input", attrs);
+}
+
+// The value of one input element as the API takes it (undefined: leave it out).
+function valueOf(input) {
+  if (input.type === "checkbox") return input.checked;
+  if (input.tagName === "SELECT") return input.value;
+  const text = input.value.trim();
+  if (input.dataset.kind === "list") return text.split(",").map((s) => Number(s.trim()));
+  if (text === "") return undefined;
+  return Number(text);
+}
+
 async function newJobPage(mine) {
-  const [profiles, materials] = await Promise.all([api("/profiles"), api("/materials")]);
+  const [profiles, materials, process] = await Promise.all([api("/profiles"), api("/materials"), api("/processes/wet-grip")]);
+  const described = Object.entries(process.inputs).filter(([name]) => name !== "profile" && name !== "material");
+  const row = ([name, d]) => field(d.title, inputFor(name, d.schema));
+  const first = FIRST_INPUTS.map((name) => described.find(([n]) => n === name)).filter(Boolean);
+  const rest = described.filter(([name]) => !FIRST_INPUTS.includes(name));
   const form = el("form", { id: "job-form" },
     field("profile", el("select", { name: "profile", required: "" }, ...profiles.profiles.map((p) => el("option", { value: p.id }, `${p.name} (${p.id.slice(0, 8)})`)))),
     field("material", el("select", { name: "material" }, ...materials.materials.map((m) => el("option", { value: m.id }, `${m.name} (${m.id.slice(0, 8)})`)))),
-    field("velocities (m/s, comma-separated)", el("input", { name: "velocities", value: "0.1,1,3,10,30" })),
-    field("temperature (degC)", el("input", { name: "temperature_c", type: "number", step: "any", value: "20" })),
-    field("pressure (MPa)", el("input", { name: "pressure_mpa", type: "number", step: "any", value: "0.2" })),
-    field("elements N", el("input", { name: "elements", type: "number", value: "30000" })),
-    field("spacing (um)", el("input", { name: "spacing_um", type: "number", step: "any", value: "3.3" })),
-    field("sliding distance (mm)", el("input", { name: "slide_mm", type: "number", step: "any", value: "10" })),
-    field("contact window offset (mm)", el("input", { name: "profile_offset_mm", type: "number", step: "any", value: "0" })),
+    ...first.map(row),
+    el("details", {}, el("summary", {}, "All model settings"), ...rest.map(row)),
     el("button", { type: "submit" }, "Submit job"));
   form.addEventListener("submit", async (e) => {
     e.preventDefault();
     clearError();
-    const f = new FormData(form);
-    const inputs = {
-      profile: f.get("profile"),
-      material: f.get("material"),
-      velocities_m_s: String(f.get("velocities")).split(",").map((s) => Number(s.trim())),
-      temperature_c: Number(f.get("temperature_c")),
-      pressure_mpa: Number(f.get("pressure_mpa")),
-      elements: Number(f.get("elements")),
-      spacing_um: Number(f.get("spacing_um")),
-      slide_mm: Number(f.get("slide_mm")),
-      profile_offset_mm: Number(f.get("profile_offset_mm")),
-    };
+    const inputs = { profile: form.elements.profile.value, material: form.elements.material.value };
+    for (const [name] of described) {
+      const v = valueOf(form.elements[name]);
+      if (v !== undefined) inputs[name] = v;
+    }
     try {
       const info = await api("/processes/wet-grip/execution", { method: "POST", headers: { "content-type": "application/json", accept: "application/json" }, body: JSON.stringify({ inputs }) });
       location.hash = `#/jobs/${info.jobID}`;

@@ -12,7 +12,7 @@ use axum::routing::get;
 use axum::Router;
 use serde_json::{json, Value};
 use std::sync::Arc;
-use wetgrip_core::JobInputs;
+use wetgrip_core::job_inputs_schema;
 
 /// The API definition, served as committed.
 pub const OPENAPI: &str = include_str!("../../../../openapi.yaml");
@@ -88,40 +88,51 @@ async fn processes() -> Response {
     )
 }
 
+/// The execution request's `inputs` object: the profile and material ids
+/// and every [`JobInputs`] field, from the struct's derived schema. The
+/// `ExecuteInputs` schema of `openapi.yaml` is this (a test keeps it so).
+pub fn execute_inputs_schema() -> Value {
+    let mut schema = job_inputs_schema();
+    let props = schema["properties"]
+        .as_object_mut()
+        .expect("an object schema");
+    props.insert(
+        "profile".into(),
+        json!({"type": "string", "description": "Profile id (POST /profiles)."}),
+    );
+    props.insert(
+        "material".into(),
+        json!({"type": "string", "default": BUILTIN_MATERIAL, "description": "Material id (POST /materials)."}),
+    );
+    schema["required"] = json!(["profile"]);
+    schema
+}
+
+/// The OGC process description's inputs: one per property of
+/// [`execute_inputs_schema`], titled by its description.
 fn input_descriptions() -> Value {
-    let d = JobInputs::default();
-    let num = |title: &str, v: Value| json!({"title": title, "schema": {"type": "number", "default": v}, "minOccurs": 0});
-    let int = |title: &str, v: Value| json!({"title": title, "schema": {"type": "integer", "default": v}, "minOccurs": 0});
-    let boolean = |title: &str, v: bool| json!({"title": title, "schema": {"type": "boolean", "default": v}, "minOccurs": 0});
-    json!({
-        "profile": {"title": "profile id (POST /profiles)", "schema": {"type": "string"}, "minOccurs": 1},
-        "material": {"title": "material id (POST /materials)", "schema": {"type": "string", "default": BUILTIN_MATERIAL}, "minOccurs": 0},
-        "velocities_m_s": {"title": "sliding velocities, m/s", "schema": {"type": "array", "items": {"type": "number", "exclusiveMinimum": 0}, "default": d.velocities_m_s}, "minOccurs": 0},
-        "temperature_c": num("rubber start temperature, degC", json!(d.temperature_c)),
-        "pressure_mpa": num("nominal pressure, MPa", json!(d.pressure_mpa)),
-        "elements": int("number of EREs", json!(d.elements)),
-        "spacing_um": num("ERE spacing, um", json!(d.spacing_um)),
-        "tread_height_mm": num("tread height, mm", json!(d.tread_height_mm)),
-        "coupling_length_mm": num("coupling length, mm", json!(d.coupling_length_mm)),
-        "road_modulus_gpa": num("road modulus, GPa", json!(d.road_modulus_gpa)),
-        "slide_mm": num("sliding distance, mm", json!(d.slide_mm)),
-        "windows": int("report windows", json!(d.windows)),
-        "penetration_steps": int("penetration load steps", json!(d.penetration_steps)),
-        "substeps": int("friction steps per spacing", json!(d.substeps)),
-        "profile_offset_mm": num("contact window offset from the crop start, mm", json!(d.profile_offset_mm)),
-        "loading_time_s": {"title": "loading time, s (default contact length / velocity)", "schema": {"type": ["number", "null"]}, "minOccurs": 0},
-        "thermal": boolean("per-ERE temperature", d.thermal),
-        "thermal_layer_mm": {"title": "flash layer, mm (default diffusion length)", "schema": {"type": ["number", "null"]}, "minOccurs": 0},
-        "strain": boolean("Kraus strain softening", d.strain),
-        "inertia": boolean("node masses (off: quasi-static)", d.inertia),
-        "mass_scale": num("factor on the node mass", json!(d.mass_scale)),
-        "rho_inf": num("generalized-alpha spectral radius", json!(d.rho_inf)),
-        "rim": {"title": "rim control", "schema": {"type": "string", "enum": ["load", "displacement"], "default": "load"}, "minOccurs": 0},
-        "periodic": boolean("wrap the profile", d.periodic),
-        "persson_q1_max_per_m": num("cap on Persson's q1, rad/m", json!(d.persson_q1_max_per_m)),
-        "persson_points_per_decade": int("Persson sweep points per decade", json!(d.persson_points_per_decade)),
-        "full_shape": boolean("keep the deformed shape at full resolution", d.full_shape)
-    })
+    let schema = execute_inputs_schema();
+    let required = &schema["required"];
+    let inputs = schema["properties"]
+        .as_object()
+        .expect("an object schema")
+        .iter()
+        .map(|(name, prop)| {
+            let mut prop = prop.clone();
+            let title = prop
+                .as_object_mut()
+                .and_then(|p| p.remove("description"))
+                .unwrap_or_default();
+            let needed = required
+                .as_array()
+                .is_some_and(|r| r.iter().any(|n| n == name));
+            (
+                name.clone(),
+                json!({"title": title, "schema": prop, "minOccurs": if needed { 1 } else { 0 }}),
+            )
+        })
+        .collect();
+    Value::Object(inputs)
 }
 
 async fn process(Path(id): Path<String>) -> Result<Response, AppError> {
@@ -134,3 +145,6 @@ async fn process(Path(id): Path<String>) -> Result<Response, AppError> {
         json!({"result": {"title": "the job result document", "schema": {"type": "object"}}});
     Ok(json_response(StatusCode::OK, p))
 }
+
+#[cfg(test)]
+mod tests;

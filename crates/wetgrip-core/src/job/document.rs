@@ -1,0 +1,253 @@
+//! The result document of a job (MODEL.md 4, 5, 7): every figure in API
+//! units named in its field, built from the chain's SI results.
+
+use super::JobInputs;
+use crate::chain::VelocityResult;
+use serde::{Deserialize, Serialize};
+
+/// The result document of a job (API units in every name).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ResultDocument {
+    /// One entry per velocity, in the order asked.
+    pub results: Vec<VelocityDocument>,
+    /// Persson's dense sweep.
+    pub persson: PerssonCurve,
+    /// Things the user should know.
+    pub warnings: Vec<String>,
+    /// Every input with defaults filled, as used.
+    pub settings: JobInputs,
+    /// What produced the numbers.
+    pub provenance: Provenance,
+}
+
+/// Provenance of a result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// wetgrip version.
+    pub wetgrip_version: String,
+    /// Profile name.
+    pub profile: String,
+    /// SHA-256 of the cropped profile samples.
+    pub profile_sha256: String,
+    /// Crop start, mm (null: from the first sample).
+    pub crop_start_mm: Option<f64>,
+    /// Crop end, mm (null: to the last sample).
+    pub crop_end_mm: Option<f64>,
+    /// Cropped profile length, mm.
+    pub profile_length_mm: f64,
+    /// Mean sampling interval of the profile, mm.
+    pub profile_spacing_mm: f64,
+    /// Material name.
+    pub material: String,
+    /// SHA-256 of the material's canonical JSON.
+    pub material_sha256: String,
+    /// What the chain does with the Kraus loss factor.
+    pub strain_model: String,
+}
+
+/// Persson's sweep.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PerssonCurve {
+    /// Velocities, m/s.
+    pub velocities_m_s: Vec<f64>,
+    /// Friction coefficients.
+    pub mu: Vec<f64>,
+    /// Contact area ratios P(q1).
+    pub contact_ratio: Vec<f64>,
+    /// Lower wavenumber, rad/m.
+    pub q0_per_m: f64,
+    /// Upper wavenumber, rad/m.
+    pub q1_per_m: f64,
+}
+
+/// One velocity of the result document.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VelocityDocument {
+    /// Velocity, m/s.
+    pub velocity_m_s: f64,
+    /// Penetration module.
+    pub penetration: PenetrationDocument,
+    /// Friction module.
+    pub friction: FrictionDocument,
+    /// Persson's mu at this velocity.
+    pub persson_mu: f64,
+    /// Persson's contact ratio at this velocity.
+    pub persson_contact_ratio: f64,
+}
+
+/// The penetration module's figures, mm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PenetrationDocument {
+    /// How deep the rubber reaches below the highest peak, mm.
+    pub depth_mm: f64,
+    /// Mean rubber-road separation, mm.
+    pub mean_separation_mm: f64,
+    /// Fraction of EREs in contact.
+    pub contact_ratio: f64,
+    /// Mean column compression, mm.
+    pub mean_compression_mm: f64,
+    /// Loading time, s.
+    pub loading_time_s: f64,
+    /// Load steps.
+    pub steps: usize,
+    /// Deformed shape at the end of penetration.
+    pub shape: ShapeDocument,
+    /// Depth over the loading.
+    pub history: Vec<DepthPoint>,
+}
+
+/// The deformed rubber over the texture, mm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ShapeDocument {
+    /// Position from the contact window's start, mm.
+    pub x_mm: Vec<f64>,
+    /// Rubber (node) heights, mm.
+    pub rubber_mm: Vec<f64>,
+    /// Texture heights, mm.
+    pub texture_mm: Vec<f64>,
+}
+
+/// One point of the depth history.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DepthPoint {
+    /// Time, s.
+    pub t_s: f64,
+    /// Load over F_N.
+    pub load_fraction: f64,
+    /// Depth, mm.
+    pub depth_mm: f64,
+}
+
+/// The friction module's figures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrictionDocument {
+    /// Equilibrium mu (energy), mean over the second half of the windows.
+    pub mu: f64,
+    /// Its sample standard deviation.
+    pub mu_std: f64,
+    /// Smallest window mu of the second half.
+    pub mu_min: f64,
+    /// Largest window mu of the second half.
+    pub mu_max: f64,
+    /// Mean mu_work (horizontal force) over the second half.
+    pub mu_work: f64,
+    /// Per report window.
+    pub windows: Vec<WindowDocument>,
+    /// Dissipated energy over the slide, J per m of width.
+    pub dissipated_energy_j_per_m: f64,
+    /// Highest temperature rise, degC.
+    pub temperature_rise_max_c: f64,
+    /// Mean temperature rise, degC.
+    pub temperature_rise_mean_c: f64,
+    /// Mean dynamic strain amplitude (last window).
+    pub strain_amplitude_mean: f64,
+    /// Largest dynamic strain amplitude (last window).
+    pub strain_amplitude_max: f64,
+    /// Mean Kraus storage factor at the end.
+    pub storage_factor_mean: f64,
+    /// Largest |energy residual| of a window over its input.
+    pub energy_residual_max_rel: f64,
+    /// Friction steps.
+    pub steps: usize,
+    /// Step, s.
+    pub dt_s: f64,
+    /// Mean contact active-set iterations per friction step.
+    pub active_set_iterations_mean: f64,
+    /// Most active-set iterations in a friction step.
+    pub active_set_iterations_max: usize,
+}
+
+/// One report window.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WindowDocument {
+    /// End time from the friction start, s.
+    pub t_end_s: f64,
+    /// mu from dissipation.
+    pub mu_energy: f64,
+    /// mu from the road's work.
+    pub mu_work: f64,
+    /// Dissipation, J/m.
+    pub dissipation_j_per_m: f64,
+    /// Road work, J/m.
+    pub road_work_j_per_m: f64,
+    /// Load work, J/m.
+    pub load_work_j_per_m: f64,
+    /// Stored energy change, J/m.
+    pub stored_change_j_per_m: f64,
+    /// Kraus softening, J/m.
+    pub softening_j_per_m: f64,
+    /// Residual over input.
+    pub residual_rel: f64,
+    /// Highest temperature rise at the window's end, degC.
+    pub temperature_rise_max_c: f64,
+}
+
+fn mm(v: &[f64]) -> Vec<f64> {
+    v.iter().map(|x| x * 1e3).collect()
+}
+
+pub(super) fn velocity_document(r: &VelocityResult, persson: (f64, f64)) -> VelocityDocument {
+    let p = &r.penetration;
+    let f = &r.friction;
+    VelocityDocument {
+        velocity_m_s: r.velocity_m_s,
+        penetration: PenetrationDocument {
+            depth_mm: p.depth_m * 1e3,
+            mean_separation_mm: p.mean_separation_m * 1e3,
+            contact_ratio: p.contact_ratio,
+            mean_compression_mm: p.mean_compression_m * 1e3,
+            loading_time_s: p.loading_time_s,
+            steps: p.steps,
+            shape: ShapeDocument {
+                x_mm: mm(&p.shape_x_m),
+                rubber_mm: mm(&p.shape_y_m),
+                texture_mm: mm(&p.shape_w_m),
+            },
+            history: p
+                .history
+                .iter()
+                .map(|&(t_s, load_fraction, d)| DepthPoint {
+                    t_s,
+                    load_fraction,
+                    depth_mm: d * 1e3,
+                })
+                .collect(),
+        },
+        friction: FrictionDocument {
+            mu: f.mu,
+            mu_std: f.mu_std,
+            mu_min: f.mu_min,
+            mu_max: f.mu_max,
+            mu_work: f.mu_work,
+            windows: f
+                .windows
+                .iter()
+                .map(|w| WindowDocument {
+                    t_end_s: w.t_end_s,
+                    mu_energy: w.mu_energy,
+                    mu_work: w.mu_work,
+                    dissipation_j_per_m: w.dissipation_j,
+                    road_work_j_per_m: w.road_work_j,
+                    load_work_j_per_m: w.load_work_j,
+                    stored_change_j_per_m: w.stored_change_j,
+                    softening_j_per_m: w.softening_j,
+                    residual_rel: w.residual_rel,
+                    temperature_rise_max_c: w.temperature_rise_max_k,
+                })
+                .collect(),
+            dissipated_energy_j_per_m: f.dissipated_energy_j,
+            temperature_rise_max_c: f.temperature_rise_max_k,
+            temperature_rise_mean_c: f.temperature_rise_mean_k,
+            strain_amplitude_mean: f.strain_amplitude_mean,
+            strain_amplitude_max: f.strain_amplitude_max,
+            storage_factor_mean: f.storage_factor_mean,
+            energy_residual_max_rel: f.energy_residual_max_rel,
+            steps: f.steps,
+            dt_s: f.dt_s,
+            active_set_iterations_mean: f.mean_iterations,
+            active_set_iterations_max: f.max_iterations,
+        },
+        persson_mu: persson.0,
+        persson_contact_ratio: persson.1,
+    }
+}

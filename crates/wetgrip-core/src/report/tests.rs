@@ -1,0 +1,135 @@
+use super::*;
+use crate::job::{run_job, JobInputs, JobProfile};
+use crate::material::Material;
+use crate::texture::example;
+
+fn small_result() -> ResultDocument {
+    let raw = example::profile();
+    let p = JobProfile::new(
+        "example",
+        &raw,
+        Some(example::CROP_M.0),
+        Some(example::CROP_M.1),
+    )
+    .unwrap();
+    let inputs = JobInputs {
+        elements: 200,
+        spacing_um: 10.0,
+        slide_mm: 0.3,
+        windows: 6,
+        velocities_m_s: vec![1.0, 10.0, 30.0],
+        ..JobInputs::default()
+    };
+    run_job(&p, &Material::builtin(), &inputs, 1, &Default::default()).unwrap()
+}
+
+/// Point counts of the polylines drawn in `color` (plotters writes `#RRGGBB`).
+fn polylines(svg: &str, color: RGBColor) -> Vec<usize> {
+    let doc = roxmltree::Document::parse(svg).expect("the SVG parses as XML");
+    let hex = format!("#{:02X}{:02X}{:02X}", color.0, color.1, color.2);
+    doc.descendants()
+        .filter(|n| {
+            n.has_tag_name("polyline")
+                && n.attribute("stroke")
+                    .is_some_and(|s| s.eq_ignore_ascii_case(&hex))
+        })
+        .map(|n| {
+            n.attribute("points")
+                .unwrap_or("")
+                .split_whitespace()
+                .count()
+        })
+        .collect()
+}
+
+fn count(svg: &str, tag: &str) -> usize {
+    roxmltree::Document::parse(svg)
+        .unwrap()
+        .descendants()
+        .filter(|n| n.has_tag_name(tag))
+        .count()
+}
+
+fn has_text(svg: &str, needle: &str) -> bool {
+    roxmltree::Document::parse(svg)
+        .unwrap()
+        .descendants()
+        .any(|n| n.text().is_some_and(|t| t.contains(needle)))
+}
+
+#[test]
+fn job_plots_hold_their_series() {
+    let doc = small_result();
+    let nv = doc.results.len();
+    let conv = convergence(&doc).unwrap();
+    for i in 0..nv {
+        // The energy series: one polyline through every window (the legend swatch has 2 points).
+        assert!(
+            polylines(&conv, palette(i)).contains(&6),
+            "velocity {i}: {:?}",
+            polylines(&conv, palette(i))
+        );
+    }
+    assert!(
+        has_text(&conv, "report window")
+            && has_text(&conv, "mu (-)")
+            && has_text(&conv, "10 m/s, energy")
+    );
+
+    let fr = friction(&doc).unwrap();
+    assert!(polylines(&fr, palette(0)).contains(&nv));
+    assert!(polylines(&fr, palette(1)).contains(&doc.persson.velocities_m_s.len()));
+    assert_eq!(count(&fr, "circle"), nv);
+    assert!(has_text(&fr, "sliding velocity (m/s)") && has_text(&fr, "Persson"));
+
+    let pe = penetration(&doc).unwrap();
+    assert!(polylines(&pe, palette(0)).contains(&nv) && polylines(&pe, palette(1)).contains(&nv));
+    assert_eq!(count(&pe, "circle"), 2 * nv);
+    assert!(has_text(&pe, "length (mm)"));
+
+    let sh = shape(&doc, 10.0).unwrap();
+    let rubber = polylines(&sh, palette(0));
+    // Whole window (every stored point) and the zoom, plus two legend swatches.
+    assert!(
+        rubber.contains(&doc.results[1].penetration.shape.x_mm.len()),
+        "{rubber:?}"
+    );
+    assert!(rubber.iter().filter(|&&n| n > 2).count() == 2, "{rubber:?}");
+    assert!(has_text(&sh, "10 m/s") && has_text(&sh, "zoom"));
+
+    let csv = results_csv(&doc);
+    assert_eq!(csv.lines().count(), nv + 1);
+    assert!(csv.lines().nth(2).unwrap().starts_with("10,"));
+}
+
+#[test]
+fn profile_and_material_plots_hold_their_series() {
+    let raw = example::profile();
+    let p = JobProfile::new(
+        "example",
+        &raw,
+        Some(example::CROP_M.0),
+        Some(example::CROP_M.1),
+    )
+    .unwrap();
+    let x: Vec<f64> = p.prepared.x_m.iter().map(|v| v * 1e3).collect();
+    let h: Vec<f64> = p.prepared.h_m.iter().map(|v| v * 1e3).collect();
+    let svg = profile(&x, &h, "example").unwrap();
+    let lines = polylines(&svg, palette(0));
+    assert!(lines.iter().any(|&n| n > 4000), "{lines:?}");
+    let b = crate::texture::binned_spectrum(&p.prepared, 10).unwrap();
+    let fit = crate::texture::spectrum::fit_hurst(&b, 0.5e-3, 50e-3).unwrap();
+    let svg = psd(&b, Some(&fit)).unwrap();
+    assert_eq!(count(&svg, "circle"), b.q_per_m.len());
+    assert!(has_text(&svg, "H = "));
+    let m = Material::builtin();
+    let curve = m.master_curve(293.15, 1e-2, 1e10, 4).unwrap();
+    let svg = master_curve(&curve, m.name(), 20.0).unwrap();
+    for i in 0..3 {
+        assert!(
+            polylines(&svg, palette(i)).contains(&curve.len()),
+            "series {i}"
+        );
+    }
+    assert!(has_text(&svg, "tan delta") && has_text(&svg, "frequency (Hz)"));
+}
