@@ -208,14 +208,17 @@ async function newJobPage(mine) {
     field("profile", el("select", { name: "profile", required: "" }, ...profiles.profiles.map((p) => el("option", { value: p.id }, `${p.name} (${p.id.slice(0, 8)})`)))),
     field("material", el("select", { name: "material" }, ...materials.materials.map((m) => el("option", { value: m.id }, `${m.name} (${m.id.slice(0, 8)})`)))),
     ...first.map(row),
-    el("details", {}, el("summary", {}, "All model settings"), ...rest.map(row)),
+    el("details", {}, el("summary", {}, "All model settings"), el("div", { class: "more" }, ...rest.map(row))),
     el("button", { type: "submit" }, "Submit job"));
   form.addEventListener("submit", async (e) => {
     e.preventDefault();
     clearError();
-    const inputs = { profile: form.elements.profile.value, material: form.elements.material.value };
+    // By name from the form's own controls: `form.elements` is shadowed by
+    // the control named "elements" (forms let controls override properties).
+    const control = (name) => form.querySelector(`[name="${name}"]`);
+    const inputs = { profile: control("profile").value, material: control("material").value };
     for (const [name] of described) {
-      const v = valueOf(form.elements[name]);
+      const v = valueOf(control(name));
       if (v !== undefined) inputs[name] = v;
     }
     try {
