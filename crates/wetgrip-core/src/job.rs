@@ -11,8 +11,8 @@ use serde::{Deserialize, Serialize};
 mod document;
 use document::velocity_document;
 pub use document::{
-    DepthPoint, FrictionDocument, PenetrationDocument, PerssonCurve, Provenance, ResultDocument,
-    ShapeDocument, VelocityDocument, WindowDocument,
+    BalanceDocument, DepthPoint, FrictionDocument, PenetrationDocument, PerssonCurve, Provenance,
+    ResultDocument, ShapeDocument, VelocityDocument, WindowDocument,
 };
 use sha2::{Digest, Sha256};
 
@@ -285,6 +285,19 @@ pub fn material_sha256(m: &Material) -> String {
     sha256_hex(json.as_bytes())
 }
 
+/// The result document's layout version (see [`ResultDocument::schema_version`]).
+pub const RESULT_SCHEMA_VERSION: u32 = 2;
+
+/// What the chain does with the rubber's strain dependence (MODEL.md 2.3),
+/// for the result's provenance.
+fn strain_model(s: &ChainSettings, material: &Material) -> String {
+    match (s.strain, material.kraus().is_some()) {
+        (true, true) => "Kraus storage factor s'(eps) only: it scales every column and link spring and damper (tau unchanged), ramped over each report window; the loss maximum p does not enter the chain (MODEL.md 2.3)".into(),
+        (true, false) => "none: strain is on but the material has no Kraus parameters".into(),
+        (false, _) => "none: strain is off".into(),
+    }
+}
+
 /// Checks a job before any work: everything the chain and Persson will refuse.
 pub fn validate(
     profile: &JobProfile,
@@ -385,7 +398,7 @@ pub fn run_job(
     for r in &chain_results {
         if r.friction.energy_residual_max_rel > 0.03 {
             warnings.push(format!(
-                "at {} m/s a window's energy balance is off by {:.1} % of its input; more substeps reduce it",
+                "at {} m/s a window's energy balance is off by {:.1} % of its turnover; more substeps reduce it",
                 r.velocity_m_s,
                 100.0 * r.friction.energy_residual_max_rel
             ));
@@ -397,6 +410,7 @@ pub fn run_job(
         .map(|(r, p)| velocity_document(&r, (p.mu, p.contact_ratio)))
         .collect();
     Ok(ResultDocument {
+        schema_version: RESULT_SCHEMA_VERSION,
         results,
         persson: PerssonCurve {
             velocities_m_s: sweep.iter().map(|p| p.velocity_m_s).collect(),
@@ -417,7 +431,7 @@ pub fn run_job(
             profile_spacing_mm: sampling * 1e3,
             material: material.name().to_string(),
             material_sha256: material_sha256(material),
-            strain_model: "Kraus storage factor s'(eps) scales every column and link spring and damper; the loss maximum p does not enter the chain (MODEL.md 2.3)".into(),
+            strain_model: strain_model(&s, material),
         },
     })
 }

@@ -57,15 +57,16 @@ pub use persson::{
 
 // MODEL.md 3-5: the chain.
 pub use chain::{
-    run_velocities, run_velocity, ChainError, ChainSettings, Conditions, Control, FrictionResult,
-    PenetrationResult, Progress, RimControl, Stage, VelocityResult, Window,
+    run_velocities, run_velocity, Balance, ChainError, ChainSettings, Conditions, Control,
+    FrictionResult, PenetrationResult, Progress, RimControl, Stage, VelocityResult, Window,
 };
 
 // MODEL.md 7: a job.
 pub use job::{
-    job_inputs_schema, material_sha256, run_job, sha256_hex, validate, DepthPoint,
+    job_inputs_schema, material_sha256, run_job, sha256_hex, validate, BalanceDocument, DepthPoint,
     FrictionDocument, JobError, JobInputs, JobProfile, PenetrationDocument, PerssonCurve,
     Provenance, ResultDocument, ShapeDocument, VelocityDocument, WindowDocument,
+    RESULT_SCHEMA_VERSION,
 };
 
 /// SVG plots and CSV tables of result documents, profiles and materials.

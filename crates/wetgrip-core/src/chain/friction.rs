@@ -7,7 +7,7 @@ use super::run::{fail, strain_scales, Velocity};
 use super::state::Chain;
 use super::step::{RimDrive, StepOutcome};
 use super::table::ArmTable;
-use super::{ChainError, Conditions, Control, FrictionResult, RimControl, Stage, Window};
+use super::{Balance, ChainError, Conditions, Control, FrictionResult, RimControl, Stage, Window};
 
 /// The running sums of one report window, J (per b = 1 m), and where it
 /// started: what a window's balance is closed from.
@@ -24,12 +24,12 @@ struct WindowBook {
     normal_sum: f64,
     /// Stored energy at the window's start.
     energy_before: f64,
-    /// Kraus softening booked in the window.
+    /// Kraus softening booked in the window (its ramp).
     softening: f64,
 }
 
 impl WindowBook {
-    fn new(start_step: usize, energy_before: f64, softening: f64) -> WindowBook {
+    fn new(start_step: usize, energy_before: f64) -> WindowBook {
         WindowBook {
             start_step,
             dissipation: 0.0,
@@ -37,7 +37,7 @@ impl WindowBook {
             load_work: 0.0,
             normal_sum: 0.0,
             energy_before,
-            softening,
+            softening: 0.0,
         }
     }
 
@@ -65,9 +65,13 @@ impl WindowBook {
             RimControl::Load => v.f_n,
             RimControl::Displacement => self.normal_sum / steps_in as f64,
         };
-        let stored_change = energy_end - self.energy_before;
-        let input = self.road_work + self.load_work;
-        let residual = input - self.dissipation - stored_change - self.softening;
+        let b = Balance::new(
+            self.road_work,
+            self.load_work,
+            self.dissipation,
+            energy_end - self.energy_before,
+            self.softening,
+        );
         let t_max = chain.temp.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
         let speed = c.velocity_m_s;
         Window {
@@ -78,14 +82,12 @@ impl WindowBook {
             dissipation_j: self.dissipation,
             road_work_j: self.road_work,
             load_work_j: self.load_work,
-            stored_change_j: stored_change,
+            stored_change_j: b.stored_change_j,
             softening_j: self.softening,
-            residual_j: residual,
-            residual_rel: if input.abs() > 0.0 {
-                residual / input
-            } else {
-                0.0
-            },
+            residual_j: b.residual_j,
+            turnover_j: b.turnover_j,
+            residual_rel: b.residual_rel,
+            residual_mu: b.residual_j / (normal * speed * duration),
             normal_force_n: normal,
             temperature_rise_max_k: t_max - c.temperature_k,
         }
@@ -124,13 +126,29 @@ pub(super) fn run(
         .collect();
     chain.reset_range();
     let mut windows = Vec::with_capacity(s.windows);
-    let mut book = WindowBook::new(0, chain.stored_energy(model), 0.0);
+    let mut book = WindowBook::new(0, chain.stored_energy(model));
+    // Kraus softening never jumps (MODEL.md 2.3): window 1 keeps the
+    // penetration's scales; in window k >= 2 each ERE's s' moves from its
+    // value at the window's start (`ramp_from`) to the target of window
+    // k - 1's strain amplitude (`ramp_to`) in equal parts, one before each
+    // step's solve, every change booked as softening.
+    let mut ramp_from = chain.scale.clone();
+    let mut ramp_to = chain.scale.clone();
     let mut scales = vec![1.0; n];
+    let mut ramping = false;
     let mut total_diss = 0.0;
     let (mut max_it, mut it_sum) = (0usize, 0usize);
     for step in 1..=n_s {
         if step.is_multiple_of(Control::CHECK_EVERY) && v.control.cancelled() {
             return Err(ChainError::Cancelled);
+        }
+        if ramping {
+            let steps_in = (ends[windows.len()] - book.start_step) as f64;
+            let part = (step - book.start_step) as f64 / steps_in;
+            for ((s, a), b) in scales.iter_mut().zip(&ramp_from).zip(&ramp_to) {
+                *s = a + (b - a) * part;
+            }
+            book.softening += chain.rescale_and_refresh(model, &table, &scales);
         }
         v.road.fill(step, w);
         let out = v
@@ -145,9 +163,9 @@ pub(super) fn run(
             let energy_end = chain.stored_energy(model);
             windows.push(book.close(v, &chain, step, dt, energy_end));
             total_diss += book.dissipation;
-            let mut softening = 0.0;
             if v.strain && step < n_s {
-                // The next window's springs follow this window's dynamic strain amplitude.
+                // The next window's springs follow this window's dynamic
+                // strain amplitude, the half range of each compression.
                 strain_scales(
                     model,
                     true,
@@ -156,16 +174,13 @@ pub(super) fn run(
                         .iter()
                         .zip(&chain.u_min)
                         .map(|(a, b)| (a - b) / (2.0 * model.l0_m)),
-                    &mut scales,
+                    &mut ramp_to,
                 );
-                let jump = chain.rescale(model, &scales, true);
-                chain.refresh_history(model, &table);
-                // The balance stays referred to the stored energy before the
-                // jump: input = D + (E_end - E_before_jump) + softening.
-                softening = -jump;
+                ramp_from.copy_from_slice(&chain.scale);
+                ramping = true;
                 chain.reset_range();
             }
-            book = WindowBook::new(step, energy_end, softening);
+            book = WindowBook::new(step, energy_end);
         }
     }
     Ok(friction_result(

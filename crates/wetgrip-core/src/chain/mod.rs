@@ -234,6 +234,65 @@ pub struct PenetrationResult {
     pub history: Vec<(f64, f64, f64)>,
     /// Most active-set iterations in a step.
     pub max_iterations: usize,
+    /// The module's energy balance over the loading.
+    pub balance: Balance,
+}
+
+/// An energy balance (MODEL.md 5): road work + load work = dissipation +
+/// change of stored energy + softening work + residual; J per b = 1 m.
+/// Each term is the signed total over its span of steps.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Balance {
+    /// Work of the road on the rubber.
+    pub road_work_j: f64,
+    /// Work of the rim load.
+    pub load_work_j: f64,
+    /// Arm dissipation (columns and links).
+    pub dissipation_j: f64,
+    /// Change of stored energy (springs, contact, kinetic), end minus start.
+    pub stored_change_j: f64,
+    /// Work released by Kraus softening (MODEL.md 2.3).
+    pub softening_j: f64,
+    /// The residual: road + load - dissipation - stored change - softening.
+    pub residual_j: f64,
+    /// The energy turnover T = (|road| + |load| + D + |stored change| +
+    /// |softening|) / 2: what the sources supply and the sinks take.
+    pub turnover_j: f64,
+    /// Residual over turnover (0 when nothing turned over).
+    pub residual_rel: f64,
+}
+
+impl Balance {
+    /// The balance of these signed totals, J.
+    pub fn new(
+        road_work_j: f64,
+        load_work_j: f64,
+        dissipation_j: f64,
+        stored_change_j: f64,
+        softening_j: f64,
+    ) -> Balance {
+        let residual_j = road_work_j + load_work_j - dissipation_j - stored_change_j - softening_j;
+        let turnover_j = 0.5
+            * (road_work_j.abs()
+                + load_work_j.abs()
+                + dissipation_j
+                + stored_change_j.abs()
+                + softening_j.abs());
+        Balance {
+            road_work_j,
+            load_work_j,
+            dissipation_j,
+            stored_change_j,
+            softening_j,
+            residual_j,
+            turnover_j,
+            residual_rel: if turnover_j > 0.0 {
+                residual_j / turnover_j
+            } else {
+                0.0
+            },
+        }
+    }
 }
 
 /// One report window of the friction module (MODEL.md 5). Energies in J per m width.
@@ -255,12 +314,17 @@ pub struct Window {
     pub load_work_j: f64,
     /// Change of stored energy (springs, contact, kinetic) over the window.
     pub stored_change_j: f64,
-    /// Energy released by Kraus softening at the window's start.
+    /// Work released by Kraus softening over the window (its ramp).
     pub softening_j: f64,
-    /// Residual: input - dissipation - stored change - softening.
+    /// Residual: road + load work - dissipation - stored change - softening.
     pub residual_j: f64,
-    /// Residual over the window's input (road + load work).
+    /// The window's energy turnover (see [`Balance::turnover_j`]).
+    pub turnover_j: f64,
+    /// Residual over the window's turnover.
     pub residual_rel: f64,
+    /// The residual in friction units, R / (F_N v t_window): the bound it
+    /// puts on mu.
+    pub residual_mu: f64,
     /// Mean normal force over the window, N.
     pub normal_force_n: f64,
     /// Highest ERE temperature rise at the window's end, K.
@@ -294,7 +358,7 @@ pub struct FrictionResult {
     pub strain_amplitude_max: f64,
     /// Mean Kraus storage factor at the end.
     pub storage_factor_mean: f64,
-    /// Largest |residual_rel| of the windows.
+    /// Largest |residual_rel| of the windows: residual over turnover.
     pub energy_residual_max_rel: f64,
     /// Steps, step size.
     pub steps: usize,

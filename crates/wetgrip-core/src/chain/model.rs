@@ -17,6 +17,8 @@ pub struct ChainModel {
     pub c0: f64,
     /// Column arm springs c_i = E_i dx b / L0, N/m.
     pub c_arm: Vec<f64>,
+    /// 1 / c_i, m/N, for the arms' energies (every term has a modulus).
+    pub inv_c_arm: Vec<f64>,
     /// Link equilibrium spring c_k0 = (E0 / L0) l_c^2 b / dx, N/m.
     pub ck0: f64,
     /// Link arm springs c_ki = (E_i / L0) l_c^2 b / dx, N/m: exactly
@@ -52,6 +54,7 @@ impl ChainModel {
             l0_m: l0,
             c0: material.equilibrium_modulus() * dx / l0,
             c_arm: terms.iter().map(|t| t.e_pa * dx / l0).collect(),
+            inv_c_arm: terms.iter().map(|t| 1.0 / (t.e_pa * dx / l0)).collect(),
             ck0: material.equilibrium_modulus() / l0 * lc2 / dx,
             ck_arm: terms
                 .iter()

@@ -5,7 +5,7 @@ use super::run::{fail, strain_scales, Velocity};
 use super::state::Chain;
 use super::step::RimDrive;
 use super::table::ArmTable;
-use super::{ChainError, ChainSettings, Control, PenetrationResult, Stage};
+use super::{Balance, ChainError, ChainSettings, Control, PenetrationResult, Stage};
 
 /// The penetration of one velocity: the loaded chain (its table still the
 /// penetration step's), the module's result, and the road's highest peak
@@ -33,32 +33,55 @@ pub(super) fn run(
     let mut history = Vec::with_capacity(pen_steps.min(10_000));
     let hist_every = pen_steps.div_ceil(1000).max(1);
     let mut max_it_p = 0;
+    // The module's own energy balance (MODEL.md 2.3): load work = D + change
+    // of stored energy + softening + residual.
+    let energy_start = chain.stored_energy(model);
+    let (mut dissipation, mut load_work, mut road_work, mut softening) = (0.0, 0.0, 0.0, 0.0);
+    // The strain measure is the half range of each column's compression
+    // over the loading so far.
+    chain.reset_range();
     for k in 1..=pen_steps {
         if k.is_multiple_of(Control::CHECK_EVERY) && v.control.cancelled() {
             return Err(ChainError::Cancelled);
+        }
+        if v.strain {
+            // s' follows the strain before every load step's solve.
+            strain_scales(
+                model,
+                true,
+                chain
+                    .u_max
+                    .iter()
+                    .zip(&chain.u_min)
+                    .map(|(a, b)| (a - b) / (2.0 * model.l0_m)),
+                &mut scales,
+            );
+            softening += chain.rescale_and_refresh(model, &table, &scales);
         }
         let force = v.f_n * k as f64 / pen_steps as f64;
         let out = v
             .step(&mut chain, &table, w, RimDrive::Load(force), dt_p)
             .map_err(|e| fail(c.velocity_m_s, Stage::Penetration, k as f64 * dt_p, e))?;
         max_it_p = max_it_p.max(out.iterations);
+        dissipation += out.dissipation;
+        load_work += out.load_work;
+        road_work += out.road_work;
         v.thermal.apply(&mut chain, model, &mut table, dt_p);
-        if v.strain {
-            strain_scales(
-                model,
-                true,
-                chain.u.iter().map(|u| u.abs() / model.l0_m),
-                &mut scales,
-            );
-            chain.rescale_and_refresh(model, &table, &scales);
-        }
         if k.is_multiple_of(hist_every) || k == pen_steps {
             let depth = w_max - chain.y.iter().cloned().fold(f64::INFINITY, f64::min);
             history.push((k as f64 * dt_p, k as f64 / pen_steps as f64, depth));
         }
         on_step(Stage::Penetration, k, pen_steps + n_s);
     }
-    let result = penetration_result(&chain, w_max, s, t_load, pen_steps, history, max_it_p);
+    let balance = Balance::new(
+        road_work,
+        load_work,
+        dissipation,
+        chain.stored_energy(model) - energy_start,
+        softening,
+    );
+    let mut result = penetration_result(&chain, w_max, s, t_load, pen_steps, history, max_it_p);
+    result.balance = balance;
     Ok((chain, result))
 }
 
@@ -96,5 +119,6 @@ fn penetration_result(
         shape_w_m: idx.iter().map(|&j| chain.w[j]).collect(),
         history,
         max_iterations,
+        balance: Balance::default(),
     }
 }

@@ -396,29 +396,54 @@ impl Chain {
         e
     }
 
-    /// [`Chain::rescale`] without booking, then [`Chain::refresh_history`]
-    /// for `table`, in one pass over the arm blocks (each scaled, summed and
-    /// refreshed while in cache): the penetration module's every step.
-    /// The numbers are those of the two calls, bit for bit.
-    pub fn rescale_and_refresh(&mut self, model: &ChainModel, table: &ArmTable, new_scale: &[f64]) {
-        self.rescale_pass(model, new_scale, Some(table));
+    /// [`Chain::rescale`], then [`Chain::refresh_history`] for `table`, in
+    /// one pass over the arm blocks (each scaled, summed and refreshed while
+    /// in cache): what every penetration step and every ramped friction step
+    /// does. The numbers are those of the two calls, bit for bit. Returns
+    /// the softening work, J (see [`Chain::rescale`]).
+    pub fn rescale_and_refresh(
+        &mut self,
+        model: &ChainModel,
+        table: &ArmTable,
+        new_scale: &[f64],
+    ) -> f64 {
+        self.rescale_pass(model, new_scale, Some(table))
     }
 
     /// The one pass of [`Chain::rescale`] and [`Chain::rescale_and_refresh`]:
     /// ERE j's forces scale with its springs, then link j - 1's (both its
     /// EREs have their new scales by then), each refreshed for `refresh`
-    /// when given; the rim force is summed in the same order.
-    fn rescale_pass(&mut self, model: &ChainModel, new_scale: &[f64], refresh: Option<&ArmTable>) {
+    /// when given; the rim force and the softening work are summed in the
+    /// same order.
+    fn rescale_pass(
+        &mut self,
+        model: &ChainModel,
+        new_scale: &[f64],
+        refresh: Option<&ArmTable>,
+    ) -> f64 {
         let lanes = self.stride;
+        let inv_c = &model.inv_c_arm[self.fast..];
+        let links = model.has_links();
+        let inv_ratio = if links { 1.0 / model.link_ratio } else { 0.0 };
         let mut prev_old = 0.0;
         let mut rf = 0.0;
+        let mut soft = 0.0;
         for j in 0..self.n {
             let old = self.scale[j];
             let r = new_scale[j] / old;
             if r != 1.0 {
-                self.f_col[j * lanes..(j + 1) * lanes]
-                    .iter_mut()
-                    .for_each(|f| *f *= r);
+                // The energy of the springs the change scales (equilibrium,
+                // arms, lumped arms), at fixed displacements: it becomes r
+                // times itself, and (1 - r) of it is the softening work.
+                let mut arms = 0.0;
+                for (f, ic) in self.f_col[j * lanes..(j + 1) * lanes].iter_mut().zip(inv_c) {
+                    arms += *f * *f * ic;
+                    *f *= r;
+                }
+                let w = self.w_col[j];
+                let e = 0.5 * old * model.c0 * self.u[j] * self.u[j]
+                    + 0.5 * (arms + w * w * self.fast_sums[1]) / old;
+                soft += (1.0 - r) * e;
                 self.w_col[j] *= r;
             }
             self.scale[j] = new_scale[j];
@@ -430,9 +455,20 @@ impl Chain {
                 self.inv_link_s[l] = 1.0 / self.link_s[l];
                 let r = self.link_s[l] / old_link;
                 if r != 1.0 {
-                    self.f_link[l * lanes..(l + 1) * lanes]
+                    let mut arms = 0.0;
+                    for (g, ic) in self.f_link[l * lanes..(l + 1) * lanes]
                         .iter_mut()
-                        .for_each(|g| *g *= r);
+                        .zip(inv_c)
+                    {
+                        arms += *g * *g * ic;
+                        *g *= r;
+                    }
+                    if links {
+                        let (d, w) = (self.stretch(l), self.w_link[l]);
+                        let e = 0.5 * old_link * model.ck0 * d * d
+                            + 0.5 * (arms * inv_ratio + w * w * self.fast_sums[3]) / old_link;
+                        soft += (1.0 - r) * e;
+                    }
                     self.w_link[l] *= r;
                 }
                 if let Some(table) = refresh {
@@ -449,21 +485,17 @@ impl Chain {
         if model.mass_kg > 0.0 {
             self.update_internal_forces(model);
         }
+        soft
     }
 
-    /// Sets new Kraus scales, keeping the arms' inner displacements: forces
-    /// scale with their springs. With `book`, returns the jump of stored
-    /// energy (J) that the change of stiffness caused (the caller books it as
-    /// softening); without, 0.
-    /// History terms must be refreshed afterwards.
-    pub fn rescale(&mut self, model: &ChainModel, new_scale: &[f64], book: bool) -> f64 {
-        let before = if book { self.stored_energy(model) } else { 0.0 };
-        self.rescale_pass(model, new_scale, None);
-        if book {
-            self.stored_energy(model) - before
-        } else {
-            0.0
-        }
+    /// Sets new Kraus scales s'_j (MODEL.md 2.3) at fixed displacements:
+    /// column compressions, inner states, node heights and rim stay; forces
+    /// scale with their springs (a link's with the mean of its two EREs').
+    /// Returns the softening work W = sum (1 - r) E_s, J: r the new over the
+    /// old scale, E_s the energy of the springs it scales just before (the
+    /// stored energy falls by W). History terms must be refreshed afterwards.
+    pub fn rescale(&mut self, model: &ChainModel, new_scale: &[f64]) -> f64 {
+        self.rescale_pass(model, new_scale, None)
     }
 }
 

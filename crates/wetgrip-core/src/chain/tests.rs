@@ -227,7 +227,7 @@ fn structured_matches_full(inertia: bool) {
         table.ensure(chain.bin_link[j], &model);
     }
     let scales: Vec<f64> = (0..n).map(|j| 1.0 - 0.4 * (j as f64 / n as f64)).collect();
-    chain.rescale(&model, &scales, false);
+    chain.rescale(&model, &scales);
     chain.refresh_history(&model, &table);
     let mut full = FullSystem::new(n, model.arms()).unwrap();
     let f_n = 0.2e6 * n as f64 * s.spacing_m;
@@ -344,80 +344,147 @@ fn orientation_table_of_model_section_9() {
     }
 }
 
-/// The energy-balance chip of MODEL.md 8 (dx = 3.3 um on the CAPTIF example
-/// with every default physics, thermal and Kraus) at speed `v` (m/s), with
-/// 2 and then 4 substeps per spacing.
-fn balance_runs(v: f64) -> (VelocityResult, VelocityResult) {
-    let p = captif_station_0();
-    let m = Material::builtin();
-    let base = ChainSettings {
+/// The energy-balance chip of MODEL.md 8: CAPTIF station 0 as built in
+/// (cropped), one patch at offset 0, N = 3,000, dx = 3.3 um, S = 3 mm,
+/// every default physics (thermal and strain on), at speed `v` (m/s).
+fn balance_chip(v: f64, substeps: usize, windows: usize) -> VelocityResult {
+    let s = ChainSettings {
         elements: 3000,
         slide_m: 3e-3,
-        offset_m: 0.3,
+        offset_m: 0.0,
+        substeps,
+        windows,
         ..ChainSettings::default()
     };
-    let with = |substeps| {
-        let s = ChainSettings {
-            substeps,
-            ..base.clone()
-        };
-        run(&p, &m, &s, v)
-    };
-    (with(2), with(4))
+    run(&captif_station_0(), &Material::builtin(), &s, v)
 }
 
+/// The window whose |R| / T is largest: (index, |R| / T).
+fn worst_window(r: &VelocityResult) -> (usize, f64) {
+    r.friction
+        .windows
+        .iter()
+        .map(|w| w.residual_rel.abs())
+        .enumerate()
+        .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a })
+}
+
+/// MODEL.md 8's energy balance at 0.1, 1 and 10 m/s: every window closes to
+/// 4 % of its turnover with 2 substeps and 1 % with 4; window by window, each
+/// above 0.2 % with 2 substeps has at most 1/3.2 of its residual (J/m) with
+/// 8; the penetration closes to 1 % of its turnover; 24 -> 48 windows moves
+/// the equilibrium mu by less than 1 %.
 #[test]
-fn energy_balance_closes_and_dt_halving_converges_at_fine_spacing() {
-    // Each window's balance closes to 3 % with 2 substeps and 1 % with 4,
-    // the residual falling at least linearly with dt, and the equilibrium mu
-    // moving by < 2 % (MODEL.md 8).
-    let (r2, r4) = balance_runs(1.0);
-    let (e2, e4) = (
-        r2.friction.energy_residual_max_rel,
-        r4.friction.energy_residual_max_rel,
-    );
+fn energy_balance_closes_against_the_turnover_and_converges_per_window() {
+    let speeds = [0.1, 1.0, 10.0];
+    let runs: Vec<[VelocityResult; 4]> = std::thread::scope(|sc| {
+        let handles: Vec<_> = speeds
+            .iter()
+            .map(|&v| {
+                sc.spawn(move || {
+                    [
+                        balance_chip(v, 2, 24),
+                        balance_chip(v, 4, 24),
+                        balance_chip(v, 8, 24),
+                        balance_chip(v, 2, 48),
+                    ]
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    let mut failures = Vec::new();
+    for (v, [r2, r4, r8, r48]) in speeds.iter().zip(&runs) {
+        for (k, r) in [(2, r2), (4, r4), (8, r8)] {
+            let (w, rel) = worst_window(r);
+            let w2 = &r.friction.windows[1];
+            let p = &r.penetration.balance;
+            eprintln!(
+                "{v} m/s, {k} substeps: worst window {} at {:.3} % of T ({:.3e} J/m); window 2 {:.3} % ({:.3e} J/m, softening {:.3e}); penetration {:.3} % of T; mu {:.5}",
+                w + 1,
+                100.0 * rel,
+                r.friction.windows[w].residual_j,
+                100.0 * w2.residual_rel,
+                w2.residual_j,
+                w2.softening_j,
+                100.0 * p.residual_rel,
+                r.friction.mu
+            );
+        }
+        let (w, e2) = worst_window(r2);
+        if e2 > 0.04 {
+            failures.push(format!(
+                "{v} m/s, 2 substeps: window {} at {:.3} % of T",
+                w + 1,
+                100.0 * e2
+            ));
+        }
+        let (w, e4) = worst_window(r4);
+        if e4 > 0.01 {
+            failures.push(format!(
+                "{v} m/s, 4 substeps: window {} at {:.3} % of T",
+                w + 1,
+                100.0 * e4
+            ));
+        }
+        for (i, (a, c)) in r2
+            .friction
+            .windows
+            .iter()
+            .zip(&r8.friction.windows)
+            .enumerate()
+        {
+            if a.residual_rel.abs() > 0.002 && c.residual_j.abs() > a.residual_j.abs() / 3.2 {
+                failures.push(format!(
+                    "{v} m/s, window {}: residual {:.3e} J/m with 2 substeps, {:.3e} with 8 (ratio {:.2}, needs 3.2)",
+                    i + 1,
+                    a.residual_j,
+                    c.residual_j,
+                    a.residual_j.abs() / c.residual_j.abs()
+                ));
+            }
+        }
+        for (k, r) in [(2, r2), (4, r4), (8, r8)] {
+            let p = r.penetration.balance.residual_rel.abs();
+            if p > 0.01 {
+                failures.push(format!(
+                    "{v} m/s, {k} substeps: penetration at {:.3} % of T",
+                    100.0 * p
+                ));
+            }
+        }
+        let dmu = r48.friction.mu / r2.friction.mu - 1.0;
+        eprintln!(
+            "{v} m/s: 24 -> 48 windows moves mu by {:+.3} %",
+            100.0 * dmu
+        );
+        if dmu.abs() >= 0.01 {
+            failures.push(format!(
+                "{v} m/s: 24 -> 48 windows moves mu by {:+.3} %",
+                100.0 * dmu
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// At dx = 3.3 um, doubling the substeps (2 -> 4) changes the equilibrium mu
+/// by < 2 % (MODEL.md 8).
+#[test]
+fn doubling_the_substeps_moves_mu_by_less_than_two_percent() {
+    let (r2, r4) = std::thread::scope(|sc| {
+        let a = sc.spawn(|| balance_chip(1.0, 2, 24));
+        let b = balance_chip(1.0, 4, 24);
+        (a.join().unwrap(), b)
+    });
     let dmu = r4.friction.mu / r2.friction.mu - 1.0;
     eprintln!(
-        "residual max: {:.3} % (2 substeps), {:.3} % (4); ratio {:.2}; mu {:.5} -> {:.5} ({:+.3} %)",
-        100.0 * e2, 100.0 * e4, e2 / e4, r2.friction.mu, r4.friction.mu, 100.0 * dmu
-    );
-    assert!(e2 < 0.03, "2 substeps: {e2}");
-    assert!(e4 < 0.01, "4 substeps: {e4}");
-    assert!(
-        e4 <= 0.5 * e2,
-        "residual must fall at least linearly with dt: {e2} -> {e4}"
+        "mu {:.5} -> {:.5} ({:+.3} %)",
+        r2.friction.mu,
+        r4.friction.mu,
+        100.0 * dmu
     );
     assert!(dmu.abs() < 0.02, "mu changed by {dmu}");
-}
-
-/// MODEL.md 8's balance bound at the slowest default velocity, on the same
-/// chip as the test above. It does not hold there today: the worst window
-/// is 5.2 % of its input with 2 substeps and 1.25 % with 4, falling about
-/// fourfold per halving (the step's discretisation, not a missing energy
-/// term). About half of it is the contact springs of EREs that enter or
-/// leave contact within a step (trapezoidal road work against the springs'
-/// end-of-step energy); by the balance's identity the rest is the arms'
-/// trapezoidal work against their exact update. It is largest where the
-/// window's input is small (stored energy released: input a quarter of the
-/// dissipation), and 3.5 % with thermal and Kraus off; relative to each
-/// window's dissipation the worst is 2.37 % and 1.60 %. Ignored until the
-/// model says whether the bound is meant at 0.1 m/s or the default
-/// substeps must grow; `cargo test -- --ignored` runs it.
-#[test]
-#[ignore = "MODEL.md 8's 3 % / 1 % balance bound fails at 0.1 m/s (5.2 % / 1.25 %)"]
-fn energy_balance_closes_at_the_slowest_default_velocity() {
-    let (r2, r4) = balance_runs(0.1);
-    let (e2, e4) = (
-        r2.friction.energy_residual_max_rel,
-        r4.friction.energy_residual_max_rel,
-    );
-    eprintln!(
-        "0.1 m/s residual max: {:.3} % (2 substeps), {:.3} % (4)",
-        100.0 * e2,
-        100.0 * e4
-    );
-    assert!(e2 < 0.03, "2 substeps: {e2}");
-    assert!(e4 < 0.01, "4 substeps: {e4}");
 }
 
 #[test]

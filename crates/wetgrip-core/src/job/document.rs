@@ -2,12 +2,15 @@
 //! units named in its field, built from the chain's SI results.
 
 use super::JobInputs;
-use crate::chain::VelocityResult;
+use crate::chain::{Balance, VelocityResult};
 use serde::{Deserialize, Serialize};
 
 /// The result document of a job (API units in every name).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ResultDocument {
+    /// The document's layout version: 2 since the energy balance is
+    /// relative to the turnover and the penetration reports its own.
+    pub schema_version: u32,
     /// One entry per velocity, in the order asked.
     pub results: Vec<VelocityDocument>,
     /// Persson's dense sweep.
@@ -94,6 +97,45 @@ pub struct PenetrationDocument {
     pub shape: ShapeDocument,
     /// Depth over the loading.
     pub history: Vec<DepthPoint>,
+    /// The module's energy balance over the loading.
+    pub balance: BalanceDocument,
+}
+
+/// An energy balance, J per m of width: road work + load work = dissipation
+/// + change of stored energy + softening + residual (MODEL.md 5).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BalanceDocument {
+    /// Road work, J/m.
+    pub road_work_j_per_m: f64,
+    /// Load work, J/m.
+    pub load_work_j_per_m: f64,
+    /// Dissipation, J/m.
+    pub dissipation_j_per_m: f64,
+    /// Change of stored energy, J/m.
+    pub stored_change_j_per_m: f64,
+    /// Kraus softening work, J/m.
+    pub softening_j_per_m: f64,
+    /// Residual, J/m.
+    pub residual_j_per_m: f64,
+    /// Energy turnover, J/m.
+    pub turnover_j_per_m: f64,
+    /// Residual over turnover.
+    pub residual_rel: f64,
+}
+
+impl From<&Balance> for BalanceDocument {
+    fn from(b: &Balance) -> Self {
+        BalanceDocument {
+            road_work_j_per_m: b.road_work_j,
+            load_work_j_per_m: b.load_work_j,
+            dissipation_j_per_m: b.dissipation_j,
+            stored_change_j_per_m: b.stored_change_j,
+            softening_j_per_m: b.softening_j,
+            residual_j_per_m: b.residual_j,
+            turnover_j_per_m: b.turnover_j,
+            residual_rel: b.residual_rel,
+        }
+    }
 }
 
 /// The deformed rubber over the texture, mm.
@@ -145,7 +187,7 @@ pub struct FrictionDocument {
     pub strain_amplitude_max: f64,
     /// Mean Kraus storage factor at the end.
     pub storage_factor_mean: f64,
-    /// Largest |energy residual| of a window over its input.
+    /// Largest |energy residual| of a window over its turnover.
     pub energy_residual_max_rel: f64,
     /// Friction steps.
     pub steps: usize,
@@ -176,8 +218,14 @@ pub struct WindowDocument {
     pub stored_change_j_per_m: f64,
     /// Kraus softening, J/m.
     pub softening_j_per_m: f64,
-    /// Residual over input.
+    /// Residual, J/m.
+    pub residual_j_per_m: f64,
+    /// Energy turnover, J/m.
+    pub turnover_j_per_m: f64,
+    /// Residual over turnover.
     pub residual_rel: f64,
+    /// Residual in friction units, R / (F_N v t_window).
+    pub residual_mu: f64,
     /// Highest temperature rise at the window's end, degC.
     pub temperature_rise_max_c: f64,
 }
@@ -212,6 +260,7 @@ pub(super) fn velocity_document(r: &VelocityResult, persson: (f64, f64)) -> Velo
                     depth_mm: d * 1e3,
                 })
                 .collect(),
+            balance: (&p.balance).into(),
         },
         friction: FrictionDocument {
             mu: f.mu,
@@ -231,7 +280,10 @@ pub(super) fn velocity_document(r: &VelocityResult, persson: (f64, f64)) -> Velo
                     load_work_j_per_m: w.load_work_j,
                     stored_change_j_per_m: w.stored_change_j,
                     softening_j_per_m: w.softening_j,
+                    residual_j_per_m: w.residual_j,
+                    turnover_j_per_m: w.turnover_j,
                     residual_rel: w.residual_rel,
+                    residual_mu: w.residual_mu,
                     temperature_rise_max_c: w.temperature_rise_max_k,
                 })
                 .collect(),

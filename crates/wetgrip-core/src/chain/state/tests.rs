@@ -54,9 +54,9 @@ fn fused_rescale_and_refresh_equals_the_two_passes() {
             .map(|j| (scales[j] + scales[j + 1]) / (chain.scale[j] + chain.scale[j + 1]))
             .collect();
         let (f_col, f_link) = (chain.f_col.clone(), chain.f_link.clone());
-        two.rescale(&model, &scales, false);
+        two.rescale(&model, &scales);
         two.refresh_history(&model, &table);
-        chain.rescale_and_refresh(&model, &table, &scales);
+        let _ = chain.rescale_and_refresh(&model, &table, &scales);
         for (i, (a, b)) in chain.f_col.iter().zip(&f_col).enumerate() {
             let want = b * col_ratio[i / lanes];
             assert!((a - want).abs() <= 1e-14 * want.abs(), "column force {i}");
