@@ -170,6 +170,48 @@ impl FullSystem {
         Ok(sys)
     }
 
+    /// One step from `chain`'s state that finds its own contact set: from
+    /// the nodes the road reaches at their old heights, the system is solved
+    /// and the set replaced by the nodes the road then penetrates, until it
+    /// repeats (under load control with nothing in contact, the node nearest
+    /// the road is put in contact, as the structured step does). Returns the
+    /// solution, its contact set and the solves made.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_with_contact(
+        &mut self,
+        model: &ChainModel,
+        table: &ArmTable,
+        chain: &Chain,
+        w_new: &[f64],
+        drive: RimDrive,
+        dt: f64,
+        ga: &GenAlpha,
+        max_iterations: usize,
+    ) -> Result<(FullSolution, Vec<bool>, usize), String> {
+        let n = self.n;
+        let mut active: Vec<bool> = (0..n).map(|j| w_new[j] >= chain.y[j]).collect();
+        let mut heights = chain.y.clone();
+        for solves in 1..=max_iterations {
+            if matches!(drive, RimDrive::Load(_)) && model.mass_kg == 0.0 && !active.contains(&true)
+            {
+                let nearest = (0..n)
+                    .max_by(|&a, &b| (w_new[a] - heights[a]).total_cmp(&(w_new[b] - heights[b])))
+                    .ok_or("no nodes")?;
+                active[nearest] = true;
+            }
+            let sol = self.step(model, table, chain, &active, w_new, drive, dt, ga)?;
+            let next: Vec<bool> = (0..n).map(|j| w_new[j] - sol.y[j] > 0.0).collect();
+            if next == active {
+                return Ok((sol, active, solves));
+            }
+            heights.copy_from_slice(&sol.y);
+            active = next;
+        }
+        Err(format!(
+            "the contact set did not settle in {max_iterations} solves"
+        ))
+    }
+
     /// One step from `chain`'s state with the contact set `active`, exactly
     /// the equations the structured step solves, assembled in full.
     #[allow(clippy::too_many_arguments)]

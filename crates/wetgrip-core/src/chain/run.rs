@@ -271,7 +271,11 @@ impl Velocity<'_> {
         dt_s: f64,
     ) -> Result<StepOutcome, StepFailure> {
         let lease = self.cores.take();
-        chain.step(
+        #[cfg(test)]
+        let before = STEP_HOOK
+            .with(|h| h.get())
+            .map(|hook| (hook, chain.clone()));
+        let out = chain.step(
             &StepParams {
                 model: &self.model,
                 table,
@@ -282,8 +286,25 @@ impl Velocity<'_> {
             },
             w,
             drive,
-        )
+        );
+        #[cfg(test)]
+        if let (Some((hook, before)), Ok(_)) = (before, &out) {
+            hook(&before, chain, &self.model, table);
+        }
+        out
     }
+}
+
+/// A test's look at every step of a run on its thread: the chain before
+/// and after the step, the model and the step's table.
+#[cfg(test)]
+pub(super) type StepHook = fn(&Chain, &Chain, &ChainModel, &ArmTable);
+
+#[cfg(test)]
+thread_local! {
+    /// The hook [`Velocity::step`] calls after each step, when set.
+    pub(super) static STEP_HOOK: std::cell::Cell<Option<StepHook>> =
+        const { std::cell::Cell::new(None) };
 }
 
 /// Default largest number of shape points stored (MODEL.md 4).

@@ -78,36 +78,69 @@ fn run(p: &PreparedProfile, m: &Material, s: &ChainSettings, v: f64) -> Velocity
     run_velocity(p, m, s, &c, &Control::default(), &mut |_, _, _| {}).unwrap()
 }
 
+/// MODEL.md 8's first test through the production step: one ERE, no links,
+/// strain and thermal off, its compression prescribed as u = u0 + A sin(w t)
+/// by a road it is pressed on through a contact spring ten orders stiffer
+/// than the rubber (the rim held), 400 steps per cycle. Its arms, the pure
+/// dampers among them lumped as the step lumps them and updated by the
+/// AVX kernel where the CPU has it, dissipate pi E''(w) (A/L0)^2 dx b L0 in
+/// cycle 10 (0.1 %). The static part u0 (which keeps the node on the road)
+/// is relaxed first by one step of 1e12 s.
 #[test]
 fn single_ere_harmonic_dissipation_matches_loss_modulus() {
-    // One column, u = A sin(w t) prescribed, 400 steps per cycle: the exact
-    // arm updates dissipate pi E''(w) (A/L0)^2 dx b L0 per cycle (cycle 10).
     let m = Material::builtin();
     let s = ChainSettings {
         elements: 1,
+        coupling_length_m: 0.0,
+        road_modulus_pa: 1e17,
         ..quiet()
     };
     let model = ChainModel::new(&m, &s);
-    let (a_m, f_hz) = (1e-4, 10.0);
+    assert!(!model.has_links());
+    let (a_m, f_hz) = (1e-5, 10.0);
+    let u0 = 6.0 * a_m;
     let omega = 2.0 * std::f64::consts::PI * f_hz;
     let steps = 400;
     let dt = 1.0 / (f_hz * steps as f64);
-    let row = model.arm_row(T20, dt, 0);
-    let mut f = vec![0.0; model.arms()];
-    let mut u_old = 0.0;
+    let mut chain = Chain::new(&model, 0.0, T20);
+    let rim = RimDrive::Position(chain.rim);
+    let ga = GenAlpha::new(0.8);
+    let step = |chain: &mut Chain, table: &ArmTable, dt_s: f64, w: f64| {
+        chain
+            .step(
+                &StepParams {
+                    model: &model,
+                    table,
+                    dt_s,
+                    integrator: ga,
+                    max_iterations: 10,
+                    two_threads: false,
+                },
+                &[w],
+                rim,
+            )
+            .unwrap()
+    };
+    // Press to u0 and let every arm relax there.
+    let relax = ArmTable::new(&model, T20, 1e12, usize::MAX);
+    chain.relayout(&model, relax.fast());
+    let mut relax = relax;
+    relax.ensure(0, &model);
+    chain.refresh_history(&model, &relax);
+    step(&mut chain, &relax, 1e12, u0);
+    let mut table = ArmTable::new(&model, T20, dt, chain.fast());
+    chain.relayout(&model, table.fast());
+    table.ensure(0, &model);
+    chain.refresh_history(&model, &table);
+    let lumped = chain.fast();
     let mut cycle_d = 0.0;
     for k in 1..=10 * steps {
-        let u = a_m * (omega * k as f64 * dt).sin();
-        let du = u - u_old;
-        let mut d = 0.0;
-        for ((fi, st), c) in f.iter_mut().zip(&row.arms).zip(&model.c_arm) {
-            d += st.dissipation(*c, *fi, du);
-            *fi = st.a * *fi + c * st.g * du;
-        }
+        let w = u0 + a_m * (omega * k as f64 * dt).sin();
+        let out = step(&mut chain, &table, dt, w);
+        assert!(chain.active()[0], "the node stays on the road");
         if k > 9 * steps {
-            cycle_d += d;
+            cycle_d += out.dissipation;
         }
-        u_old = u;
     }
     let e2 = m.loss_modulus(omega, T20);
     let expect = std::f64::consts::PI
@@ -117,9 +150,11 @@ fn single_ere_harmonic_dissipation_matches_loss_modulus() {
         * s.tread_height_m;
     let rel = cycle_d / expect - 1.0;
     eprintln!(
-        "cycle-10 dissipation {cycle_d:.6e} J vs pi E'' eps^2 V {expect:.6e} J ({:+.4} %)",
+        "through Chain::step ({lumped} arms lumped, SIMD {}): cycle-10 dissipation {cycle_d:.6e} J vs pi E'' eps^2 V {expect:.6e} J ({:+.4} %)",
+        super::arm::simd_available(),
         100.0 * rel
     );
+    assert!(lumped > 0, "the test exercises the lumped arms");
     assert!(rel.abs() < 1e-3, "{cycle_d} vs {expect}");
 }
 
@@ -232,6 +267,7 @@ fn structured_matches_full(inertia: bool) {
     let mut full = FullSystem::new(n, model.arms()).unwrap();
     let f_n = 0.2e6 * n as f64 * s.spacing_m;
     let mut compared = 0;
+    let mut contacts = 0;
     for k in 1..=60 {
         let before = chain.clone();
         let drive = if k <= 40 {
@@ -256,9 +292,12 @@ fn structured_matches_full(inertia: bool) {
                 drive,
             )
             .unwrap();
-        let sol = full
-            .step(&model, &table, &before, &chain.active, &w, drive, dt, &ga)
+        // The general method finds its own contact set.
+        let (sol, active, _) = full
+            .step_with_contact(&model, &table, &before, &w, drive, dt, &ga, 100)
             .unwrap();
+        assert_eq!(active, chain.active, "the contact sets at step {k}");
+        contacts += active.iter().filter(|&&a| a).count();
         assert_close("y", &chain.y, &sol.y, 1e-9);
         assert_close("f_col", &chain.column_arm_forces(&model), &sol.f_col, 1e-9);
         assert_close("f_link", &chain.link_arm_forces(&model), &sol.f_link, 1e-9);
@@ -274,6 +313,7 @@ fn structured_matches_full(inertia: bool) {
         compared += 1;
     }
     assert_eq!(compared, 60);
+    assert!(contacts > 60, "the steps have contact to find ({contacts})");
 }
 
 #[test]
@@ -286,18 +326,66 @@ fn structured_step_equals_full_sparse_system_with_inertia() {
     structured_matches_full(true);
 }
 
+/// Checks one step of a run arm by arm: each column and link arm's exact
+/// dissipation over the step (MODEL.md 3, from its force before and its
+/// stretch's change, at the step's strain scale and temperature bin) is
+/// >= 0, and they sum to what the step's fused kernel reported.
+fn every_arm_dissipates(before: &Chain, after: &Chain, model: &ChainModel, table: &ArmTable) {
+    let na = model.arms();
+    let close = |sum: f64, got: f64, what: &str| {
+        assert!(
+            (sum - got).abs() <= 1e-9 * sum.abs() + 1e-30,
+            "{what}: arms sum to {sum:e} J, the kernel said {got:e} J"
+        );
+    };
+    for j in 0..model.n {
+        let row = table.row(before.bin_col[j]);
+        let du = after.u[j] - before.u[j];
+        let mut sum = 0.0;
+        for i in 0..na {
+            let c = model.c_arm[i] * before.scale[j];
+            let d = row.arms[i].dissipation(c, before.column_arm_force(model, j, i), du);
+            assert!(d >= 0.0, "column {j} arm {i}: D = {d:e} J");
+            sum += d;
+        }
+        close(sum, after.diss_col[j], &format!("column {j}"));
+    }
+    if !model.has_links() {
+        return;
+    }
+    for l in 0..model.n - 1 {
+        let row = table.row(before.bin_link[l]);
+        let dd = after.stretch(l) - before.stretch(l);
+        let s = 0.5 * (before.scale[l] + before.scale[l + 1]);
+        let mut sum = 0.0;
+        for i in 0..na {
+            let c = model.ck_arm[i] * s;
+            let d = row.arms[i].dissipation(c, before.link_arm_force(model, l, i), dd);
+            assert!(d >= 0.0, "link {l} arm {i}: D = {d:e} J");
+            sum += d;
+        }
+        close(sum, after.diss_link[l], &format!("link {l}"));
+    }
+}
+
+/// D >= 0 for every arm and every step of a real run (MODEL.md 8): CAPTIF
+/// station 0 with thermal and strain on, through the production modules,
+/// every penetration and friction step inspected arm by arm.
 #[test]
 fn dissipation_never_negative_in_a_run() {
-    let m = Material::builtin();
     let s = ChainSettings {
         elements: 300,
         spacing_m: 10e-6,
         slide_m: 1e-3,
+        windows: 6,
         ..ChainSettings::default()
     };
-    let r = run(&synthetic(20e-3, 5e-6, 9), &m, &s, 3.0);
-    assert!(r.friction.windows.iter().all(|w| w.dissipation_j >= 0.0));
+    super::run::STEP_HOOK.with(|h| h.set(Some(every_arm_dissipates)));
+    let r = run(&captif_station_0(), &Material::builtin(), &s, 3.0);
+    super::run::STEP_HOOK.with(|h| h.set(None));
     assert!(r.friction.mu > 0.0);
+    assert!(r.friction.temperature_rise_max_k > 0.0, "thermal on");
+    assert!(r.friction.storage_factor_mean < 1.0, "strain on");
 }
 
 #[test]
