@@ -375,6 +375,14 @@ pub fn run_job(
     let (spectrum, spec_warnings) =
         texture::isotropic_spectrum(&profile.prepared, &TextureSettings::default(), q1)?;
     warnings.extend(spec_warnings);
+    let measured = spectrum.measured_q_per_m;
+    let mut extrapolated = Vec::new();
+    if q0 < measured.0 {
+        extrapolated.push([q0, measured.0.min(q1)]);
+    }
+    if q1 > measured.1 {
+        extrapolated.push([measured.1.max(q0), q1]);
+    }
     let ps = PerssonSettings::new(t_k, sigma, q0, q1);
     let at_v = persson::persson_mu(&spectrum, material, &ps, &inputs.velocities_m_s)?;
     let (v_lo, v_hi) = inputs
@@ -418,6 +426,8 @@ pub fn run_job(
             contact_ratio: sweep.iter().map(|p| p.contact_ratio).collect(),
             q0_per_m: q0,
             q1_per_m: q1,
+            q_measured_per_m: [measured.0, measured.1],
+            q_extrapolated_per_m: extrapolated,
         },
         warnings,
         settings: inputs.clone(),

@@ -61,6 +61,12 @@ pub struct PerssonCurve {
     pub q0_per_m: f64,
     /// Upper wavenumber, rad/m.
     pub q1_per_m: f64,
+    /// The measured part of the profile's spectrum: its first and last bin
+    /// centres, rad/m.
+    pub q_measured_per_m: [f64; 2],
+    /// The parts of [q0, q1] outside it, rad/m: below, the fitted power law
+    /// continued from the first bin; above, from the last (MODEL.md 1.2).
+    pub q_extrapolated_per_m: Vec<[f64; 2]>,
 }
 
 /// One velocity of the result document.

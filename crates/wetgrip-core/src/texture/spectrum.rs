@@ -25,6 +25,8 @@ pub struct Psd1d {
     pub c1d_m3: Vec<f64>,
     /// Wavenumber step 2 pi / (n dx), rad/m.
     pub dq_per_m: f64,
+    /// The Nyquist wavenumber pi / dx, rad/m: the top bin's upper edge.
+    pub nyquist_per_m: f64,
     /// The window-weighted variance sum (w h)^2 / sum w^2, m^2.
     pub windowed_variance_m2: f64,
 }
@@ -67,6 +69,7 @@ pub fn psd_1d(h: &[f64], dx_m: f64) -> Result<Psd1d, TextureError> {
         q_per_m,
         c1d_m3,
         dq_per_m: dq,
+        nyquist_per_m: std::f64::consts::PI / dx_m,
         windowed_variance_m2,
     })
 }
@@ -106,7 +109,11 @@ pub fn bin_spectrum(psd: &Psd1d, bins_per_decade: usize) -> BinnedSpectrum {
             j += 1;
         }
         let lo = 10f64.powf(k as f64 / bpd).max(q_lo);
-        let hi = 10f64.powf((k + 1) as f64 / bpd).min(q_hi);
+        // Edges are clipped to [q_1, q_Nyquist] (MODEL.md 1.2): the top bin
+        // reaches the Nyquist wavenumber, not just the last q_m below it.
+        let hi = 10f64
+            .powf((k + 1) as f64 / bpd)
+            .min(q_hi.max(psd.nyquist_per_m));
         out.q_per_m.push((lo * hi).sqrt());
         out.c1d_m3.push(sum / (j - i) as f64);
         out.counts.push(j - i);
@@ -298,11 +305,18 @@ impl PiecewisePowerLaw {
 }
 
 /// The isotropic 2D spectrum of a profile: Abel inversion of its binned 1D
-/// spectrum, tabulated once on a fine log grid (C2D clipped at 0).
+/// spectrum, tabulated once on a fine log grid (C2D clipped at 0) from the
+/// first bin centre up; below it, the fitted power law C2D ~ q^-(2 + 2H)
+/// continued from the first value (a short profile puts Persson's q0 = 2
+/// pi / L below its first bin).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ProfileSpectrum2d {
     ln_q: Vec<f64>,
     c2d: Vec<f64>,
+    /// The exponent of C2D below the table, -(2 + 2H).
+    low_slope: f64,
+    /// The measured part: the first and last bin centres, rad/m.
+    pub measured_q_per_m: (f64, f64),
     /// The largest wavenumber (rad/m) at which the inversion came out negative
     /// and was clipped to 0, if any.
     pub clipped_below_q_per_m: Option<f64>,
@@ -346,6 +360,9 @@ impl ProfileSpectrum2d {
         Ok(ProfileSpectrum2d {
             ln_q,
             c2d,
+            // C2D goes as C1D / q (MODEL.md 1.2).
+            low_slope: tail_slope - 1.0,
+            measured_q_per_m: (q_lo, b.q_per_m[keep[keep.len() - 1]]),
             clipped_below_q_per_m: clipped,
         })
     }
@@ -353,11 +370,15 @@ impl ProfileSpectrum2d {
 
 impl IsotropicSpectrum for ProfileSpectrum2d {
     fn c2d(&self, q: f64) -> f64 {
+        let lq = q.ln();
+        if lq < self.ln_q[0] {
+            return self.c2d[0] * ((lq - self.ln_q[0]) * self.low_slope).exp();
+        }
         interp_loglog(&self.ln_q, &self.c2d, q)
     }
 
     fn q_range(&self) -> Option<(f64, f64)> {
-        Some((self.ln_q[0].exp(), self.ln_q[self.ln_q.len() - 1].exp()))
+        Some(self.measured_q_per_m)
     }
 }
 

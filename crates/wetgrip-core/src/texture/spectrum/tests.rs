@@ -41,6 +41,7 @@ fn binning_averages_members() {
         q_per_m: vec![1.0, 1.1, 1.2, 2.0, 20.0],
         c1d_m3: vec![1.0, 2.0, 3.0, 4.0, 5.0],
         dq_per_m: 0.1,
+        nyquist_per_m: 20.0,
         windowed_variance_m2: 0.0,
     };
     let b = bin_spectrum(&p, 10);
@@ -50,6 +51,15 @@ fn binning_averages_members() {
     assert!((b.q_per_m[0] - (1.0f64 * 10f64.powf(0.1)).sqrt()).abs() < 1e-12);
     // The last bin's edges are clipped to the data's top.
     assert!((b.q_per_m[2] - (10f64.powf(1.3) * 20.0).sqrt()).abs() < 1e-9);
+    // ... which is the Nyquist wavenumber, above the last q_m.
+    let b = bin_spectrum(
+        &Psd1d {
+            nyquist_per_m: 22.0,
+            ..p
+        },
+        10,
+    );
+    assert!((b.q_per_m[2] - (10f64.powf(1.3) * 22.0).sqrt()).abs() < 1e-9);
 }
 
 #[test]
