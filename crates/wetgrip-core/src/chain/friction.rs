@@ -148,7 +148,7 @@ pub(super) fn run(
             for ((s, a), b) in scales.iter_mut().zip(&ramp_from).zip(&ramp_to) {
                 *s = a + (b - a) * part;
             }
-            book.softening += chain.rescale_and_refresh(model, &table, &scales);
+            book.softening += chain.ramp_rescale(model, &scales);
         }
         v.road.fill(step, w);
         let out = v

@@ -488,6 +488,84 @@ impl Chain {
         soft
     }
 
+    /// [`Chain::rescale`] followed by [`Chain::refresh_history`], for the
+    /// friction module's ramp, whose every step rescales: one pass over each
+    /// arm block (scaling, the energy of the scaled springs and the column's
+    /// force summed together), the history terms and stiffnesses scaled with
+    /// it instead of recomputed: a block's history h - s k u is linear in its
+    /// forces and scale, so it becomes r times itself, as its stiffness
+    /// s (c0 + k) does. Forces, scales and the softening work (J) are
+    /// bitwise those of [`Chain::rescale`]; history, stiffness and rim force
+    /// agree with a refresh from scratch to rounding
+    /// (`ramp_rescale_equals_rescale_and_refresh`).
+    pub fn ramp_rescale(&mut self, model: &ChainModel, new_scale: &[f64]) -> f64 {
+        let lanes = self.stride;
+        let inv_c = &model.inv_c_arm[self.fast..];
+        let links = model.has_links();
+        let inv_ratio = if links { 1.0 / model.link_ratio } else { 0.0 };
+        let mut prev_old = 0.0;
+        let mut rf = 0.0;
+        let mut soft = 0.0;
+        for j in 0..self.n {
+            let old = self.scale[j];
+            let r = new_scale[j] / old;
+            let mut forces = 0.0;
+            if r != 1.0 {
+                let mut arms = 0.0;
+                for (f, ic) in self.f_col[j * lanes..(j + 1) * lanes].iter_mut().zip(inv_c) {
+                    arms += *f * *f * ic;
+                    *f *= r;
+                    forces += *f;
+                }
+                let w = self.w_col[j];
+                let e = 0.5 * old * model.c0 * self.u[j] * self.u[j]
+                    + 0.5 * (arms + w * w * self.fast_sums[1]) / old;
+                soft += (1.0 - r) * e;
+                self.w_col[j] *= r;
+                self.hc[j] *= r;
+                self.kc[j] *= r;
+            } else {
+                forces = self.f_col[j * lanes..(j + 1) * lanes].iter().sum::<f64>();
+            }
+            self.scale[j] = new_scale[j];
+            self.inv_scale[j] = 1.0 / self.scale[j];
+            if j > 0 {
+                let l = j - 1;
+                let old_link = 0.5 * (prev_old + old);
+                self.link_s[l] = self.link_scale(l);
+                self.inv_link_s[l] = 1.0 / self.link_s[l];
+                let r = self.link_s[l] / old_link;
+                if r != 1.0 {
+                    let mut arms = 0.0;
+                    for (g, ic) in self.f_link[l * lanes..(l + 1) * lanes]
+                        .iter_mut()
+                        .zip(inv_c)
+                    {
+                        arms += *g * *g * ic;
+                        *g *= r;
+                    }
+                    if links {
+                        let (d, w) = (self.stretch(l), self.w_link[l]);
+                        let e = 0.5 * old_link * model.ck0 * d * d
+                            + 0.5 * (arms * inv_ratio + w * w * self.fast_sums[3]) / old_link;
+                        soft += (1.0 - r) * e;
+                    }
+                    self.w_link[l] *= r;
+                    self.hl[l] *= r;
+                    self.kl[l] *= r;
+                }
+            }
+            rf +=
+                self.scale[j] * model.c0 * self.u[j] + (forces + self.w_col[j] * self.fast_sums[0]);
+            prev_old = old;
+        }
+        self.rim_force = rf;
+        if model.mass_kg > 0.0 {
+            self.update_internal_forces(model);
+        }
+        soft
+    }
+
     /// Sets new Kraus scales s'_j (MODEL.md 2.3) at fixed displacements:
     /// column compressions, inner states, node heights and rim stay; forces
     /// scale with their springs (a link's with the mean of its two EREs').

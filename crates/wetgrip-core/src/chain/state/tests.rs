@@ -90,3 +90,83 @@ fn fused_rescale_and_refresh_equals_the_two_passes() {
         assert!(chain.rim_force != 0.0 && chain.hc.iter().any(|&h| h != 0.0));
     }
 }
+
+/// The ramp's rescale gives the forces, scales and softening work of
+/// [`Chain::rescale`] bitwise, and history terms, stiffnesses and the rim
+/// force of a refresh from scratch ([`Chain::refresh_history`]) to 1e-12.
+#[test]
+fn ramp_rescale_equals_rescale_and_refresh() {
+    let material = Material::builtin();
+    let s = ChainSettings {
+        elements: 300,
+        ..ChainSettings::default()
+    };
+    let model = ChainModel::new(&material, &s);
+    let n = model.n;
+    let mut table = ArmTable::new(&model, 293.15, 1e-6, usize::MAX);
+    let mut chain = Chain::new(&model, 0.0, 293.15);
+    chain.relayout(&model, table.fast());
+    assert!(chain.fast() > 0, "lumped arms are scaled too");
+    let mut rng = crate::texture::synth::SplitMix64::new(5);
+    for f in chain.f_col.iter_mut().chain(chain.f_link.iter_mut()) {
+        *f = (rng.next_f64() - 0.5) * 10.0;
+    }
+    for j in 0..n {
+        chain.y[j] = (rng.next_f64() - 0.5) * 1e-4;
+        chain.u[j] = rng.next_f64() * 1e-4;
+        chain.w_col[j] = rng.next_f64() * 1e-3;
+        chain.bin_col[j] = (rng.next_f64() * 20.0) as u32;
+        table.ensure(chain.bin_col[j], &model);
+    }
+    for j in 0..n - 1 {
+        chain.w_link[j] = rng.next_f64() * 1e-3;
+        chain.bin_link[j] = (rng.next_f64() * 20.0) as u32;
+        table.ensure(chain.bin_link[j], &model);
+    }
+    chain.refresh_history(&model, &table);
+    let close = |a: &[f64], b: &[f64], what: &str| {
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            assert!(
+                (x - y).abs() <= 1e-12 * y.abs() + 1e-300,
+                "{what} {i}: {x} vs {y}"
+            );
+        }
+    };
+    for round in 0..3 {
+        let scales: Vec<f64> = (0..n)
+            .map(|j| {
+                if j % 5 == round {
+                    chain.scale[j]
+                } else {
+                    0.5 + rng.next_f64()
+                }
+            })
+            .collect();
+        let mut two = chain.clone();
+        let soft_two = two.rescale(&model, &scales);
+        two.refresh_history(&model, &table);
+        let soft = chain.ramp_rescale(&model, &scales);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for (a, b) in [
+            (&chain.f_col, &two.f_col),
+            (&chain.f_link, &two.f_link),
+            (&chain.w_col, &two.w_col),
+            (&chain.w_link, &two.w_link),
+            (&chain.scale, &two.scale),
+            (&chain.link_s, &two.link_s),
+        ] {
+            assert_eq!(bits(a), bits(b), "round {round}");
+        }
+        assert_eq!(
+            soft.to_bits(),
+            soft_two.to_bits(),
+            "softening, round {round}"
+        );
+        assert!(soft != 0.0);
+        close(&chain.hc, &two.hc, "hc");
+        close(&chain.kc, &two.kc, "kc");
+        close(&chain.hl, &two.hl, "hl");
+        close(&chain.kl, &two.kl, "kl");
+        close(&[chain.rim_force], &[two.rim_force], "rim force");
+    }
+}
