@@ -166,16 +166,7 @@ pub(super) fn run(
             if v.strain && step < n_s {
                 // The next window's springs follow this window's dynamic
                 // strain amplitude, the half range of each compression.
-                strain_scales(
-                    model,
-                    true,
-                    chain
-                        .u_max
-                        .iter()
-                        .zip(&chain.u_min)
-                        .map(|(a, b)| (a - b) / (2.0 * model.l0_m)),
-                    &mut ramp_to,
-                );
+                strain_scales(model, &chain, &mut ramp_to);
                 ramp_from.copy_from_slice(&chain.scale);
                 ramping = true;
                 chain.reset_range();

@@ -46,16 +46,7 @@ pub(super) fn run(
         }
         if v.strain {
             // s' follows the strain before every load step's solve.
-            strain_scales(
-                model,
-                true,
-                chain
-                    .u_max
-                    .iter()
-                    .zip(&chain.u_min)
-                    .map(|(a, b)| (a - b) / (2.0 * model.l0_m)),
-                &mut scales,
-            );
+            strain_scales(model, &chain, &mut scales);
             softening += chain.rescale_and_refresh(model, &table, &scales);
         }
         let force = v.f_n * k as f64 / pen_steps as f64;

@@ -310,14 +310,17 @@ thread_local! {
 /// Default largest number of shape points stored (MODEL.md 4).
 pub const SHAPE_POINTS: usize = 2000;
 
-pub(super) fn strain_scales(
-    model: &ChainModel,
-    strain: bool,
-    eps: impl Iterator<Item = f64>,
-    out: &mut [f64],
-) {
+/// The Kraus storage factors s'_j (MODEL.md 2.3) of the one strain measure,
+/// the half range of each column's compression since the chain's range was
+/// last reset: eps_j = (max u_j - min u_j) / (2 L0).
+pub(super) fn strain_scales(model: &ChainModel, chain: &Chain, out: &mut [f64]) {
+    let eps = chain
+        .u_max
+        .iter()
+        .zip(&chain.u_min)
+        .map(|(a, b)| (a - b) / (2.0 * model.l0_m));
     for (o, e) in out.iter_mut().zip(eps) {
-        *o = model.storage_factor(e, strain);
+        *o = model.storage_factor(e, true);
     }
 }
 

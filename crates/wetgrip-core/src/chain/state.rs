@@ -421,10 +421,6 @@ impl Chain {
         new_scale: &[f64],
         refresh: Option<&ArmTable>,
     ) -> f64 {
-        let lanes = self.stride;
-        let inv_c = &model.inv_c_arm[self.fast..];
-        let links = model.has_links();
-        let inv_ratio = if links { 1.0 / model.link_ratio } else { 0.0 };
         let mut prev_old = 0.0;
         let mut rf = 0.0;
         let mut soft = 0.0;
@@ -432,45 +428,13 @@ impl Chain {
             let old = self.scale[j];
             let r = new_scale[j] / old;
             if r != 1.0 {
-                // The energy of the springs the change scales (equilibrium,
-                // arms, lumped arms), at fixed displacements: it becomes r
-                // times itself, and (1 - r) of it is the softening work.
-                let mut arms = 0.0;
-                for (f, ic) in self.f_col[j * lanes..(j + 1) * lanes].iter_mut().zip(inv_c) {
-                    arms += *f * *f * ic;
-                    *f *= r;
-                }
-                let w = self.w_col[j];
-                let e = 0.5 * old * model.c0 * self.u[j] * self.u[j]
-                    + 0.5 * (arms + w * w * self.fast_sums[1]) / old;
-                soft += (1.0 - r) * e;
-                self.w_col[j] *= r;
+                soft += self.scale_column(model, j, old, r).0;
             }
             self.scale[j] = new_scale[j];
             self.inv_scale[j] = 1.0 / self.scale[j];
             if j > 0 {
                 let l = j - 1;
-                let old_link = 0.5 * (prev_old + old);
-                self.link_s[l] = self.link_scale(l);
-                self.inv_link_s[l] = 1.0 / self.link_s[l];
-                let r = self.link_s[l] / old_link;
-                if r != 1.0 {
-                    let mut arms = 0.0;
-                    for (g, ic) in self.f_link[l * lanes..(l + 1) * lanes]
-                        .iter_mut()
-                        .zip(inv_c)
-                    {
-                        arms += *g * *g * ic;
-                        *g *= r;
-                    }
-                    if links {
-                        let (d, w) = (self.stretch(l), self.w_link[l]);
-                        let e = 0.5 * old_link * model.ck0 * d * d
-                            + 0.5 * (arms * inv_ratio + w * w * self.fast_sums[3]) / old_link;
-                        soft += (1.0 - r) * e;
-                    }
-                    self.w_link[l] *= r;
-                }
+                soft += self.scale_link(model, l, 0.5 * (prev_old + old)).1;
                 if let Some(table) = refresh {
                     self.refresh_link(model, table, l);
                 }
@@ -488,6 +452,62 @@ impl Chain {
         soft
     }
 
+    /// Scales column j's arm forces and lumped factor by `r` at fixed
+    /// displacements (its scale was `old`); returns the softening work
+    /// (1 - r) E_s of its springs, J (E_s: equilibrium spring, arms and
+    /// lumped arms, the energy that becomes r E_s), and the sum of its new
+    /// arm forces, N.
+    #[inline]
+    fn scale_column(&mut self, model: &ChainModel, j: usize, old: f64, r: f64) -> (f64, f64) {
+        let lanes = self.stride;
+        let inv_c = &model.inv_c_arm[self.fast..];
+        let (mut arms, mut forces) = (0.0, 0.0);
+        for (f, ic) in self.f_col[j * lanes..(j + 1) * lanes].iter_mut().zip(inv_c) {
+            arms += *f * *f * ic;
+            *f *= r;
+            forces += *f;
+        }
+        let w = self.w_col[j];
+        let e = 0.5 * old * model.c0 * self.u[j] * self.u[j]
+            + 0.5 * (arms + w * w * self.fast_sums[1]) / old;
+        self.w_col[j] *= r;
+        ((1.0 - r) * e, forces)
+    }
+
+    /// Moves link l to the mean scale of its two EREs (its scale was
+    /// `old_link`), scaling its forces at fixed stretch; returns the ratio r
+    /// and the softening work (1 - r) E_s of its springs, J.
+    #[inline]
+    fn scale_link(&mut self, model: &ChainModel, l: usize, old_link: f64) -> (f64, f64) {
+        self.link_s[l] = self.link_scale(l);
+        self.inv_link_s[l] = 1.0 / self.link_s[l];
+        let r = self.link_s[l] / old_link;
+        if r == 1.0 {
+            return (r, 0.0);
+        }
+        let lanes = self.stride;
+        let inv_c = &model.inv_c_arm[self.fast..];
+        let mut arms = 0.0;
+        for (g, ic) in self.f_link[l * lanes..(l + 1) * lanes]
+            .iter_mut()
+            .zip(inv_c)
+        {
+            arms += *g * *g * ic;
+            *g *= r;
+        }
+        let soft = if model.has_links() {
+            let (d, w) = (self.stretch(l), self.w_link[l]);
+            // The link springs are link_ratio times the column's.
+            let e = 0.5 * old_link * model.ck0 * d * d
+                + 0.5 * (arms / model.link_ratio + w * w * self.fast_sums[3]) / old_link;
+            (1.0 - r) * e
+        } else {
+            0.0
+        };
+        self.w_link[l] *= r;
+        (r, soft)
+    }
+
     /// [`Chain::rescale`] followed by [`Chain::refresh_history`], for the
     /// friction module's ramp, whose every step rescales: one pass over each
     /// arm block (scaling, the energy of the scaled springs and the column's
@@ -500,57 +520,28 @@ impl Chain {
     /// (`ramp_rescale_equals_rescale_and_refresh`).
     pub fn ramp_rescale(&mut self, model: &ChainModel, new_scale: &[f64]) -> f64 {
         let lanes = self.stride;
-        let inv_c = &model.inv_c_arm[self.fast..];
-        let links = model.has_links();
-        let inv_ratio = if links { 1.0 / model.link_ratio } else { 0.0 };
         let mut prev_old = 0.0;
         let mut rf = 0.0;
         let mut soft = 0.0;
         for j in 0..self.n {
             let old = self.scale[j];
             let r = new_scale[j] / old;
-            let mut forces = 0.0;
-            if r != 1.0 {
-                let mut arms = 0.0;
-                for (f, ic) in self.f_col[j * lanes..(j + 1) * lanes].iter_mut().zip(inv_c) {
-                    arms += *f * *f * ic;
-                    *f *= r;
-                    forces += *f;
-                }
-                let w = self.w_col[j];
-                let e = 0.5 * old * model.c0 * self.u[j] * self.u[j]
-                    + 0.5 * (arms + w * w * self.fast_sums[1]) / old;
-                soft += (1.0 - r) * e;
-                self.w_col[j] *= r;
+            let forces = if r != 1.0 {
+                let (w, forces) = self.scale_column(model, j, old, r);
+                soft += w;
                 self.hc[j] *= r;
                 self.kc[j] *= r;
+                forces
             } else {
-                forces = self.f_col[j * lanes..(j + 1) * lanes].iter().sum::<f64>();
-            }
+                self.f_col[j * lanes..(j + 1) * lanes].iter().sum::<f64>()
+            };
             self.scale[j] = new_scale[j];
             self.inv_scale[j] = 1.0 / self.scale[j];
             if j > 0 {
                 let l = j - 1;
-                let old_link = 0.5 * (prev_old + old);
-                self.link_s[l] = self.link_scale(l);
-                self.inv_link_s[l] = 1.0 / self.link_s[l];
-                let r = self.link_s[l] / old_link;
+                let (r, w) = self.scale_link(model, l, 0.5 * (prev_old + old));
+                soft += w;
                 if r != 1.0 {
-                    let mut arms = 0.0;
-                    for (g, ic) in self.f_link[l * lanes..(l + 1) * lanes]
-                        .iter_mut()
-                        .zip(inv_c)
-                    {
-                        arms += *g * *g * ic;
-                        *g *= r;
-                    }
-                    if links {
-                        let (d, w) = (self.stretch(l), self.w_link[l]);
-                        let e = 0.5 * old_link * model.ck0 * d * d
-                            + 0.5 * (arms * inv_ratio + w * w * self.fast_sums[3]) / old_link;
-                        soft += (1.0 - r) * e;
-                    }
-                    self.w_link[l] *= r;
                     self.hl[l] *= r;
                     self.kl[l] *= r;
                 }

@@ -1,15 +1,12 @@
 use super::*;
 use crate::chain::ChainSettings;
 use crate::material::Material;
+use crate::texture::synth::SplitMix64;
 
-/// The penetration module's fused rescale and refresh gives bitwise
-/// what [`Chain::rescale`] (without booking) and then
-/// [`Chain::refresh_history`] give, on a chain with arbitrary forces,
-/// heights, bins and scales; and the forces are those scaled from
-/// scratch: each column's by s'_new / s'_old, each link's by the ratio
-/// of its two EREs' mean scales.
-#[test]
-fn fused_rescale_and_refresh_equals_the_two_passes() {
+/// A chain of 300 EREs at the default settings with arbitrary forces,
+/// heights, compressions, lumped factors and temperature bins (the table has
+/// every bin it uses), and the generator that drew them, from `seed`.
+fn random_chain(seed: u64) -> (ChainModel, ArmTable, Chain, SplitMix64) {
     let material = Material::builtin();
     let s = ChainSettings {
         elements: 300,
@@ -20,7 +17,7 @@ fn fused_rescale_and_refresh_equals_the_two_passes() {
     let mut table = ArmTable::new(&model, 293.15, 1e-6, usize::MAX);
     let mut chain = Chain::new(&model, 0.0, 293.15);
     chain.relayout(&model, table.fast());
-    let mut rng = crate::texture::synth::SplitMix64::new(21);
+    let mut rng = SplitMix64::new(seed);
     for f in chain.f_col.iter_mut().chain(chain.f_link.iter_mut()) {
         *f = (rng.next_f64() - 0.5) * 10.0;
     }
@@ -36,6 +33,19 @@ fn fused_rescale_and_refresh_equals_the_two_passes() {
         chain.bin_link[j] = (rng.next_f64() * 20.0) as u32;
         table.ensure(chain.bin_link[j], &model);
     }
+    (model, table, chain, rng)
+}
+
+/// The penetration module's fused rescale and refresh gives bitwise
+/// what [`Chain::rescale`] (without booking) and then
+/// [`Chain::refresh_history`] give, on a chain with arbitrary forces,
+/// heights, bins and scales; and the forces are those scaled from
+/// scratch: each column's by s'_new / s'_old, each link's by the ratio
+/// of its two EREs' mean scales.
+#[test]
+fn fused_rescale_and_refresh_equals_the_two_passes() {
+    let (model, table, mut chain, mut rng) = random_chain(21);
+    let n = model.n;
     for round in 0..3 {
         // Some scales unchanged (r = 1 skips the scaling), most not.
         let scales: Vec<f64> = (0..n)
@@ -96,33 +106,9 @@ fn fused_rescale_and_refresh_equals_the_two_passes() {
 /// force of a refresh from scratch ([`Chain::refresh_history`]) to 1e-12.
 #[test]
 fn ramp_rescale_equals_rescale_and_refresh() {
-    let material = Material::builtin();
-    let s = ChainSettings {
-        elements: 300,
-        ..ChainSettings::default()
-    };
-    let model = ChainModel::new(&material, &s);
-    let n = model.n;
-    let mut table = ArmTable::new(&model, 293.15, 1e-6, usize::MAX);
-    let mut chain = Chain::new(&model, 0.0, 293.15);
-    chain.relayout(&model, table.fast());
+    let (model, table, mut chain, mut rng) = random_chain(5);
     assert!(chain.fast() > 0, "lumped arms are scaled too");
-    let mut rng = crate::texture::synth::SplitMix64::new(5);
-    for f in chain.f_col.iter_mut().chain(chain.f_link.iter_mut()) {
-        *f = (rng.next_f64() - 0.5) * 10.0;
-    }
-    for j in 0..n {
-        chain.y[j] = (rng.next_f64() - 0.5) * 1e-4;
-        chain.u[j] = rng.next_f64() * 1e-4;
-        chain.w_col[j] = rng.next_f64() * 1e-3;
-        chain.bin_col[j] = (rng.next_f64() * 20.0) as u32;
-        table.ensure(chain.bin_col[j], &model);
-    }
-    for j in 0..n - 1 {
-        chain.w_link[j] = rng.next_f64() * 1e-3;
-        chain.bin_link[j] = (rng.next_f64() * 20.0) as u32;
-        table.ensure(chain.bin_link[j], &model);
-    }
+    let n = model.n;
     chain.refresh_history(&model, &table);
     let close = |a: &[f64], b: &[f64], what: &str| {
         for (i, (x, y)) in a.iter().zip(b).enumerate() {
