@@ -94,6 +94,14 @@ fn main() {
     chain.relayout(&model, table.fast());
     table.ensure(0, &model);
     chain.refresh_history(&model, &table);
+    let friction = StepParams {
+        model: &model,
+        table: &table,
+        dt_s: dt,
+        integrator: ga,
+        max_iterations: 100,
+        two_threads: false,
+    };
     let steps = 400;
     let mut iterations = 0;
     let before_full = chain.clone();
@@ -101,18 +109,7 @@ fn main() {
     for k in 1..=steps {
         road.fill(k, &mut w);
         iterations += chain
-            .step(
-                &StepParams {
-                    model: &model,
-                    table: &table,
-                    dt_s: dt,
-                    integrator: ga,
-                    max_iterations: 100,
-                    two_threads: false,
-                },
-                &w,
-                RimDrive::Load(f_n),
-            )
+            .step(&friction, &w, RimDrive::Load(f_n))
             .unwrap()
             .iterations;
     }
@@ -145,20 +142,7 @@ fn main() {
             &ga,
         )
         .unwrap();
-        state
-            .step(
-                &StepParams {
-                    model: &model,
-                    table: &table,
-                    dt_s: dt,
-                    integrator: ga,
-                    max_iterations: 100,
-                    two_threads: false,
-                },
-                &w,
-                RimDrive::Load(f_n),
-            )
-            .unwrap();
+        state.step(&friction, &w, RimDrive::Load(f_n)).unwrap();
     }
     let full_step = t.elapsed().as_secs_f64() / reps as f64 - per_step;
     println!(
