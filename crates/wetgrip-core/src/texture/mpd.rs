@@ -227,9 +227,25 @@ pub fn mean_profile_depth(p: &Profile, s: &MpdSettings) -> Result<MpdResult, Tex
     let (b, a) = butter2(wn, false);
     let rh = filtfilt(&b, &a, &rh);
 
-    // 5.-6. Segments.
+    // 5.-6. Segments, every one from the crop start to the last distance
+    // listed. More segments than samples means a stray distance (1e12 mm in a
+    // 500 mm profile): there is no MPD to give, and sizing the segment
+    // tables by it would exhaust memory.
+    let last = p.x_m[p.len() - 1];
+    let spanned = (last / s.segment_m).ceil();
+    if spanned.is_nan() || spanned > p.len() as f64 {
+        return Err(TextureError::invalid(
+            "distance",
+            format!(
+                "the distances reach {:.6e} mm, {spanned:.3e} segments of {} mm, with only {} samples: at most one segment per sample",
+                last * 1e3,
+                s.segment_m * 1e3,
+                p.len()
+            ),
+        ));
+    }
     let seg_of = |x: f64| right_closed_bin(x, s.segment_m) - 1;
-    let nseg = seg_of(p.x_m[p.len() - 1]) + 1;
+    let nseg = seg_of(last) + 1;
     let mut raw_count = vec![0usize; nseg];
     let mut raw_drops = vec![0usize; nseg];
     for (x, d) in p.x_m.iter().zip(&raw_drop) {

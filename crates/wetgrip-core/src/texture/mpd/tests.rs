@@ -46,3 +46,24 @@ fn cosine_depth_is_its_amplitude() {
     assert!((mpd - 1e-3).abs() < 0.005e-3, "{mpd}");
     assert!((r.etd_m.unwrap() - (0.2e-3 + 0.8 * mpd)).abs() < 1e-15);
 }
+
+/// A stray distance far beyond the rest (issue 16, defect 1: 1e12 mm made
+/// the segment tables ask for 80 GB and abort the process; 1e308 overflowed
+/// their capacity) is refused with the reason, before any table is sized.
+#[test]
+fn a_stray_distance_is_refused_not_allocated() {
+    for far_m in [1e9, 1e305] {
+        let mut x: Vec<f64> = (0..4000).map(|i| i as f64 * 0.05e-3).collect();
+        let mut h: Vec<f64> = x.iter().map(|x| 1e-4 * (x * 1e3).sin()).collect();
+        x.push(far_m);
+        h.push(0.0);
+        let p = Profile::from_pairs(x, h).unwrap();
+        match mean_profile_depth(&p, &MpdSettings::default()) {
+            Err(TextureError::Invalid { field, message }) => {
+                assert_eq!(field, "distance");
+                assert!(message.contains("4001 samples"), "{message}");
+            }
+            other => panic!("{far_m} m: {other:?}"),
+        }
+    }
+}
