@@ -191,14 +191,22 @@ pub async fn load_profile(db: &SqlitePool, id: &str) -> Result<JobProfile, Catal
     if prepared.samples.len() % 16 != 0 {
         return Err(corrupt(id, "its samples are not (x, h) pairs of f64"));
     }
-    let pairs = prepared.samples.chunks_exact(16).map(|c| {
-        let (x, h) = c.split_at(8);
-        (
-            f64::from_le_bytes(x.try_into().expect("8 bytes")),
-            f64::from_le_bytes(h.try_into().expect("8 bytes")),
-        )
-    });
-    let (x_m, h_m) = pairs.unzip();
+    // Millions of samples: decoded off the async runtime.
+    let bytes = prepared.samples;
+    let (x_m, h_m) = tokio::task::spawn_blocking(move || {
+        bytes
+            .chunks_exact(16)
+            .map(|c| {
+                let (x, h) = c.split_at(8);
+                (
+                    f64::from_le_bytes(x.try_into().expect("8 bytes")),
+                    f64::from_le_bytes(h.try_into().expect("8 bytes")),
+                )
+            })
+            .unzip()
+    })
+    .await
+    .map_err(|e| corrupt(id, &format!("decoding its samples: {e}")))?;
     Ok(JobProfile {
         name: row.name,
         prepared: PreparedProfile {
@@ -225,10 +233,10 @@ pub async fn load_spectrum(
     db: &SqlitePool,
     id: &str,
 ) -> Result<Result<String, String>, CatalogError> {
-    let prepared = store::get_prepared(db, id)
+    let (spectrum, error) = store::get_spectrum(db, id)
         .await?
         .ok_or_else(|| corrupt(id, "its prepared samples are missing"))?;
-    Ok(match (prepared.spectrum, prepared.spectrum_error) {
+    Ok(match (spectrum, error) {
         (Some(doc), _) => Ok(doc),
         (None, e) => Err(e.unwrap_or_else(|| "no spectrum".into())),
     })

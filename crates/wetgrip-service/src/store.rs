@@ -144,7 +144,7 @@ pub struct ProfileRow {
 }
 
 /// What an upload is prepared into once, for jobs, plots and data routes.
-#[derive(Debug, Clone, sqlx::FromRow)]
+#[derive(Debug, Clone)]
 pub struct PreparedRow {
     /// The prepared samples, x and h in m interleaved as little-endian f64.
     pub samples: Vec<u8>,
@@ -209,23 +209,40 @@ pub async fn get_profile(db: &SqlitePool, id: &str) -> Result<ProfileRow, StoreE
 /// A profile's prepared samples and spectrum; `None` for a row stored
 /// before they were kept (see [`profiles_without_samples`]).
 pub async fn get_prepared(db: &SqlitePool, id: &str) -> Result<Option<PreparedRow>, StoreError> {
-    let row: Option<(Option<Vec<u8>>,)> =
-        sqlx::query_as("SELECT samples FROM profiles WHERE id = ?")
-            .bind(id)
-            .fetch_optional(db)
-            .await?;
-    match row {
-        None => Err(StoreError::NotFound(format!("profile '{id}'"))),
-        Some((None,)) => Ok(None),
-        Some((Some(_),)) => Ok(Some(
-            sqlx::query_as(
-                "SELECT samples, dropouts, cropped_sha256, spectrum, spectrum_error FROM profiles WHERE id = ?",
-            )
-            .bind(id)
-            .fetch_one(db)
-            .await?,
-        )),
-    }
+    type Row = (Option<Vec<u8>>, i64, String, Option<String>, Option<String>);
+    let row: Option<Row> = sqlx::query_as(
+        "SELECT samples, dropouts, cropped_sha256, spectrum, spectrum_error FROM profiles WHERE id = ?",
+    )
+    .bind(id)
+    .fetch_optional(db)
+    .await?;
+    let (samples, dropouts, cropped_sha256, spectrum, spectrum_error) =
+        row.ok_or_else(|| StoreError::NotFound(format!("profile '{id}'")))?;
+    Ok(samples.map(|samples| PreparedRow {
+        samples,
+        dropouts,
+        cropped_sha256,
+        spectrum,
+        spectrum_error,
+    }))
+}
+
+/// A profile's spectrum document and the reason it has none, without its
+/// samples (the PSD routes need not read a large profile); `None` for a row
+/// stored before they were kept.
+pub async fn get_spectrum(
+    db: &SqlitePool,
+    id: &str,
+) -> Result<Option<(Option<String>, Option<String>)>, StoreError> {
+    let row: Option<(bool, Option<String>, Option<String>)> = sqlx::query_as(
+        "SELECT samples IS NOT NULL, spectrum, spectrum_error FROM profiles WHERE id = ?",
+    )
+    .bind(id)
+    .fetch_optional(db)
+    .await?;
+    let (prepared, spectrum, error) =
+        row.ok_or_else(|| StoreError::NotFound(format!("profile '{id}'")))?;
+    Ok(prepared.then_some((spectrum, error)))
 }
 
 /// Ids of profiles stored before their samples were kept.

@@ -324,7 +324,7 @@ async fn dismiss(
         Ok(j) => Ok(json_response(StatusCode::OK, status_info(&j))),
         Err(store::StoreError::NotFound(_)) => Ok(json_response(
             StatusCode::OK,
-            json!({"jobID": id, "processID": PROCESS_ID, "type": "process", "status": "dismissed", "message": "deleted with its result", "links": []}),
+            json!({"jobID": id, "processID": PROCESS_ID, "type": "process", "status": JobStatus::Dismissed, "message": "deleted with its result", "links": []}),
         )),
         Err(e) => Err(e.into()),
     }
