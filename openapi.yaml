@@ -8,8 +8,72 @@ info:
     process `wet-grip` runs the ERE chain's penetration and friction modules
     per velocity with Persson's theory beside them. Errors are RFC 9457
     problem details (`application/problem+json`); validation errors name the
-    offending `field`.
+    offending `field` and say the allowed range in the field's unit.
+
+    Authentication: a server with API keys (`wetgrip keys create`) wants
+    `Authorization: Bearer <key>` on every route but the landing page, its
+    assets, the API description, health and `/session` (401 with
+    `WWW-Authenticate` otherwise); each key is a tenant that sees its own
+    profiles, materials and jobs and the built-ins (another tenant's id is
+    a 404). A server on loopback without keys runs open. Requests whose
+    Host or Origin is not the server's get 403; JSON bodies must be
+    `application/json` (415); a tenant over its quota gets 429 with
+    Retry-After; a 5xx carries an error id, never its cause.
+security:
+  - bearer: []
+  - {}
 paths:
+  /session:
+    get:
+      summary: How this server authenticates, and as whom this request acts
+      operationId: session
+      security: [{}]
+      responses:
+        "200":
+          description: the access mode and the tenant
+          content:
+            application/json:
+              schema:
+                type: object
+                required: [access, authenticated]
+                properties:
+                  access: {type: string, enum: [open, keys]}
+                  authenticated: {type: boolean}
+                  tenant: {type: string, nullable: true}
+        default: {$ref: "#/components/responses/Problem"}
+    post:
+      summary: Keep an API key in the dashboard's cookie (HttpOnly, SameSite=Strict)
+      operationId: login
+      security: [{}]
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              type: object
+              required: [key]
+              properties:
+                key: {type: string}
+      responses:
+        "200":
+          description: the key is valid; the cookie is set
+          content:
+            application/json:
+              schema:
+                type: object
+                required: [access]
+                properties:
+                  access: {type: string}
+                  tenant: {type: string}
+        "401": {$ref: "#/components/responses/Problem"}
+        default: {$ref: "#/components/responses/Problem"}
+    delete:
+      summary: Forget the dashboard's key
+      operationId: logout
+      security: [{}]
+      responses:
+        "204": {description: the cookie is cleared}
+        default: {$ref: "#/components/responses/Problem"}
   /:
     get:
       summary: Landing page (OGC)
@@ -174,7 +238,7 @@ paths:
       operationId: jobs
       parameters:
         - {name: status, in: query, required: false, schema: {type: string}, description: "comma-separated: accepted, running, successful, failed, dismissed"}
-        - {name: limit, in: query, required: false, schema: {type: integer, minimum: 0, maximum: 10000, default: 10}}
+        - {name: limit, in: query, required: false, schema: {type: integer, minimum: 1, maximum: 1000, default: 10}}
         - {name: offset, in: query, required: false, schema: {type: integer, minimum: 0, default: 0}}
       responses:
         "200":
@@ -237,18 +301,23 @@ paths:
         default: {$ref: "#/components/responses/Problem"}
   /profiles:
     get:
-      summary: Every stored profile
+      summary: The profiles this tenant may read (its own and the built-ins), newest first
       operationId: profiles
+      parameters:
+        - {name: limit, in: query, required: false, schema: {type: integer, minimum: 1, maximum: 1000, default: 100}}
+        - {name: offset, in: query, required: false, schema: {type: integer, minimum: 0, default: 0}}
       responses:
         "200":
-          description: the profiles
+          description: a page of profiles, with a `next` link when there are more
           content:
             application/json:
               schema:
                 type: object
-                required: [profiles]
+                required: [profiles, links]
                 properties:
                   profiles: {type: array, items: {$ref: "#/components/schemas/Profile"}}
+                  links: {type: array, items: {$ref: "#/components/schemas/Link"}}
+        "422": {$ref: "#/components/responses/Problem"}
         default: {$ref: "#/components/responses/Problem"}
     post:
       summary: Upload a texture profile
@@ -258,7 +327,7 @@ paths:
         stored with the profile and applies to its metrics and to every job on it.
       operationId: uploadProfile
       parameters:
-        - {name: name, in: query, required: false, schema: {type: string}}
+        - {name: name, in: query, required: false, schema: {type: string, minLength: 1, maxLength: 200}, description: "1 to 200 characters, no control characters"}
         - {name: unit, in: query, required: false, schema: {type: string, enum: [m, mm, um, in, ft]}}
         - {name: spacing_mm, in: query, required: false, schema: {type: number}, description: sample spacing of a one-column CSV}
         - {name: format, in: query, required: false, schema: {type: string, enum: [csv, json, captif, erd]}}
@@ -355,18 +424,23 @@ paths:
         default: {$ref: "#/components/responses/Problem"}
   /materials:
     get:
-      summary: Every material, the built-in `tread-default` first
+      summary: The materials this tenant may read, the built-in `tread-default` first
       operationId: materials
+      parameters:
+        - {name: limit, in: query, required: false, schema: {type: integer, minimum: 1, maximum: 1000, default: 100}}
+        - {name: offset, in: query, required: false, schema: {type: integer, minimum: 0, default: 0}}
       responses:
         "200":
-          description: the materials
+          description: a page of materials, with a `next` link when there are more
           content:
             application/json:
               schema:
                 type: object
-                required: [materials]
+                required: [materials, links]
                 properties:
                   materials: {type: array, items: {$ref: "#/components/schemas/Material"}}
+                  links: {type: array, items: {$ref: "#/components/schemas/Link"}}
+        "422": {$ref: "#/components/responses/Problem"}
         default: {$ref: "#/components/responses/Problem"}
     post:
       summary: Add a material document
@@ -437,6 +511,11 @@ paths:
         "422": {$ref: "#/components/responses/Problem"}
         default: {$ref: "#/components/responses/Problem"}
 components:
+  securitySchemes:
+    bearer:
+      type: http
+      scheme: bearer
+      description: an API key from `wetgrip keys create`
   responses:
     Problem:
       description: an RFC 9457 problem
@@ -470,9 +549,10 @@ components:
         links: {type: array, items: {$ref: "#/components/schemas/Link"}}
     Ready:
       type: object
-      required: [database, workers_alive, ready]
+      required: [database_writable, database_same_file, workers_alive, ready]
       properties:
-        database: {type: boolean}
+        database_writable: {type: boolean, description: a write to the database succeeded now}
+        database_same_file: {type: boolean, description: the database file is still the one this process opened}
         workers_alive: {type: integer}
         ready: {type: boolean}
     ProcessSummary:
@@ -501,6 +581,7 @@ components:
             "default": 0.1,
             "description": "Coupling length l_c, mm.",
             "format": "double",
+            "maximum": 100.0,
             "minimum": 0.0,
             "type": "number"
           },
@@ -568,6 +649,8 @@ components:
             "default": 0.2,
             "description": "Nominal contact pressure, MPa.",
             "format": "double",
+            "maximum": 2.0,
+            "minimum": 0.001,
             "type": "number"
           },
           "profile": {
@@ -578,6 +661,7 @@ components:
             "default": 0.0,
             "description": "Contact window offset from the crop start, mm.",
             "format": "double",
+            "maximum": 100000000.0,
             "minimum": 0.0,
             "type": "number"
           },
@@ -613,18 +697,23 @@ components:
             "default": 30.0,
             "description": "Road modulus, GPa.",
             "format": "double",
+            "maximum": 1000.0,
+            "minimum": 0.001,
             "type": "number"
           },
           "slide_mm": {
             "default": 10.0,
             "description": "Sliding distance S, mm.",
             "format": "double",
+            "maximum": 10000.0,
+            "minimum": 0.0001,
             "type": "number"
           },
           "spacing_um": {
             "default": 3.3,
             "description": "ERE spacing, um.",
             "format": "double",
+            "maximum": 1000.0,
             "minimum": 0.1,
             "type": "number"
           },
@@ -642,7 +731,7 @@ components:
           },
           "temperature_c": {
             "default": 20.0,
-            "description": "Rubber start temperature, degC.",
+            "description": "Rubber start temperature, degC (within the material's\n`temperature_range_c`, by default -50 to 300).",
             "format": "double",
             "type": "number"
           },
@@ -662,6 +751,8 @@ components:
             "default": 10.0,
             "description": "Tread height L0, mm.",
             "format": "double",
+            "maximum": 100.0,
+            "minimum": 0.01,
             "type": "number"
           },
           "velocities_m_s": {
@@ -750,8 +841,8 @@ components:
       type: object
       required: [name, prony, wlf, poisson_ratio, density_kg_m3, specific_heat_j_kg_k, conductivity_w_m_k]
       properties:
-        name: {type: string}
-        description: {type: string}
+        name: {type: string, minLength: 1, maxLength: 200}
+        description: {type: string, maxLength: 10000}
         prony:
           type: object
           required: [e0_pa, terms]
@@ -784,6 +875,12 @@ components:
         density_kg_m3: {type: number}
         specific_heat_j_kg_k: {type: number}
         conductivity_w_m_k: {type: number}
+        temperature_range_c:
+          type: array
+          items: {type: number}
+          minItems: 2
+          maxItems: 2
+          description: "[min, max] degC the compound's data hold for (default [-50, 300]); start and flash temperatures must stay inside"
     Material:
       type: object
       required: [id, name, document, sha256, builtin, created, links]

@@ -3,6 +3,7 @@
 //! to a `String` the binary prints once, so a closed pipe cannot interrupt
 //! them halfway.
 
+mod keys;
 mod material;
 mod persson;
 mod profile_args;
@@ -53,7 +54,9 @@ enum Command {
     /// Run a whole job (penetration then friction per velocity, and Persson) without the server.
     Simulate(Box<simulate::SimulateArgs>),
     /// Run the HTTP service (OGC API - Processes jobs, SQLite, worker pool).
-    Serve(serve::ServeArgs),
+    Serve(Box<serve::ServeArgs>),
+    /// API keys of a database: create, list, revoke.
+    Keys(keys::KeysArgs),
 }
 
 impl Cli {
@@ -64,7 +67,8 @@ impl Cli {
             Command::Material(a) => material::run(a, out),
             Command::Persson(a) => persson::run(a, out),
             Command::Simulate(a) => simulate::run(*a, out),
-            Command::Serve(a) => serve::run(a),
+            Command::Serve(a) => serve::run(*a),
+            Command::Keys(a) => keys::run(a, out),
         }
     }
 }

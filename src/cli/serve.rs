@@ -1,16 +1,16 @@
 //! `wetgrip serve`: the HTTP service (API and workers) in this process.
 
 use anyhow::{bail, Context as _};
-
 use clap::Args;
+use std::time::Duration;
 
-/// The arguments.
+/// The arguments: every one also a `WETGRIP_*` variable.
 #[derive(Args)]
 pub struct ServeArgs {
-    /// Address to listen on.
+    /// Address to listen on. Beyond loopback the server needs API keys (`wetgrip keys create`).
     #[arg(long, env = "WETGRIP_BIND", default_value = "127.0.0.1:8080")]
     pub bind: std::net::SocketAddr,
-    /// SQLite database file (created with its schema if absent).
+    /// SQLite database file (created with its schema if absent). One server owns it.
     #[arg(long, env = "WETGRIP_DATABASE", default_value = "./wetgrip.db")]
     pub database: String,
     /// Worker pool size [default: the number of cores].
@@ -28,6 +28,46 @@ pub struct ServeArgs {
     /// Seconds running jobs may take to finish at shutdown before they return to the queue.
     #[arg(long, env = "WETGRIP_GRACE_S", default_value_t = 10)]
     pub grace_s: u64,
+    /// Most EREs per job.
+    #[arg(long, env = "WETGRIP_MAX_ELEMENTS", default_value_t = 1_000_000)]
+    pub max_elements: usize,
+    /// Most velocities per job.
+    #[arg(long, env = "WETGRIP_MAX_VELOCITIES", default_value_t = 20)]
+    pub max_velocities: usize,
+    /// Most work per job, ERE x arm x steps (about 1 ns each on one core).
+    #[arg(long, env = "WETGRIP_MAX_JOB_WORK", default_value_t = 1e13)]
+    pub max_job_work: f64,
+    /// Most memory a job may need, MiB (estimated at submission).
+    #[arg(long, env = "WETGRIP_MAX_JOB_MEMORY_MIB", default_value_t = 4096.0)]
+    pub max_job_memory_mib: f64,
+    /// Most queued and running work per tenant, ERE x arm x steps.
+    #[arg(long, env = "WETGRIP_TENANT_MAX_WORK", default_value_t = 2e13)]
+    pub tenant_max_work: f64,
+    /// Most stored profile bytes per tenant, MiB.
+    #[arg(long, env = "WETGRIP_TENANT_MAX_STORAGE_MIB", default_value_t = 2048)]
+    pub tenant_max_storage_mib: i64,
+    /// Longest any job may run, s (each also gets a budget from its work).
+    #[arg(long, env = "WETGRIP_JOB_TIME_LIMIT_S", default_value_t = 86_400)]
+    pub job_time_limit_s: u64,
+    /// Seconds a job's lease lasts without a heartbeat.
+    #[arg(long, env = "WETGRIP_LEASE_S", default_value_t = 30)]
+    pub lease_s: i64,
+    /// Seconds a client may take to send a request's headers.
+    #[arg(long, env = "WETGRIP_HEADER_TIMEOUT_S", default_value_t = 10)]
+    pub header_timeout_s: u64,
+    /// Seconds a request may take (its body and its answer's headers).
+    #[arg(long, env = "WETGRIP_REQUEST_TIMEOUT_S", default_value_t = 120)]
+    pub request_timeout_s: u64,
+    /// Most open connections (more wait in the backlog).
+    #[arg(long, env = "WETGRIP_MAX_CONNECTIONS", default_value_t = 1024)]
+    pub max_connections: usize,
+    /// A host name clients use for this server (repeatable, or comma-separated in the variable).
+    #[arg(
+        long = "allowed-host",
+        env = "WETGRIP_ALLOWED_HOSTS",
+        value_delimiter = ','
+    )]
+    pub allowed_hosts: Vec<String>,
     /// Log format: text or json.
     #[arg(long, env = "WETGRIP_LOG_FORMAT", default_value = "text")]
     pub log_format: String,
@@ -49,20 +89,37 @@ pub fn run(a: ServeArgs) -> anyhow::Result<()> {
         other => bail!("--log-format: '{other}' is not one of text, json"),
     }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let workers = a.workers.unwrap_or(cores).max(1);
-    let config = wetgrip_service::Config {
-        bind: a.bind,
-        database: a.database,
-        workers,
-        solver_threads: (cores / workers).max(1),
-        max_queue: a.max_queue,
-        body_limit: a.body_limit,
-        max_attempts: a.max_attempts,
-        grace: std::time::Duration::from_secs(a.grace_s),
+    let workers = a.workers.unwrap_or(cores);
+    let mut config = wetgrip_service::Config::new(a.bind, a.database);
+    config.workers = workers;
+    config.solver_threads = (cores / workers.max(1)).max(1);
+    config.max_queue = a.max_queue;
+    config.body_limit = a.body_limit;
+    config.max_attempts = a.max_attempts;
+    config.grace = Duration::from_secs(a.grace_s);
+    config.limits = wetgrip_core::JobLimits {
+        max_elements: a.max_elements,
+        max_velocities: a.max_velocities,
+        max_work: a.max_job_work,
+        max_memory_bytes: a.max_job_memory_mib * 1024.0 * 1024.0,
     };
+    config.tenant_max_work = a.tenant_max_work;
+    config.tenant_max_storage_bytes = a.tenant_max_storage_mib.saturating_mul(1024 * 1024);
+    config.budget_max = Duration::from_secs(a.job_time_limit_s);
+    config.lease_s = a.lease_s.max(1);
+    config.header_timeout = Duration::from_secs(a.header_timeout_s.max(1));
+    config.request_timeout = Duration::from_secs(a.request_timeout_s.max(1));
+    config.max_connections = a.max_connections.max(1);
+    config.allowed_hosts = a.allowed_hosts;
     let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     runtime.block_on(async {
         let server = wetgrip_service::Server::bind(config).await?;
+        if server.access() == wetgrip_service::Access::Open {
+            eprintln!(
+                "wetgrip: no API key configured; open to this machine only (every request is tenant '{}')",
+                wetgrip_service::OPEN_TENANT
+            );
+        }
         eprintln!("wetgrip listening on http://{}", server.addr);
         server.run(wetgrip_service::shutdown_signal()).await?;
         Ok(())

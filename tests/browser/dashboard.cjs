@@ -1,6 +1,8 @@
 // End-to-end check of the dashboard in headless Chromium (run by .ci/run):
 // upload the example profile through the form, submit a small job, watch it
 // finish in the live job list, open its page and check the plots are shown.
+// With WETGRIP_KEY set (CI sets it) the server wants an API key: the page
+// must ask for it, refuse a wrong one and go on with the right one.
 // Screenshots go to $ARTIFACTS. Any console error fails the run.
 "use strict";
 const path = require("path");
@@ -19,11 +21,29 @@ async function main() {
   });
   const page = await browser.newPage({ viewport: { width: 1366, height: 900 } });
   const errors = [];
-  page.on("console", (m) => { if (m.type() === "error") errors.push(`console: ${m.text()}`); });
+  // With WETGRIP_KEY the server wants a key: the dashboard must ask for it.
+  // Until signed in, the 401s it gets are expected console noise.
+  const key = process.env.WETGRIP_KEY;
+  let signedIn = !key;
+  page.on("console", (m) => {
+    if (m.type() === "error" && (signedIn || !/401/.test(m.text()))) errors.push(`console: ${m.text()}`);
+  });
   page.on("pageerror", (e) => errors.push(`page: ${e}`));
   const shot = (name) => page.screenshot({ path: path.join(out, `${name}.png`), fullPage: true });
 
   await page.goto(`${base}/`);
+  if (key) {
+    await page.waitForSelector("#key-form");
+    await shot("00-sign-in");
+    await page.fill("#api-key", "wg_not_a_key");
+    await page.click('#key-form button[type="submit"]');
+    await page.waitForSelector("#error:not([hidden])");
+    const why = await page.textContent("#error");
+    if (!/not valid/.test(why)) throw new Error(`a wrong key should say so: ${why}`);
+    await page.fill("#api-key", key);
+    await page.click('#key-form button[type="submit"]');
+    signedIn = true;
+  }
   await page.waitForSelector("#jobs");
   await shot("01-jobs");
 

@@ -47,6 +47,27 @@ impl JobError {
         matches!(self, JobError::Chain(ChainError::Cancelled))
     }
 
+    /// The message without the field name the display starts with (for
+    /// callers that carry the field separately).
+    pub fn message(&self) -> String {
+        match self {
+            JobError::Invalid { message, .. }
+            | JobError::Chain(ChainError::Invalid { message, .. })
+            | JobError::Persson(PerssonError::Invalid { message, .. })
+            | JobError::Material(MaterialError::Invalid { message, .. }) => message.clone(),
+            JobError::Chain(ChainError::Material(e)) | JobError::Material(e) => match e {
+                MaterialError::TemperatureBelowWlfLimit { field, .. }
+                | MaterialError::TemperatureOutOfRange { field, .. } => e
+                    .to_string()
+                    .trim_start_matches(field.as_str())
+                    .trim_start_matches(": ")
+                    .to_string(),
+                other => other.to_string(),
+            },
+            other => other.to_string(),
+        }
+    }
+
     /// The input field a validation error names, if any.
     pub fn field(&self) -> Option<String> {
         match self {
@@ -56,6 +77,10 @@ impl JobError {
             JobError::Material(MaterialError::Invalid { field, .. }) => {
                 Some(format!("material.{field}"))
             }
+            JobError::Chain(ChainError::Material(
+                MaterialError::TemperatureBelowWlfLimit { .. }
+                | MaterialError::TemperatureOutOfRange { .. },
+            )) => Some("temperature_c".into()),
             _ => None,
         }
     }
@@ -73,24 +98,29 @@ pub struct JobInputs {
     /// Sliding velocities, m/s.
     #[schemars(length(min = 1, max = 100))]
     pub velocities_m_s: Vec<f64>,
-    /// Rubber start temperature, degC.
+    /// Rubber start temperature, degC (within the material's
+    /// `temperature_range_c`, by default -50 to 300).
     pub temperature_c: f64,
     /// Nominal contact pressure, MPa.
+    #[schemars(range(min = 0.001, max = 2.0))]
     pub pressure_mpa: f64,
     /// Number of EREs N.
     #[schemars(range(min = 1, max = 10_000_000))]
     pub elements: usize,
     /// ERE spacing, um.
-    #[schemars(range(min = 0.1))]
+    #[schemars(range(min = 0.1, max = 1000.0))]
     pub spacing_um: f64,
     /// Tread height L0, mm.
+    #[schemars(range(min = 0.01, max = 100.0))]
     pub tread_height_mm: f64,
     /// Coupling length l_c, mm.
-    #[schemars(range(min = 0.0))]
+    #[schemars(range(min = 0.0, max = 100.0))]
     pub coupling_length_mm: f64,
     /// Road modulus, GPa.
+    #[schemars(range(min = 0.001, max = 1000.0))]
     pub road_modulus_gpa: f64,
     /// Sliding distance S, mm.
+    #[schemars(range(min = 0.0001, max = 10000.0))]
     pub slide_mm: f64,
     /// Report windows.
     #[schemars(range(min = 1))]
@@ -102,7 +132,7 @@ pub struct JobInputs {
     #[schemars(range(min = 1, max = 1000))]
     pub substeps: usize,
     /// Contact window offset from the crop start, mm.
-    #[schemars(range(min = 0.0))]
+    #[schemars(range(min = 0.0, max = 100000000.0))]
     pub profile_offset_mm: f64,
     /// Penetration loading time, s (null: contact length / velocity).
     pub loading_time_s: Option<f64>,
@@ -298,7 +328,142 @@ fn strain_model(s: &ChainSettings, material: &Material) -> String {
     }
 }
 
-/// Checks a job before any work: everything the chain and Persson will refuse.
+/// The operator's limits on one job, checked at submission by
+/// [`check_limits`] (the physical ranges are [`validate`]'s and hold for
+/// everyone). The defaults admit a 1 km survey line at the paper defaults
+/// (about 2,000 runs of 4e9 ERE x arm x steps each) and refuse what would
+/// take one client weeks of CPU.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct JobLimits {
+    /// Most EREs N (default 1,000,000; the paper's is 30,000).
+    pub max_elements: usize,
+    /// Most velocities (default 20; MODEL.md's default is 5).
+    pub max_velocities: usize,
+    /// Most work, ERE x arm x steps over the whole job (default 1e13, about
+    /// 3 core-hours at 1 ns each).
+    pub max_work: f64,
+    /// Most memory the job's runs may need at once, bytes (default 4 GiB;
+    /// see [`JobEstimate::memory_bytes`]).
+    pub max_memory_bytes: f64,
+}
+
+impl Default for JobLimits {
+    fn default() -> Self {
+        JobLimits {
+            max_elements: 1_000_000,
+            max_velocities: 20,
+            max_work: 1e13,
+            max_memory_bytes: 4.0 * 1024.0 * 1024.0 * 1024.0,
+        }
+    }
+}
+
+/// What a job will cost, estimated before it runs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct JobEstimate {
+    /// ERE x arm x steps over every run (about 1 ns each on one core).
+    pub work: f64,
+    /// Independent runs (velocities).
+    pub runs: usize,
+    /// Peak memory of the runs that may be in flight at once on `threads`
+    /// threads, bytes: per run about 1.2 kB per ERE at 21 + 21 arms (measured
+    /// 0.9 kB: 24 MB at N = 1e4, 365 MB at 4e5), the road under the slide
+    /// and a full-resolution shape when asked for; plus the profile.
+    pub memory_bytes: f64,
+}
+
+/// Bytes per ERE and arm of one run's state and scratch (column and link
+/// arms, two copies for the step's trial), and per ERE without arms; an
+/// upper bound on the measured 0.9 kB per ERE of the default material.
+const BYTES_PER_ERE_ARM: f64 = 16.0;
+const BYTES_PER_ERE: f64 = 480.0;
+
+/// Estimates a validated job's work and memory on `threads` threads.
+pub fn estimate(
+    profile: &JobProfile,
+    material: &Material,
+    inputs: &JobInputs,
+    threads: usize,
+) -> JobEstimate {
+    let s = inputs.chain_settings();
+    let work = chain::run::work(material, &s, &inputs.velocities_m_s);
+    let arms = 2.0 * material.terms().len() as f64;
+    let n = s.elements as f64;
+    let road = (n + s.slide_m / s.spacing_m) * 8.0 * 2.0;
+    let shape = if inputs.full_shape {
+        n * 8.0 * 4.0
+    } else {
+        0.0
+    };
+    let per_run = n * (arms * BYTES_PER_ERE_ARM + BYTES_PER_ERE) + road + shape;
+    let runs = inputs.velocities_m_s.len();
+    let in_flight = runs.min(threads.max(1)) as f64;
+    let profile_bytes = profile.prepared.x_m.len() as f64 * 16.0;
+    JobEstimate {
+        work,
+        runs,
+        memory_bytes: per_run * in_flight + profile_bytes * 2.0,
+    }
+}
+
+/// Checks an estimate against the operator's limits; the error names the
+/// input to change and the limit.
+pub fn check_limits(
+    inputs: &JobInputs,
+    e: &JobEstimate,
+    limits: &JobLimits,
+) -> Result<(), JobError> {
+    let over = |field: &str, message: String| {
+        Err(JobError::Invalid {
+            field: field.into(),
+            message,
+        })
+    };
+    if inputs.elements > limits.max_elements {
+        return over(
+            "elements",
+            format!(
+                "must be at most {} on this server (the operator's limit), got {}",
+                limits.max_elements, inputs.elements
+            ),
+        );
+    }
+    if inputs.velocities_m_s.len() > limits.max_velocities {
+        return over(
+            "velocities_m_s",
+            format!(
+                "at most {} velocities on this server (the operator's limit), got {}",
+                limits.max_velocities,
+                inputs.velocities_m_s.len()
+            ),
+        );
+    }
+    if e.work > limits.max_work {
+        return over(
+            "elements",
+            format!(
+                "the job needs {:.3e} ERE x arm x steps (elements x arms x steps, summed over velocities), above this server's limit of {:.3e}; use fewer elements or velocities, a coarser spacing or a shorter slide",
+                e.work, limits.max_work
+            ),
+        );
+    }
+    if e.memory_bytes > limits.max_memory_bytes {
+        return over(
+            "elements",
+            format!(
+                "the job would need about {:.0} MiB of memory, above this server's limit of {:.0} MiB; use fewer elements",
+                e.memory_bytes / 1048576.0,
+                limits.max_memory_bytes / 1048576.0
+            ),
+        );
+    }
+    Ok(())
+}
+
+/// Checks a job before any work: everything the chain and Persson will
+/// refuse, with the physical ranges of [`chain::run::ranges`] and the
+/// material's temperature range. The operator's limits are
+/// [`check_limits`]'s.
 pub fn validate(
     profile: &JobProfile,
     material: &Material,
@@ -310,22 +475,31 @@ pub fn validate(
             message: "must be a finite number".into(),
         });
     }
-    if !(inputs.persson_q1_max_per_m.is_finite() && inputs.persson_q1_max_per_m > 0.0) {
+    if !(inputs.persson_q1_max_per_m.is_finite()
+        && inputs.persson_q1_max_per_m > 0.0
+        && inputs.persson_q1_max_per_m <= 1e12)
+    {
         return Err(JobError::Invalid {
             field: "persson_q1_max_per_m".into(),
-            message: "must be > 0".into(),
+            message: format!(
+                "must be > 0 and at most 1e12 rad/m, got {} rad/m",
+                inputs.persson_q1_max_per_m
+            ),
         });
     }
     if !(1..=100).contains(&inputs.persson_points_per_decade) {
         return Err(JobError::Invalid {
             field: "persson_points_per_decade".into(),
-            message: "must be 1 to 100".into(),
+            message: format!("must be 1 to 100, got {}", inputs.persson_points_per_decade),
         });
     }
     if inputs.velocities_m_s.len() > 100 {
         return Err(JobError::Invalid {
             field: "velocities_m_s".into(),
-            message: "at most 100 velocities".into(),
+            message: format!(
+                "at most 100 velocities, got {}",
+                inputs.velocities_m_s.len()
+            ),
         });
     }
     let s = inputs.chain_settings();

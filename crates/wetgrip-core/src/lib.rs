@@ -44,8 +44,9 @@ pub use texture::{
 
 // MODEL.md 2: the rubber.
 pub use material::{
-    IsothermalModulus, Kraus, KrausDoc, MasterCurvePoint, Material, MaterialDoc, MaterialError,
-    PronyDoc, PronyTerm, Wlf, WlfDoc, MAX_PRONY_TERMS,
+    check_text, IsothermalModulus, Kraus, KrausDoc, MasterCurvePoint, Material, MaterialDoc,
+    MaterialError, PronyDoc, PronyTerm, Wlf, WlfDoc, DEFAULT_TEMPERATURE_RANGE_C, MAX_NAME_CHARS,
+    MAX_PRONY_TERMS,
 };
 
 // MODEL.md 6: Persson's theory.
@@ -63,10 +64,10 @@ pub use chain::{
 
 // MODEL.md 7: a job.
 pub use job::{
-    job_inputs_schema, material_sha256, run_job, sha256_hex, validate, BalanceDocument, DepthPoint,
-    FrictionDocument, JobError, JobInputs, JobProfile, PenetrationDocument, PerssonCurve,
-    Provenance, ResultDocument, ShapeDocument, VelocityDocument, WindowDocument,
-    RESULT_SCHEMA_VERSION,
+    check_limits, estimate, job_inputs_schema, material_sha256, run_job, sha256_hex, validate,
+    BalanceDocument, DepthPoint, FrictionDocument, JobError, JobEstimate, JobInputs, JobLimits,
+    JobProfile, PenetrationDocument, PerssonCurve, Provenance, ResultDocument, ShapeDocument,
+    VelocityDocument, WindowDocument, RESULT_SCHEMA_VERSION,
 };
 
 /// SVG plots and CSV tables of result documents, profiles and materials.

@@ -3,14 +3,16 @@
 //! the built-in example), and stored prepared; jobs, plots and data routes
 //! load the prepared samples, never the upload. Materials likewise.
 
+use crate::state::CpuPool;
 use crate::store::{self, MaterialRow, PreparedRow, ProfileRow, StoreError};
 use serde_json::json;
 use sqlx::types::Json;
 use sqlx::SqlitePool;
 use wetgrip_core::{
-    analyze, binned_spectrum, detect_format, example, fit_hurst, material_sha256, read_profile,
-    sha256_hex, BinnedSpectrum, Format, HurstFit, JobInputs, JobProfile, Material, MaterialDoc,
-    PreparedProfile, ReadOptions, TextureError, TextureSettings, Unit,
+    analyze, binned_spectrum, check_limits, check_text, detect_format, estimate, example,
+    fit_hurst, material_sha256, read_profile, sha256_hex, validate, BinnedSpectrum, Format,
+    HurstFit, JobEstimate, JobInputs, JobLimits, JobProfile, Material, MaterialDoc,
+    PreparedProfile, ReadOptions, TextureError, TextureSettings, Unit, MAX_NAME_CHARS,
 };
 
 /// The id of the built-in material, always present.
@@ -125,6 +127,10 @@ pub fn ingest_profile(
     })?;
     let report = metrics.report(&settings);
     let name = o.name.clone().unwrap_or_else(|| "profile".into());
+    check_text("name", &name, 1, MAX_NAME_CHARS, false).map_err(|e| match e {
+        wetgrip_core::MaterialError::Invalid { field, message } => invalid(&field, message),
+        other => invalid("name", other),
+    })?;
     let job_profile = JobProfile::new(&name, &profile, settings.crop_start_m, settings.crop_end_m)
         .map_err(|e| invalid("body", e))?;
     let row = ProfileRow {
@@ -141,6 +147,7 @@ pub fn ingest_profile(
         sha256: sha256_hex(bytes),
         metrics: Json(serde_json::to_value(report).map_err(|e| invalid("body", e))?),
         created,
+        tenant: None,
     };
     Ok(Ingested {
         row,
@@ -172,19 +179,30 @@ fn prepared_row(p: &JobProfile) -> PreparedRow {
     }
 }
 
-/// Stores an ingested profile.
+/// Stores an ingested profile, within its tenant's storage quota of
+/// `max_bytes` (its row's tenant; a built-in counts against none).
 pub async fn store_profile(
     db: &SqlitePool,
     ingested: &Ingested,
     raw: &[u8],
+    max_bytes: i64,
 ) -> Result<(), CatalogError> {
-    Ok(store::insert_profile(db, &ingested.row, raw, &ingested.prepared).await?)
+    Ok(store::insert_profile(db, &ingested.row, raw, &ingested.prepared, max_bytes).await?)
 }
 
 /// A stored profile as a job runs on it: the prepared samples as stored at
 /// upload, bitwise, with the crop and hash that identify them.
-pub async fn load_profile(db: &SqlitePool, id: &str) -> Result<JobProfile, CatalogError> {
-    let row = store::get_profile(db, id).await?;
+/// `tenant` `None` reads any owner's (the worker's view).
+pub async fn load_profile(
+    db: &SqlitePool,
+    cpu: &CpuPool,
+    tenant: Option<&str>,
+    id: &str,
+) -> Result<JobProfile, CatalogError> {
+    let row = match tenant {
+        Some(t) => store::get_profile(db, t, id).await?,
+        None => store::get_profile_any(db, id).await?,
+    };
     let prepared = store::get_prepared(db, id)
         .await?
         .ok_or_else(|| corrupt(id, "its prepared samples are missing"))?;
@@ -193,20 +211,21 @@ pub async fn load_profile(db: &SqlitePool, id: &str) -> Result<JobProfile, Catal
     }
     // Millions of samples: decoded off the async runtime.
     let bytes = prepared.samples;
-    let (x_m, h_m) = tokio::task::spawn_blocking(move || {
-        bytes
-            .chunks_exact(16)
-            .map(|c| {
-                let (x, h) = c.split_at(8);
-                (
-                    f64::from_le_bytes(x.try_into().expect("8 bytes")),
-                    f64::from_le_bytes(h.try_into().expect("8 bytes")),
-                )
-            })
-            .unzip()
-    })
-    .await
-    .map_err(|e| corrupt(id, &format!("decoding its samples: {e}")))?;
+    let (x_m, h_m) = cpu
+        .run(move || {
+            bytes
+                .chunks_exact(16)
+                .map(|c| {
+                    let (x, h) = c.split_at(8);
+                    (
+                        f64::from_le_bytes(x.try_into().expect("8 bytes")),
+                        f64::from_le_bytes(h.try_into().expect("8 bytes")),
+                    )
+                })
+                .unzip()
+        })
+        .await
+        .map_err(|e| corrupt(id, &format!("decoding its samples: {e}")))?;
     Ok(JobProfile {
         name: row.name,
         prepared: PreparedProfile {
@@ -231,9 +250,10 @@ fn corrupt(id: &str, detail: &str) -> CatalogError {
 /// JSON body), or the reason it has none.
 pub async fn load_spectrum(
     db: &SqlitePool,
+    tenant: &str,
     id: &str,
 ) -> Result<Result<String, String>, CatalogError> {
-    let (spectrum, error) = store::get_spectrum(db, id)
+    let (spectrum, error) = store::get_spectrum(db, tenant, id)
         .await?
         .ok_or_else(|| corrupt(id, "its prepared samples are missing"))?;
     Ok(match (spectrum, error) {
@@ -257,7 +277,7 @@ pub struct SpectrumDoc {
 pub async fn backfill(db: &SqlitePool) -> Result<usize, CatalogError> {
     let ids = store::profiles_without_samples(db).await?;
     for id in &ids {
-        let row = store::get_profile(db, id).await?;
+        let row = store::get_profile_any(db, id).await?;
         let raw = store::get_profile_raw(db, id).await?;
         let opts = ReadOptions {
             format: Format::parse(&row.format),
@@ -279,9 +299,16 @@ pub async fn backfill(db: &SqlitePool) -> Result<usize, CatalogError> {
     Ok(ids.len())
 }
 
-/// A stored material.
-pub async fn load_material(db: &SqlitePool, id: &str) -> Result<Material, CatalogError> {
-    let row = store::get_material(db, id).await?;
+/// A stored material; `tenant` `None` reads any owner's (the worker's view).
+pub async fn load_material(
+    db: &SqlitePool,
+    tenant: Option<&str>,
+    id: &str,
+) -> Result<Material, CatalogError> {
+    let row = match tenant {
+        Some(t) => store::get_material(db, t, id).await?,
+        None => store::get_material_any(db, id).await?,
+    };
     let bad = |e: &dyn std::fmt::Display| CatalogError::Corrupt {
         what: format!("material '{id}'"),
         detail: e.to_string(),
@@ -290,15 +317,21 @@ pub async fn load_material(db: &SqlitePool, id: &str) -> Result<Material, Catalo
     Material::from_doc(doc).map_err(|e| bad(&e))
 }
 
-/// The row of a checked material.
-pub fn material_row(id: String, m: &Material, builtin: bool, created: String) -> MaterialRow {
+/// The row of a checked material; `tenant` `None` makes it a built-in.
+pub fn material_row(
+    id: String,
+    m: &Material,
+    tenant: Option<String>,
+    created: String,
+) -> MaterialRow {
     MaterialRow {
         id,
         name: m.name().into(),
         document: Json(serde_json::to_value(m.doc()).unwrap_or_default()),
         sha256: material_sha256(m),
-        builtin,
+        builtin: tenant.is_none(),
         created,
+        tenant,
     }
 }
 
@@ -307,10 +340,10 @@ pub async fn preload(db: &SqlitePool) -> Result<(), CatalogError> {
     let m = Material::builtin();
     store::insert_material(
         db,
-        &material_row(BUILTIN_MATERIAL.into(), &m, true, store::now()),
+        &material_row(BUILTIN_MATERIAL.into(), &m, None, store::now()),
     )
     .await?;
-    if let Err(StoreError::NotFound(_)) = store::get_profile(db, EXAMPLE_PROFILE).await {
+    if let Err(StoreError::NotFound(_)) = store::get_profile_any(db, EXAMPLE_PROFILE).await {
         let o = UploadOptions {
             name: Some("CAPTIF station 0 (example)".into()),
             format: Some(Format::Captif),
@@ -321,7 +354,7 @@ pub async fn preload(db: &SqlitePool) -> Result<(), CatalogError> {
             ..Default::default()
         };
         let ingested = ingest_profile(EXAMPLE_PROFILE.into(), example::BYTES, &o, store::now())?;
-        store_profile(db, &ingested, example::BYTES).await?;
+        store_profile(db, &ingested, example::BYTES, i64::MAX).await?;
     }
     Ok(())
 }
@@ -364,3 +397,130 @@ pub fn parse_inputs(v: &serde_json::Value) -> Result<StoredInputs, CatalogError>
         inputs,
     })
 }
+
+/// Everything submission checks of a job beyond its parse: the physical
+/// ranges (the core's `validate`), then its estimate against the operator's
+/// limits. Errors name the field as `inputs.<name>`; messages are in the
+/// API's units.
+pub fn check_submission(
+    profile: &JobProfile,
+    material: &Material,
+    inputs: &JobInputs,
+    limits: &JobLimits,
+    threads: usize,
+) -> Result<JobEstimate, CatalogError> {
+    let named = |e: wetgrip_core::JobError| {
+        let field = match e.field() {
+            Some(f) if !f.is_empty() => format!("inputs.{f}"),
+            _ => "inputs".to_string(),
+        };
+        invalid(&field, e.message())
+    };
+    validate(profile, material, inputs).map_err(named)?;
+    let e = estimate(profile, material, inputs, threads);
+    check_limits(inputs, &e, limits).map_err(named)?;
+    Ok(e)
+}
+
+/// The upload options a fuzz input's first byte selects (spacing, crop,
+/// unit), so that every branch of the preparation is reached.
+fn fuzz_options(format: Format, selector: u8) -> UploadOptions {
+    UploadOptions {
+        name: Some("fuzz".into()),
+        format: Some(format),
+        unit: (selector & 4 != 0).then(|| "um".into()),
+        spacing_mm: (selector & 1 != 0).then_some(0.5),
+        crop_start_mm: (selector & 2 != 0).then_some(1.0),
+        crop_end_mm: (selector & 2 != 0).then_some(80.0),
+        spike_alpha: (selector & 8 != 0).then_some(6.0),
+    }
+}
+
+/// The property the profile fuzz targets and tests check: any bytes are
+/// refused with a reason or prepared into a consistent row; never a panic,
+/// never an allocation beyond the input's own scale.
+#[doc(hidden)]
+pub fn fuzz_ingest(format: Format, data: &[u8]) {
+    let Some((&selector, file)) = data.split_first() else {
+        return;
+    };
+    let o = fuzz_options(format, selector);
+    match ingest_profile("fuzz".into(), file, &o, String::new()) {
+        Ok(i) => {
+            assert_eq!(i.prepared.samples.len() % 16, 0, "(x, h) pairs");
+            assert!(
+                i.prepared.samples.len() / 16 <= i.samples,
+                "no more samples than read"
+            );
+            assert_eq!(i.row.sha256, sha256_hex(file));
+        }
+        Err(CatalogError::Invalid { field, detail }) => {
+            assert!(
+                !field.is_empty() && !detail.is_empty(),
+                "a reason and its field"
+            );
+        }
+        Err(e) => panic!("an upload can only be refused as invalid: {e}"),
+    }
+}
+
+/// The property of the material fuzz target: any bytes are refused with a
+/// reason or give a material whose row reads back to the same material,
+/// and whose master curve either draws or is refused.
+#[doc(hidden)]
+pub fn fuzz_material(data: &[u8]) {
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
+    let Ok(m) = Material::from_json_str(text) else {
+        return;
+    };
+    let row = material_row("fuzz".into(), &m, Some("fuzz".into()), String::new());
+    let doc: MaterialDoc = serde_json::from_value(row.document.0).expect("the stored row reads");
+    let back = Material::from_doc(doc).expect("the stored row validates");
+    assert_eq!(material_sha256(&back), row.sha256, "stable hash");
+    let _ = m.master_curve(20.0 + wetgrip_core::KELVIN_OFFSET, 1e-2, 1e10, 4);
+}
+
+/// The property of the job-inputs fuzz target: any JSON is refused with a
+/// field, or accepted with a finite estimate inside the default limits.
+#[doc(hidden)]
+pub fn fuzz_inputs(data: &[u8]) {
+    use std::sync::OnceLock;
+    static PROFILE: OnceLock<JobProfile> = OnceLock::new();
+    let profile = PROFILE.get_or_init(|| {
+        let raw = example::profile();
+        JobProfile::new(
+            "example",
+            &raw,
+            Some(example::CROP_M.0),
+            Some(example::CROP_M.1),
+        )
+        .expect("the example prepares")
+    });
+    let Ok(v) = serde_json::from_slice::<serde_json::Value>(data) else {
+        return;
+    };
+    let stored = match parse_inputs(&v) {
+        Ok(s) => s,
+        Err(CatalogError::Invalid { field, .. }) => {
+            assert!(field.starts_with("inputs"), "{field}");
+            return;
+        }
+        Err(e) => panic!("inputs can only be refused as invalid: {e}"),
+    };
+    let limits = JobLimits::default();
+    match check_submission(profile, &Material::builtin(), &stored.inputs, &limits, 2) {
+        Ok(e) => {
+            assert!(e.work.is_finite() && e.work <= limits.max_work, "{e:?}");
+            assert!(e.memory_bytes <= limits.max_memory_bytes, "{e:?}");
+        }
+        Err(CatalogError::Invalid { field, .. }) => {
+            assert!(field.starts_with("inputs"), "{field}")
+        }
+        Err(e) => panic!("inputs can only be refused as invalid: {e}"),
+    }
+}
+
+#[cfg(test)]
+mod tests;

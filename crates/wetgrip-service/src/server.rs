@@ -1,11 +1,19 @@
-//! Binding, serving and stopping: the server's life.
+//! Binding, serving and stopping: the server's life. The accept loop is
+//! hyper's own (not `axum::serve`) because it must bound what a client can
+//! hold: a header-read timeout, a cap on open connections, accept errors
+//! (EMFILE) survived.
 
 use crate::catalog::{self, CatalogError};
-use crate::state::{AppState, Config};
+use crate::state::{Access, AppState, Config};
 use crate::{http, store, worker};
+use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
+use hyper_util::server::conn::auto;
+use hyper_util::service::TowerToHyperService;
 use std::net::SocketAddr;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
+use std::time::Duration;
+use tokio::sync::Semaphore;
 
 /// The service's start-up and run errors.
 #[derive(Debug, thiserror::Error)]
@@ -18,6 +26,33 @@ pub enum ServiceError {
         /// Why.
         source: sqlx::Error,
     },
+    /// Another process owns the database.
+    #[error("database {path} is in use by another wetgrip process (its lock {lock} is held); stop that one first, or give this one another --database")]
+    Locked {
+        /// The database file.
+        path: String,
+        /// The lock file.
+        lock: String,
+    },
+    /// The lock file could not be opened.
+    #[error("cannot open the lock file {lock}: {source}")]
+    Lock {
+        /// The lock file.
+        lock: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Bound beyond loopback without a key.
+    #[error("refusing to listen on {addr} without API keys: anyone who can reach it could read, run and delete everything. Create a key first (`wetgrip keys create --tenant NAME --database {database}`) or bind to 127.0.0.1")]
+    NeedsKeys {
+        /// The address.
+        addr: SocketAddr,
+        /// The database.
+        database: String,
+    },
+    /// Bound to every interface without a host name to answer to.
+    #[error("listening on {0} needs the host names clients will use (--allowed-host NAME, repeatable): requests are checked against them")]
+    NeedsHosts(SocketAddr),
     /// The address could not be bound.
     #[error("cannot listen on {addr}: {source}")]
     Bind {
@@ -40,25 +75,78 @@ pub struct Server {
     pub addr: SocketAddr,
     state: Arc<AppState>,
     listener: tokio::net::TcpListener,
+    // Held for the process's life: the database's one owner.
+    _lock: std::fs::File,
+}
+
+/// Takes the database's lock file (`<database>.lock`), exclusively and
+/// without waiting: one server process owns a SQLite database.
+fn lock_database(database: &str) -> Result<std::fs::File, ServiceError> {
+    let lock = format!("{database}.lock");
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&lock)
+        .map_err(|source| ServiceError::Lock {
+            lock: lock.clone(),
+            source,
+        })?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(ServiceError::Locked {
+            path: database.to_string(),
+            lock,
+        }),
+        Err(std::fs::TryLockError::Error(source)) => Err(ServiceError::Lock { lock, source }),
+    }
 }
 
 impl Server {
-    /// Opens the database (migrations, recovery of interrupted jobs, built-in
-    /// data) and binds the address.
+    /// Takes the database's lock, opens it (migrations), binds the address,
+    /// and only then returns interrupted jobs to the queue and stores the
+    /// built-in data: a second start that cannot lock or bind changes
+    /// nothing.
     pub async fn bind(config: Config) -> Result<Server, ServiceError> {
-        let db = store::open(&config.database)
+        if config.bind.ip().is_unspecified() && config.allowed_hosts.is_empty() {
+            return Err(ServiceError::NeedsHosts(config.bind));
+        }
+        let lock = lock_database(&config.database)?;
+        let db = store::open_with(&config.database, config.busy_timeout)
             .await
             .map_err(|source| ServiceError::Database {
                 path: config.database.clone(),
                 source,
             })?;
+        let keys = store::active_keys(&db).await.map_err(CatalogError::from)?;
+        let access = if keys > 0 {
+            Access::Keys
+        } else if config.bind.ip().is_loopback() {
+            tracing::warn!(
+                "no API key is configured: the server runs open on loopback, every request acts as tenant '{}'",
+                crate::state::OPEN_TENANT
+            );
+            Access::Open
+        } else {
+            return Err(ServiceError::NeedsKeys {
+                addr: config.bind,
+                database: config.database.clone(),
+            });
+        };
+        let listener = tokio::net::TcpListener::bind(config.bind)
+            .await
+            .map_err(|source| ServiceError::Bind {
+                addr: config.bind,
+                source,
+            })?;
+        let addr = listener.local_addr().map_err(ServiceError::Serve)?;
         let recovered = store::recover_running(&db, config.max_attempts)
             .await
             .map_err(CatalogError::from)?;
         if recovered > 0 {
             tracing::warn!(
                 jobs = recovered,
-                "jobs left running by an earlier process were queued again"
+                "jobs left running by an earlier process were queued again (or failed after their attempts)"
             );
         }
         catalog::preload(&db).await?;
@@ -69,19 +157,22 @@ impl Server {
                 "profiles stored before samples were kept are prepared"
             );
         }
-        let listener = tokio::net::TcpListener::bind(config.bind)
-            .await
-            .map_err(|source| ServiceError::Bind {
-                addr: config.bind,
-                source,
-            })?;
-        let addr = listener.local_addr().map_err(ServiceError::Serve)?;
-        let state = Arc::new(AppState::new(db, config));
+        let config = Config {
+            bind: addr,
+            ..config
+        };
+        let state = Arc::new(AppState::new(db, config, access));
         Ok(Server {
             addr,
             state,
             listener,
+            _lock: lock,
         })
+    }
+
+    /// Who may call this server.
+    pub fn access(&self) -> Access {
+        self.state.access
     }
 
     /// Serves until `shutdown` resolves, then stops claiming jobs, lets
@@ -95,24 +186,83 @@ impl Server {
         let workers: Vec<_> = (0..state.config.workers)
             .map(|i| tokio::spawn(worker::worker(state.clone(), i)))
             .collect();
+        let sweeper = tokio::spawn(worker::sweep(state.clone()));
         let app = http::router(state.clone());
-        let stop = state.clone();
-        tracing::info!(addr = %self.addr, database = %state.config.database, workers = state.config.workers, "wetgrip serving");
-        let served = axum::serve(self.listener, app)
-            .with_graceful_shutdown(async move {
-                shutdown.await;
-                tracing::info!("shutting down: no new jobs are claimed");
-                stop.shutting_down.store(true, Ordering::SeqCst);
-                stop.wake.notify_waiters();
-            })
+        tracing::info!(addr = %self.addr, database = %state.config.database, workers = state.config.workers, access = ?state.access, "wetgrip serving");
+        let graceful = hyper_util::server::graceful::GracefulShutdown::new();
+        let connections = Arc::new(Semaphore::new(state.config.max_connections.max(1)));
+        let mut builder = auto::Builder::new(TokioExecutor::new());
+        builder
+            .http1()
+            .timer(TokioTimer::new())
+            .header_read_timeout(state.config.header_timeout)
+            .keep_alive(true);
+        builder.http2().timer(TokioTimer::new());
+        let mut shutdown = std::pin::pin!(shutdown);
+        loop {
+            // At the cap, stop accepting: new clients wait in the backlog
+            // instead of taking file descriptors the server needs.
+            let permit = tokio::select! {
+                p = connections.clone().acquire_owned() => p.expect("the semaphore is never closed"),
+                _ = &mut shutdown => break,
+            };
+            let (stream, peer) = tokio::select! {
+                r = self.listener.accept() => match r {
+                    Ok(c) => c,
+                    Err(e) => {
+                        accept_error(e).await;
+                        continue;
+                    }
+                },
+                _ = &mut shutdown => break,
+            };
+            let _ = stream.set_nodelay(true);
+            let svc = TowerToHyperService::new(app.clone());
+            let conn = builder
+                .serve_connection_with_upgrades(TokioIo::new(stream), svc)
+                .into_owned();
+            let conn = graceful.watch(conn);
+            tokio::spawn(async move {
+                if let Err(e) = conn.await {
+                    tracing::debug!(%peer, error = %e, "connection ended with an error");
+                }
+                drop(permit);
+            });
+        }
+        tracing::info!("shutting down: no new connections, no new jobs are claimed");
+        drop(self.listener);
+        state.shutting_down.store(true, Ordering::SeqCst);
+        state.wake.notify_waiters();
+        // Open connections end after their current request (SSE streams
+        // end at shutdown); a client that holds one longer is cut.
+        let grace = state.config.grace + Duration::from_secs(5);
+        if tokio::time::timeout(grace, graceful.shutdown())
             .await
-            .map_err(ServiceError::Serve);
+            .is_err()
+        {
+            tracing::warn!("connections still open after the grace period were closed");
+        }
         for w in workers {
             let _ = w.await;
         }
+        sweeper.abort();
         state.db.close().await;
-        served
+        Ok(())
     }
+}
+
+/// An accept error: a client that hung up is nothing; anything else (EMFILE
+/// when descriptors run out) is logged and waited out, never fatal.
+async fn accept_error(e: std::io::Error) {
+    use std::io::ErrorKind::*;
+    if matches!(
+        e.kind(),
+        ConnectionRefused | ConnectionAborted | ConnectionReset
+    ) {
+        return;
+    }
+    tracing::error!(error = %e, "accept failed; retrying in 100 ms");
+    tokio::time::sleep(Duration::from_millis(100)).await;
 }
 
 /// Resolves on SIGTERM or ctrl-c.

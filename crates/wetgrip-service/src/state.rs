@@ -1,4 +1,4 @@
-//! What the handlers and workers share.
+//! What the handlers and workers share, and how the service is configured.
 
 use crate::events::JobEvents;
 use sqlx::SqlitePool;
@@ -7,12 +7,18 @@ use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use tokio::sync::Notify;
+use tokio::sync::{Notify, Semaphore};
+use wetgrip_core::JobLimits;
 
 /// The one process this service offers.
 pub const PROCESS_ID: &str = "wet-grip";
 
-/// How the service runs.
+/// The tenant of every request when the server runs open (loopback, no
+/// API key configured), and the owner of rows stored before tenants.
+pub const OPEN_TENANT: &str = "local";
+
+/// How the service runs. [`Config::new`] gives every default; each field
+/// is a `wetgrip serve` flag and a `WETGRIP_*` variable.
 #[derive(Debug, Clone)]
 pub struct Config {
     /// Address to listen on.
@@ -31,6 +37,92 @@ pub struct Config {
     pub max_attempts: i64,
     /// How long running jobs may finish at shutdown before they are returned to the queue.
     pub grace: Duration,
+    /// The limits on one job (elements, velocities, work, memory).
+    pub limits: JobLimits,
+    /// Most queued and running work per tenant, ERE x arm x steps.
+    pub tenant_max_work: f64,
+    /// Most stored profile bytes per tenant.
+    pub tenant_max_storage_bytes: i64,
+    /// Seconds a claimed job's lease lasts without a heartbeat; the sweep
+    /// returns a job whose lease expired to the queue.
+    pub lease_s: i64,
+    /// Attempts at storing a result (or a failure) before giving up.
+    pub write_attempts: u32,
+    /// Wait before the second attempt; doubled for each one after.
+    pub write_backoff: Duration,
+    /// How long a statement waits for another writer's lock.
+    pub busy_timeout: Duration,
+    /// A job's time budget: this much per unit of estimated work
+    /// (ERE x arm x step), plus [`Config::budget_floor`], at most
+    /// [`Config::budget_max`].
+    pub budget_per_work: Duration,
+    /// The budget every job gets beyond its work's share.
+    pub budget_floor: Duration,
+    /// The longest any job may run.
+    pub budget_max: Duration,
+    /// How long a client may take to send a request's headers.
+    pub header_timeout: Duration,
+    /// How long a request (its body and its answer's headers) may take.
+    pub request_timeout: Duration,
+    /// Most open connections; more wait in the kernel's backlog.
+    pub max_connections: usize,
+    /// Threads for CPU-heavy request work (parsing, spectra, plots, CSV).
+    pub request_threads: usize,
+    /// Host names (with or without port) requests may address besides the
+    /// bind address (and, on loopback, `localhost`).
+    pub allowed_hosts: Vec<String>,
+}
+
+impl Config {
+    /// The defaults, on `bind` with the database file `database`.
+    pub fn new(bind: SocketAddr, database: impl Into<String>) -> Config {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        Config {
+            bind,
+            database: database.into(),
+            workers: cores,
+            solver_threads: 1,
+            max_queue: 1000,
+            body_limit: 64 * 1024 * 1024,
+            max_attempts: 3,
+            grace: Duration::from_secs(10),
+            limits: JobLimits::default(),
+            tenant_max_work: 2e13,
+            tenant_max_storage_bytes: 2 * 1024 * 1024 * 1024,
+            lease_s: 30,
+            write_attempts: 5,
+            write_backoff: Duration::from_millis(500),
+            busy_timeout: crate::store::BUSY_TIMEOUT,
+            // About 20x the solver's measured 1 ns per unit: a run this
+            // slow is stuck, not busy.
+            budget_per_work: Duration::from_nanos(20),
+            budget_floor: Duration::from_secs(120),
+            budget_max: Duration::from_secs(24 * 3600),
+            header_timeout: Duration::from_secs(10),
+            request_timeout: Duration::from_secs(120),
+            max_connections: 1024,
+            request_threads: cores,
+            allowed_hosts: Vec::new(),
+        }
+    }
+
+    /// The time budget of a job of `work` units.
+    pub fn budget(&self, work: f64) -> Duration {
+        let share = self.budget_per_work.as_secs_f64() * work.max(0.0);
+        Duration::from_secs_f64(
+            (self.budget_floor.as_secs_f64() + share).min(self.budget_max.as_secs_f64()),
+        )
+    }
+}
+
+/// Who may call the API.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Access {
+    /// No key configured, bound to loopback: every request is
+    /// [`OPEN_TENANT`].
+    Open,
+    /// Every API request needs a key; the key names its tenant.
+    Keys,
 }
 
 /// What the handlers and workers share.
@@ -39,6 +131,8 @@ pub struct AppState {
     pub db: SqlitePool,
     /// The configuration.
     pub config: Config,
+    /// Who may call.
+    pub access: Access,
     /// Wakes idle workers when a job is queued.
     pub wake: Notify,
     /// Job changes, for the streams that follow them.
@@ -49,20 +143,34 @@ pub struct AppState {
     pub shutting_down: AtomicBool,
     /// Workers alive.
     pub workers_alive: AtomicUsize,
+    /// The bounded pool for CPU-heavy request work.
+    pub cpu: CpuPool,
+    /// The database file as opened (device, inode), for `/readyz`.
+    pub db_identity: Option<(u64, u64)>,
+    /// Whether keys existed when last asked, and when (a server that
+    /// started open turns to keys once one exists).
+    pub keys_seen: Mutex<Option<(std::time::Instant, bool)>>,
+    /// The Host values requests may carry.
+    pub hosts: std::collections::HashSet<String>,
     solver_ms: AtomicU64,
 }
 
 impl AppState {
     /// The state of a server on `db`.
-    pub fn new(db: SqlitePool, config: Config) -> AppState {
+    pub fn new(db: SqlitePool, config: Config, access: Access) -> AppState {
         AppState {
             db,
-            config,
+            access,
             wake: Notify::new(),
             events: JobEvents::default(),
             running: Mutex::new(HashMap::new()),
             shutting_down: AtomicBool::new(false),
             workers_alive: AtomicUsize::new(0),
+            cpu: CpuPool(Semaphore::new(config.request_threads.max(1))),
+            db_identity: file_identity(&config.database),
+            keys_seen: Mutex::new(None),
+            hosts: crate::http::guard::allowed_hosts(config.bind, &config.allowed_hosts),
+            config,
             solver_ms: AtomicU64::new(0),
         }
     }
@@ -76,5 +184,45 @@ impl AppState {
     /// Solver wall time so far, s.
     pub fn solver_seconds(&self) -> f64 {
         self.solver_ms.load(Ordering::Relaxed) as f64 / 1e3
+    }
+}
+
+/// CPU-heavy request work (parsing, decoding, spectra, plots, large CSV):
+/// on tokio's blocking threads, at most `Config::request_threads` at once,
+/// so that no request stalls the async runtime and no burst of them takes
+/// every core from the solver.
+pub struct CpuPool(Semaphore);
+
+impl CpuPool {
+    /// A pool of `n` permits.
+    pub fn new(n: usize) -> CpuPool {
+        CpuPool(Semaphore::new(n.max(1)))
+    }
+
+    /// Runs `f` when a permit is free.
+    pub async fn run<T: Send + 'static>(
+        &self,
+        f: impl FnOnce() -> T + Send + 'static,
+    ) -> Result<T, tokio::task::JoinError> {
+        let _permit = self
+            .0
+            .acquire()
+            .await
+            .expect("the semaphore is never closed");
+        tokio::task::spawn_blocking(f).await
+    }
+}
+
+/// The (device, inode) of a file, where the platform has them.
+pub fn file_identity(path: &str) -> Option<(u64, u64)> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        std::fs::metadata(path).ok().map(|m| (m.dev(), m.ino()))
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = path;
+        None
     }
 }

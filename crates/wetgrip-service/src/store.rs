@@ -27,18 +27,55 @@ pub enum StoreError {
     /// `max_queue` jobs already wait.
     #[error("the job queue is full ({0} jobs waiting); retry later")]
     QueueFull(i64),
+    /// A tenant's quota would be exceeded.
+    #[error("{what}: {used} {unit} used of {limit} {unit}, and this request needs {asked} {unit} more; {hint}")]
+    QuotaExceeded {
+        /// Which quota.
+        what: &'static str,
+        /// Used now.
+        used: f64,
+        /// Asked for.
+        asked: f64,
+        /// The limit.
+        limit: f64,
+        /// Its unit.
+        unit: &'static str,
+        /// What frees it.
+        hint: &'static str,
+    },
+    /// A built-in row, which no tenant may delete.
+    #[error("{0} is built in and cannot be deleted")]
+    BuiltIn(String),
+    /// The request's state change lost against another (the job moved on).
+    #[error("job '{id}' is {status}; {detail}")]
+    Conflict {
+        /// The job.
+        id: String,
+        /// Its status now.
+        status: JobStatus,
+        /// What could not be done.
+        detail: String,
+    },
     /// The database failed.
     #[error("database: {0}")]
     Database(#[from] sqlx::Error),
 }
 
+/// How long a statement waits for another writer's lock before it fails.
+pub const BUSY_TIMEOUT: Duration = Duration::from_secs(10);
+
 /// Opens (creating if needed) the database at `path` and runs the migrations.
 pub async fn open(path: &str) -> Result<SqlitePool, sqlx::Error> {
+    open_with(path, BUSY_TIMEOUT).await
+}
+
+/// [`open`] with a busy timeout of its own (tests of lock contention).
+pub async fn open_with(path: &str, busy_timeout: Duration) -> Result<SqlitePool, sqlx::Error> {
     let opts = SqliteConnectOptions::from_str(&format!("sqlite://{path}"))?
         .create_if_missing(true)
         .journal_mode(SqliteJournalMode::Wal)
         .synchronous(SqliteSynchronous::Full)
-        .busy_timeout(Duration::from_secs(10))
+        .busy_timeout(busy_timeout)
         .foreign_keys(true);
     let pool = SqlitePoolOptions::new()
         .max_connections(8)
@@ -141,6 +178,9 @@ pub struct ProfileRow {
     pub metrics: Json<serde_json::Value>,
     /// Creation time.
     pub created: String,
+    /// The owning tenant; `None` for a built-in.
+    #[serde(skip)]
+    pub tenant: Option<String>,
 }
 
 /// What an upload is prepared into once, for jobs, plots and data routes.
@@ -160,19 +200,44 @@ pub struct PreparedRow {
 }
 
 const PROFILE_COLUMNS: &str =
-    "id, name, format, unit, spacing_mm, crop_start_mm, crop_end_mm, sha256, metrics, created";
+    "id, name, format, unit, spacing_mm, crop_start_mm, crop_end_mm, sha256, metrics, created, tenant";
 
-/// Stores a profile with its raw upload and what it was prepared into.
+/// Rows `tenant` may read: its own and the built-ins.
+const VISIBLE: &str = "(tenant = ? OR tenant IS NULL)";
+
+/// Stores a profile with its raw upload and what it was prepared into,
+/// unless the tenant's storage would pass `max_bytes`. A built-in (tenant
+/// `None`) is not counted.
 pub async fn insert_profile(
     db: &SqlitePool,
     p: &ProfileRow,
     raw: &[u8],
     prepared: &PreparedRow,
+    max_bytes: i64,
 ) -> Result<(), StoreError> {
+    let bytes = (raw.len() + prepared.samples.len()) as i64;
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    if let Some(tenant) = &p.tenant {
+        let used: i64 =
+            sqlx::query_scalar("SELECT COALESCE(SUM(bytes), 0) FROM profiles WHERE tenant = ?")
+                .bind(tenant)
+                .fetch_one(&mut *tx)
+                .await?;
+        if used + bytes > max_bytes {
+            return Err(StoreError::QuotaExceeded {
+                what: "storage",
+                used: used as f64,
+                asked: bytes as f64,
+                limit: max_bytes as f64,
+                unit: "bytes",
+                hint: "delete profiles you no longer need",
+            });
+        }
+    }
     sqlx::query(
         "INSERT INTO profiles (id, name, format, unit, spacing_mm, crop_start_mm, crop_end_mm, raw, sha256, metrics, created,
-                               samples, dropouts, cropped_sha256, spectrum, spectrum_error)
-         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                               samples, dropouts, cropped_sha256, spectrum, spectrum_error, tenant, bytes)
+         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
     )
     .bind(&p.id)
     .bind(&p.name)
@@ -190,20 +255,43 @@ pub async fn insert_profile(
     .bind(&prepared.cropped_sha256)
     .bind(&prepared.spectrum)
     .bind(&prepared.spectrum_error)
-    .execute(db)
+    .bind(&p.tenant)
+    .bind(bytes)
+    .execute(&mut *tx)
     .await?;
+    tx.commit().await?;
     Ok(())
 }
 
-/// A profile's metadata.
-pub async fn get_profile(db: &SqlitePool, id: &str) -> Result<ProfileRow, StoreError> {
+fn profile_not_found(id: &str) -> StoreError {
+    StoreError::NotFound(format!("profile '{id}'"))
+}
+
+/// A profile's metadata, if `tenant` may read it.
+pub async fn get_profile(
+    db: &SqlitePool,
+    tenant: &str,
+    id: &str,
+) -> Result<ProfileRow, StoreError> {
+    sqlx::query_as(&format!(
+        "SELECT {PROFILE_COLUMNS} FROM profiles WHERE id = ? AND {VISIBLE}"
+    ))
+    .bind(id)
+    .bind(tenant)
+    .fetch_optional(db)
+    .await?
+    .ok_or_else(|| profile_not_found(id))
+}
+
+/// A profile's metadata, whoever owns it (the worker and start-up).
+pub async fn get_profile_any(db: &SqlitePool, id: &str) -> Result<ProfileRow, StoreError> {
     sqlx::query_as(&format!(
         "SELECT {PROFILE_COLUMNS} FROM profiles WHERE id = ?"
     ))
     .bind(id)
     .fetch_optional(db)
     .await?
-    .ok_or_else(|| StoreError::NotFound(format!("profile '{id}'")))
+    .ok_or_else(|| profile_not_found(id))
 }
 
 /// A profile's prepared samples and spectrum; `None` for a row stored
@@ -217,7 +305,7 @@ pub async fn get_prepared(db: &SqlitePool, id: &str) -> Result<Option<PreparedRo
     .fetch_optional(db)
     .await?;
     let (samples, dropouts, cropped_sha256, spectrum, spectrum_error) =
-        row.ok_or_else(|| StoreError::NotFound(format!("profile '{id}'")))?;
+        row.ok_or_else(|| profile_not_found(id))?;
     Ok(samples.map(|samples| PreparedRow {
         samples,
         dropouts,
@@ -232,16 +320,17 @@ pub async fn get_prepared(db: &SqlitePool, id: &str) -> Result<Option<PreparedRo
 /// stored before they were kept.
 pub async fn get_spectrum(
     db: &SqlitePool,
+    tenant: &str,
     id: &str,
 ) -> Result<Option<(Option<String>, Option<String>)>, StoreError> {
-    let row: Option<(bool, Option<String>, Option<String>)> = sqlx::query_as(
-        "SELECT samples IS NOT NULL, spectrum, spectrum_error FROM profiles WHERE id = ?",
-    )
+    let row: Option<(bool, Option<String>, Option<String>)> = sqlx::query_as(&format!(
+        "SELECT samples IS NOT NULL, spectrum, spectrum_error FROM profiles WHERE id = ? AND {VISIBLE}"
+    ))
     .bind(id)
+    .bind(tenant)
     .fetch_optional(db)
     .await?;
-    let (prepared, spectrum, error) =
-        row.ok_or_else(|| StoreError::NotFound(format!("profile '{id}'")))?;
+    let (prepared, spectrum, error) = row.ok_or_else(|| profile_not_found(id))?;
     Ok(prepared.then_some((spectrum, error)))
 }
 
@@ -257,13 +346,15 @@ pub async fn profiles_without_samples(db: &SqlitePool) -> Result<Vec<String>, St
 /// Fills in an older row's prepared samples and spectrum.
 pub async fn set_prepared(db: &SqlitePool, id: &str, p: &PreparedRow) -> Result<(), StoreError> {
     sqlx::query(
-        "UPDATE profiles SET samples = ?, dropouts = ?, cropped_sha256 = ?, spectrum = ?, spectrum_error = ? WHERE id = ?",
+        "UPDATE profiles SET samples = ?, dropouts = ?, cropped_sha256 = ?, spectrum = ?, spectrum_error = ?,
+                             bytes = length(raw) + ? WHERE id = ?",
     )
     .bind(&p.samples)
     .bind(p.dropouts)
     .bind(&p.cropped_sha256)
     .bind(&p.spectrum)
     .bind(&p.spectrum_error)
+    .bind(p.samples.len() as i64)
     .bind(id)
     .execute(db)
     .await?;
@@ -276,25 +367,45 @@ pub async fn get_profile_raw(db: &SqlitePool, id: &str) -> Result<Vec<u8>, Store
         .bind(id)
         .fetch_optional(db)
         .await?
-        .ok_or_else(|| StoreError::NotFound(format!("profile '{id}'")))
+        .ok_or_else(|| profile_not_found(id))
 }
 
-/// Every profile, newest first.
-pub async fn list_profiles(db: &SqlitePool) -> Result<Vec<ProfileRow>, StoreError> {
+/// The profiles `tenant` may read, newest first: `limit` from `offset`.
+pub async fn list_profiles(
+    db: &SqlitePool,
+    tenant: &str,
+    limit: i64,
+    offset: i64,
+) -> Result<Vec<ProfileRow>, StoreError> {
     Ok(sqlx::query_as(&format!(
-        "SELECT {PROFILE_COLUMNS} FROM profiles ORDER BY created DESC, id"
+        "SELECT {PROFILE_COLUMNS} FROM profiles WHERE {VISIBLE} ORDER BY created DESC, id LIMIT ? OFFSET ?"
     ))
+    .bind(tenant)
+    .bind(limit)
+    .bind(offset)
     .fetch_all(db)
     .await?)
 }
 
-/// Deletes a profile unless a queued or running job uses it.
+/// Deletes a profile of `tenant` unless a queued or running job uses it.
 ///
 /// Read-then-write, so the transaction starts with `BEGIN IMMEDIATE`: a
 /// deferred one that upgrades its read lock fails at once with "database is
 /// locked" under concurrent writers instead of waiting out the busy timeout.
-pub async fn delete_profile(db: &SqlitePool, id: &str) -> Result<(), StoreError> {
+pub async fn delete_profile(db: &SqlitePool, tenant: &str, id: &str) -> Result<(), StoreError> {
     let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let owner: Option<Option<String>> = sqlx::query_scalar(&format!(
+        "SELECT tenant FROM profiles WHERE id = ? AND {VISIBLE}"
+    ))
+    .bind(id)
+    .bind(tenant)
+    .fetch_optional(&mut *tx)
+    .await?;
+    match owner {
+        None => return Err(profile_not_found(id)),
+        Some(None) => return Err(StoreError::BuiltIn(format!("profile '{id}'"))),
+        Some(Some(_)) => {}
+    }
     let busy: i64 = sqlx::query_scalar(
         "SELECT COUNT(*) FROM jobs WHERE profile_id = ? AND status IN ('accepted', 'running')",
     )
@@ -308,13 +419,11 @@ pub async fn delete_profile(db: &SqlitePool, id: &str) -> Result<(), StoreError>
         });
     }
     // Finished jobs keep their results; the foreign key lets go of the profile.
-    let r = sqlx::query("DELETE FROM profiles WHERE id = ?")
+    sqlx::query("DELETE FROM profiles WHERE id = ? AND tenant = ?")
         .bind(id)
+        .bind(tenant)
         .execute(&mut *tx)
         .await?;
-    if r.rows_affected() == 0 {
-        return Err(StoreError::NotFound(format!("profile '{id}'")));
-    }
     tx.commit().await?;
     Ok(())
 }
@@ -334,14 +443,21 @@ pub struct MaterialRow {
     pub builtin: bool,
     /// Creation time.
     pub created: String,
+    /// The owning tenant; `None` for a built-in.
+    #[serde(skip)]
+    pub tenant: Option<String>,
 }
 
-const MATERIAL_COLUMNS: &str = "id, name, document, sha256, builtin, created";
+const MATERIAL_COLUMNS: &str = "id, name, document, sha256, builtin, created, tenant";
+
+fn material_not_found(id: &str) -> StoreError {
+    StoreError::NotFound(format!("material '{id}'"))
+}
 
 /// Stores a material (or keeps the existing row for the same id).
 pub async fn insert_material(db: &SqlitePool, m: &MaterialRow) -> Result<(), StoreError> {
     sqlx::query(
-        "INSERT INTO materials (id, name, document, sha256, builtin, created) VALUES (?, ?, ?, ?, ?, ?)
+        "INSERT INTO materials (id, name, document, sha256, builtin, created, tenant) VALUES (?, ?, ?, ?, ?, ?, ?)
          ON CONFLICT (id) DO NOTHING",
     )
     .bind(&m.id)
@@ -350,27 +466,52 @@ pub async fn insert_material(db: &SqlitePool, m: &MaterialRow) -> Result<(), Sto
     .bind(&m.sha256)
     .bind(m.builtin)
     .bind(&m.created)
+    .bind(&m.tenant)
     .execute(db)
     .await?;
     Ok(())
 }
 
-/// A material.
-pub async fn get_material(db: &SqlitePool, id: &str) -> Result<MaterialRow, StoreError> {
+/// A material, if `tenant` may read it.
+pub async fn get_material(
+    db: &SqlitePool,
+    tenant: &str,
+    id: &str,
+) -> Result<MaterialRow, StoreError> {
+    sqlx::query_as(&format!(
+        "SELECT {MATERIAL_COLUMNS} FROM materials WHERE id = ? AND {VISIBLE}"
+    ))
+    .bind(id)
+    .bind(tenant)
+    .fetch_optional(db)
+    .await?
+    .ok_or_else(|| material_not_found(id))
+}
+
+/// A material, whoever owns it (the worker).
+pub async fn get_material_any(db: &SqlitePool, id: &str) -> Result<MaterialRow, StoreError> {
     sqlx::query_as(&format!(
         "SELECT {MATERIAL_COLUMNS} FROM materials WHERE id = ?"
     ))
     .bind(id)
     .fetch_optional(db)
     .await?
-    .ok_or_else(|| StoreError::NotFound(format!("material '{id}'")))
+    .ok_or_else(|| material_not_found(id))
 }
 
-/// Every material, the built-in first.
-pub async fn list_materials(db: &SqlitePool) -> Result<Vec<MaterialRow>, StoreError> {
+/// The materials `tenant` may read, the built-in first: `limit` from `offset`.
+pub async fn list_materials(
+    db: &SqlitePool,
+    tenant: &str,
+    limit: i64,
+    offset: i64,
+) -> Result<Vec<MaterialRow>, StoreError> {
     Ok(sqlx::query_as(&format!(
-        "SELECT {MATERIAL_COLUMNS} FROM materials ORDER BY builtin DESC, created, id"
+        "SELECT {MATERIAL_COLUMNS} FROM materials WHERE {VISIBLE} ORDER BY builtin DESC, created, id LIMIT ? OFFSET ?"
     ))
+    .bind(tenant)
+    .bind(limit)
+    .bind(offset)
     .fetch_all(db)
     .await?)
 }
@@ -404,13 +545,28 @@ pub struct JobRow {
     pub updated: String,
     /// Attempts made.
     pub attempts: i64,
+    /// The fencing token of the latest claim (0 before any).
+    pub claim: i64,
+    /// Estimated work, ERE x arm x steps.
+    pub work: f64,
+    /// The owning tenant.
+    pub tenant: String,
 }
 
-const JOB_COLUMNS: &str =
-    "id, process_id, status, message, progress, inputs, profile_id, material_id, created, started, finished, updated, attempts";
+const JOB_COLUMNS: &str = "id, process_id, status, message, progress, inputs, profile_id, material_id, created, started, finished, updated, attempts, claim, work, tenant";
 
-/// Queues a job unless `max_queue` jobs already wait.
-pub async fn insert_job(db: &SqlitePool, j: &JobRow, max_queue: i64) -> Result<(), StoreError> {
+fn job_not_found(id: &str) -> StoreError {
+    StoreError::NotFound(format!("job '{id}'"))
+}
+
+/// Queues a job unless `max_queue` jobs already wait, or its tenant's
+/// queued and running work would pass `max_tenant_work`.
+pub async fn insert_job(
+    db: &SqlitePool,
+    j: &JobRow,
+    max_queue: i64,
+    max_tenant_work: f64,
+) -> Result<(), StoreError> {
     let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
     let waiting: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE status = ?")
         .bind(JobStatus::Accepted)
@@ -419,9 +575,25 @@ pub async fn insert_job(db: &SqlitePool, j: &JobRow, max_queue: i64) -> Result<(
     if waiting >= max_queue {
         return Err(StoreError::QueueFull(waiting));
     }
+    let queued: f64 = sqlx::query_scalar(
+        "SELECT COALESCE(SUM(work), 0.0) FROM jobs WHERE tenant = ? AND status IN ('accepted', 'running')",
+    )
+    .bind(&j.tenant)
+    .fetch_one(&mut *tx)
+    .await?;
+    if queued + j.work > max_tenant_work {
+        return Err(StoreError::QuotaExceeded {
+            what: "queued work",
+            used: queued,
+            asked: j.work,
+            limit: max_tenant_work,
+            unit: "ERE x arm x steps",
+            hint: "wait for your queued jobs to finish, or dismiss some",
+        });
+    }
     sqlx::query(
-        "INSERT INTO jobs (id, process_id, status, progress, inputs, profile_id, material_id, created, updated)
-         VALUES (?, ?, ?, 0, ?, ?, ?, ?, ?)",
+        "INSERT INTO jobs (id, process_id, status, progress, inputs, profile_id, material_id, created, updated, work, tenant)
+         VALUES (?, ?, ?, 0, ?, ?, ?, ?, ?, ?, ?)",
     )
     .bind(&j.id)
     .bind(&j.process_id)
@@ -431,24 +603,39 @@ pub async fn insert_job(db: &SqlitePool, j: &JobRow, max_queue: i64) -> Result<(
     .bind(&j.material_id)
     .bind(&j.created)
     .bind(&j.updated)
+    .bind(j.work)
+    .bind(&j.tenant)
     .execute(&mut *tx)
     .await?;
     tx.commit().await?;
     Ok(())
 }
 
-/// A job.
-pub async fn get_job(db: &SqlitePool, id: &str) -> Result<JobRow, StoreError> {
+/// A job of `tenant`.
+pub async fn get_job(db: &SqlitePool, tenant: &str, id: &str) -> Result<JobRow, StoreError> {
+    sqlx::query_as(&format!(
+        "SELECT {JOB_COLUMNS} FROM jobs WHERE id = ? AND tenant = ?"
+    ))
+    .bind(id)
+    .bind(tenant)
+    .fetch_optional(db)
+    .await?
+    .ok_or_else(|| job_not_found(id))
+}
+
+/// A job, whoever owns it (the worker).
+pub async fn get_job_any(db: &SqlitePool, id: &str) -> Result<JobRow, StoreError> {
     sqlx::query_as(&format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?"))
         .bind(id)
         .fetch_optional(db)
         .await?
-        .ok_or_else(|| StoreError::NotFound(format!("job '{id}'")))
+        .ok_or_else(|| job_not_found(id))
 }
 
-/// Jobs, newest first, optionally of some statuses; `limit` from `offset`.
+/// Jobs of `tenant`, newest first, optionally of some statuses; `limit` from `offset`.
 pub async fn list_jobs(
     db: &SqlitePool,
+    tenant: &str,
     statuses: &[JobStatus],
     limit: i64,
     offset: i64,
@@ -456,19 +643,19 @@ pub async fn list_jobs(
     let filter = if statuses.is_empty() {
         String::new()
     } else {
-        format!("WHERE status IN ({})", vec!["?"; statuses.len()].join(", "))
+        format!("AND status IN ({})", vec!["?"; statuses.len()].join(", "))
     };
     let sql = format!(
-        "SELECT {JOB_COLUMNS} FROM jobs {filter} ORDER BY created DESC, id LIMIT ? OFFSET ?"
+        "SELECT {JOB_COLUMNS} FROM jobs WHERE tenant = ? {filter} ORDER BY created DESC, id LIMIT ? OFFSET ?"
     );
-    let mut q = sqlx::query_as(&sql);
+    let mut q = sqlx::query_as(&sql).bind(tenant);
     for s in statuses {
         q = q.bind(*s);
     }
     Ok(q.bind(limit).bind(offset).fetch_all(db).await?)
 }
 
-/// Counts of jobs by status.
+/// Counts of jobs by status (every tenant: the operator's metrics).
 pub async fn job_counts(db: &SqlitePool) -> Result<Vec<(JobStatus, i64)>, StoreError> {
     Ok(
         sqlx::query_as("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status")
@@ -477,174 +664,243 @@ pub async fn job_counts(db: &SqlitePool) -> Result<Vec<(JobStatus, i64)>, StoreE
     )
 }
 
-/// Claims the oldest accepted job atomically (BEGIN IMMEDIATE), marking it
-/// running with a lease of `lease_s` seconds.
+/// Claims the oldest accepted job in one statement, marking it running
+/// with a lease of `lease_s` seconds and a new fencing token (`claim`):
+/// every later write of the worker is conditional on that token.
 pub async fn claim_job(db: &SqlitePool, lease_s: i64) -> Result<Option<JobRow>, StoreError> {
-    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
-    let id: Option<String> =
-        sqlx::query_scalar("SELECT id FROM jobs WHERE status = ? ORDER BY created, id LIMIT 1")
-            .bind(JobStatus::Accepted)
-            .fetch_optional(&mut *tx)
-            .await?;
-    let Some(id) = id else {
-        tx.commit().await?;
-        return Ok(None);
-    };
     let t = now();
-    sqlx::query(
-        "UPDATE jobs SET status = ?, started = ?, updated = ?, attempts = attempts + 1, lease_until = ?, message = 'running'
-         WHERE id = ?",
+    let id: Option<String> = sqlx::query_scalar(
+        "UPDATE jobs SET status = 'running', started = ?, updated = ?, attempts = attempts + 1,
+                         claim = claim + 1, lease_until = ?, message = 'running'
+         WHERE id = (SELECT id FROM jobs WHERE status = 'accepted' ORDER BY created, id LIMIT 1)
+           AND status = 'accepted'
+         RETURNING id",
     )
-    .bind(JobStatus::Running)
     .bind(&t)
     .bind(&t)
     .bind(epoch_s() + lease_s)
-    .bind(&id)
-    .execute(&mut *tx)
+    .fetch_optional(db)
     .await?;
-    tx.commit().await?;
-    Ok(Some(get_job(db, &id).await?))
+    match id {
+        Some(id) => Ok(Some(get_job_any(db, &id).await?)),
+        None => Ok(None),
+    }
 }
 
-/// Records progress (0-100) and renews the lease.
+/// Records progress (0-100) and renews the lease, if the job is still
+/// running under `claim`. Returns false when it is not (dismissed, or its
+/// lease was reclaimed): the worker must stop and write nothing more.
 pub async fn heartbeat(
     db: &SqlitePool,
     id: &str,
+    claim: i64,
     progress: i64,
     message: &str,
     lease_s: i64,
-) -> Result<(), StoreError> {
-    sqlx::query("UPDATE jobs SET progress = ?, message = ?, updated = ?, lease_until = ? WHERE id = ? AND status = ?")
-        .bind(progress)
-        .bind(message)
-        .bind(now())
-        .bind(epoch_s() + lease_s)
-        .bind(id)
-        .bind(JobStatus::Running)
-        .execute(db)
-        .await?;
-    Ok(())
+) -> Result<bool, StoreError> {
+    let r = sqlx::query(
+        "UPDATE jobs SET progress = ?, message = ?, updated = ?, lease_until = ?
+         WHERE id = ? AND claim = ? AND status = 'running'",
+    )
+    .bind(progress)
+    .bind(message)
+    .bind(now())
+    .bind(epoch_s() + lease_s)
+    .bind(id)
+    .bind(claim)
+    .execute(db)
+    .await?;
+    Ok(r.rows_affected() == 1)
 }
 
-/// Stores the result and marks the job successful, in one transaction.
-pub async fn finish_job(db: &SqlitePool, id: &str, document: &str) -> Result<(), StoreError> {
-    let mut tx = db.begin().await?;
+/// Whether the job still runs under `claim` (read-only: what a worker asks
+/// when a heartbeat could not be written).
+pub async fn still_claimed(db: &SqlitePool, id: &str, claim: i64) -> Result<bool, StoreError> {
+    let n: i64 = sqlx::query_scalar(
+        "SELECT COUNT(*) FROM jobs WHERE id = ? AND claim = ? AND status = 'running'",
+    )
+    .bind(id)
+    .bind(claim)
+    .fetch_one(db)
+    .await?;
+    Ok(n == 1)
+}
+
+/// Stores the result and marks the job successful, in one transaction, if
+/// it still runs under `claim`; returns false (and stores nothing) when
+/// not: a dismissed or reclaimed job never ends successful.
+pub async fn finish_job(
+    db: &SqlitePool,
+    id: &str,
+    claim: i64,
+    document: &str,
+) -> Result<bool, StoreError> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let t = now();
+    let r = sqlx::query(
+        "UPDATE jobs SET status = 'successful', progress = 100, message = 'done', finished = ?, updated = ?, lease_until = NULL
+         WHERE id = ? AND claim = ? AND status = 'running'",
+    )
+    .bind(&t)
+    .bind(&t)
+    .bind(id)
+    .bind(claim)
+    .execute(&mut *tx)
+    .await?;
+    if r.rows_affected() != 1 {
+        return Ok(false);
+    }
     sqlx::query("INSERT OR REPLACE INTO results (job_id, document) VALUES (?, ?)")
         .bind(id)
         .bind(document)
         .execute(&mut *tx)
         .await?;
+    tx.commit().await?;
+    Ok(true)
+}
+
+/// Fails a job running under `claim` with the reason; false when it no
+/// longer runs under that claim.
+pub async fn fail_job(
+    db: &SqlitePool,
+    id: &str,
+    claim: i64,
+    message: &str,
+) -> Result<bool, StoreError> {
     let t = now();
-    sqlx::query(
-        "UPDATE jobs SET status = ?, progress = 100, message = 'done', finished = ?, updated = ?, lease_until = NULL WHERE id = ?",
+    let r = sqlx::query(
+        "UPDATE jobs SET status = 'failed', message = ?, finished = ?, updated = ?, lease_until = NULL
+         WHERE id = ? AND claim = ? AND status = 'running'",
     )
-    .bind(JobStatus::Successful)
+    .bind(message)
     .bind(&t)
     .bind(&t)
     .bind(id)
-    .execute(&mut *tx)
+    .bind(claim)
+    .execute(db)
     .await?;
-    tx.commit().await?;
-    Ok(())
+    Ok(r.rows_affected() == 1)
 }
 
-/// Ends a job without a result: `failed` with the reason, or `dismissed`.
-pub async fn end_job(
-    db: &SqlitePool,
-    id: &str,
-    status: JobStatus,
-    message: &str,
-) -> Result<(), StoreError> {
-    let t = now();
-    sqlx::query("UPDATE jobs SET status = ?, message = ?, finished = ?, updated = ?, lease_until = NULL WHERE id = ?")
-        .bind(status)
-        .bind(message)
-        .bind(&t)
-        .bind(&t)
-        .bind(id)
-        .execute(db)
-        .await?;
-    Ok(())
-}
+/// The SET clause that returns running jobs to the queue, or fails those
+/// that used their attempts: ?1 max attempts, ?2 the failure's message, ?3
+/// the requeue's, ?4 now; the WHERE clause's parameters start at ?5.
+const REQUEUE_SET: &str = "status = CASE WHEN attempts >= ?1 THEN 'failed' ELSE 'accepted' END,
+     message = CASE WHEN attempts >= ?1 THEN ?2 ELSE ?3 END,
+     finished = CASE WHEN attempts >= ?1 THEN ?4 ELSE NULL END,
+     progress = 0, updated = ?4, lease_until = NULL";
 
-/// Puts a running job back in the queue (shutdown), or fails it when it has
-/// used its attempts.
+/// Puts a job running under `claim` back in the queue (shutdown), or fails
+/// it when it has used its attempts.
 pub async fn requeue_job(
     db: &SqlitePool,
     id: &str,
+    claim: i64,
     max_attempts: i64,
     why: &str,
-) -> Result<(), StoreError> {
-    sqlx::query(
-        "UPDATE jobs SET status = CASE WHEN attempts >= ? THEN 'failed' ELSE 'accepted' END,
-                         message = CASE WHEN attempts >= ? THEN ? ELSE 'queued again: ' || ? END,
-                         progress = 0, updated = ?, lease_until = NULL
-         WHERE id = ? AND status = 'running'",
-    )
-    .bind(max_attempts)
+) -> Result<bool, StoreError> {
+    let r = sqlx::query(&format!(
+        "UPDATE jobs SET {REQUEUE_SET} WHERE id = ?5 AND claim = ?6 AND status = 'running'"
+    ))
     .bind(max_attempts)
     .bind(format!("failed after {max_attempts} attempts; last: {why}"))
-    .bind(why)
+    .bind(format!("queued again: {why}"))
     .bind(now())
     .bind(id)
+    .bind(claim)
     .execute(db)
     .await?;
-    Ok(())
+    Ok(r.rows_affected() == 1)
 }
 
-/// Jobs left running by a crash or kill (called at start, when no worker of
-/// this database is alive): back to the queue, or failed after their
-/// attempts. Returns how many moved.
+/// Jobs left running by a process that is gone (called at start, holding
+/// the database's lock, so no worker of it is alive): back to the queue, or
+/// failed once they used their attempts (a job that crashed the server on
+/// each attempt is not retried forever). Returns how many moved.
 pub async fn recover_running(db: &SqlitePool, max_attempts: i64) -> Result<u64, StoreError> {
-    let r = sqlx::query(
-        "UPDATE jobs SET status = CASE WHEN attempts >= ? THEN 'failed' ELSE 'accepted' END,
-                         message = CASE WHEN attempts >= ? THEN 'failed: the worker stopped during every attempt' ELSE 'queued again after an interrupted run' END,
-                         progress = 0, updated = ?, lease_until = NULL
-         WHERE status = 'running'",
-    )
+    let r = sqlx::query(&format!(
+        "UPDATE jobs SET {REQUEUE_SET} WHERE status = 'running'"
+    ))
     .bind(max_attempts)
-    .bind(max_attempts)
+    .bind(format!(
+        "failed: the server stopped during each of its {max_attempts} attempts"
+    ))
+    .bind("queued again after an interrupted run")
     .bind(now())
     .execute(db)
     .await?;
     Ok(r.rows_affected())
 }
 
-/// Asks a job to stop: an accepted job is dismissed at once, a running one
-/// is flagged (its worker stops it). Returns the status before.
-pub async fn request_dismiss(db: &SqlitePool, id: &str) -> Result<JobStatus, StoreError> {
-    let job = get_job(db, id).await?;
-    match job.status {
-        JobStatus::Accepted => {
-            end_job(db, id, JobStatus::Dismissed, "dismissed before it started").await?
-        }
-        JobStatus::Running => {
-            sqlx::query("UPDATE jobs SET cancel_requested = 1, updated = ? WHERE id = ?")
-                .bind(now())
-                .bind(id)
-                .execute(db)
-                .await?;
-        }
-        _ => {}
+/// Running jobs whose lease expired (their worker stopped renewing it):
+/// back to the queue, or failed after their attempts. Returns their ids.
+pub async fn sweep_expired(db: &SqlitePool, max_attempts: i64) -> Result<Vec<String>, StoreError> {
+    Ok(sqlx::query_scalar(&format!(
+        "UPDATE jobs SET {REQUEUE_SET} WHERE status = 'running' AND lease_until < ?5 RETURNING id"
+    ))
+    .bind(max_attempts)
+    .bind(format!(
+        "failed: its lease expired on each of its {max_attempts} attempts"
+    ))
+    .bind("queued again: its lease expired")
+    .bind(now())
+    .bind(epoch_s())
+    .fetch_all(db)
+    .await?)
+}
+
+/// Dismisses a job of `tenant` that is accepted or running, in one
+/// transaction: it is `dismissed` when this returns, and its worker's
+/// claim is void (its heartbeat and result writes become no-ops). Returns
+/// the status before; a finished job is left as it is.
+pub async fn dismiss(db: &SqlitePool, tenant: &str, id: &str) -> Result<JobStatus, StoreError> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let before: Option<JobStatus> =
+        sqlx::query_scalar("SELECT status FROM jobs WHERE id = ? AND tenant = ?")
+            .bind(id)
+            .bind(tenant)
+            .fetch_optional(&mut *tx)
+            .await?;
+    let before = before.ok_or_else(|| job_not_found(id))?;
+    if !before.is_terminal() {
+        let t = now();
+        let message = if before == JobStatus::Running {
+            "dismissed while running"
+        } else {
+            "dismissed before it started"
+        };
+        sqlx::query(
+            "UPDATE jobs SET status = 'dismissed', message = ?, finished = ?, updated = ?, lease_until = NULL, cancel_requested = 1
+             WHERE id = ? AND status IN ('accepted', 'running')",
+        )
+        .bind(message)
+        .bind(&t)
+        .bind(&t)
+        .bind(id)
+        .execute(&mut *tx)
+        .await?;
     }
-    Ok(job.status)
+    tx.commit().await?;
+    Ok(before)
 }
 
-/// Whether a job's dismissal was asked for (a job that is gone counts as asked).
-pub async fn cancel_requested(db: &SqlitePool, id: &str) -> Result<bool, StoreError> {
-    let v: Option<i64> = sqlx::query_scalar("SELECT cancel_requested FROM jobs WHERE id = ?")
-        .bind(id)
-        .fetch_optional(db)
-        .await?;
-    Ok(v.unwrap_or(1) != 0)
-}
-
-/// Deletes a finished job and its result.
-pub async fn delete_job(db: &SqlitePool, id: &str) -> Result<(), StoreError> {
-    sqlx::query("DELETE FROM jobs WHERE id = ?")
-        .bind(id)
-        .execute(db)
-        .await?;
+/// Deletes a finished job of `tenant` and its result.
+pub async fn delete_job(db: &SqlitePool, tenant: &str, id: &str) -> Result<(), StoreError> {
+    let r = sqlx::query(
+        "DELETE FROM jobs WHERE id = ? AND tenant = ? AND status IN ('successful', 'failed', 'dismissed')",
+    )
+    .bind(id)
+    .bind(tenant)
+    .execute(db)
+    .await?;
+    if r.rows_affected() == 0 {
+        let j = get_job(db, tenant, id).await?;
+        return Err(StoreError::Conflict {
+            id: id.into(),
+            status: j.status,
+            detail: "only a finished job can be deleted".into(),
+        });
+    }
     Ok(())
 }
 
@@ -656,4 +912,89 @@ pub async fn get_result(db: &SqlitePool, id: &str) -> Result<Option<String>, Sto
             .fetch_optional(db)
             .await?,
     )
+}
+
+/// An API key as listed (never the key itself).
+#[derive(Debug, Clone, Serialize, sqlx::FromRow)]
+pub struct KeyRow {
+    /// Id.
+    pub id: String,
+    /// The tenant it authenticates as.
+    pub tenant: String,
+    /// The key's first characters.
+    pub prefix: String,
+    /// Creation time.
+    pub created: String,
+    /// Revocation time.
+    pub revoked: Option<String>,
+}
+
+/// Stores a new key's hash for `tenant`.
+pub async fn insert_key(
+    db: &SqlitePool,
+    id: &str,
+    tenant: &str,
+    sha256: &str,
+    prefix: &str,
+) -> Result<(), StoreError> {
+    sqlx::query(
+        "INSERT INTO api_keys (id, tenant, sha256, prefix, created) VALUES (?, ?, ?, ?, ?)",
+    )
+    .bind(id)
+    .bind(tenant)
+    .bind(sha256)
+    .bind(prefix)
+    .bind(now())
+    .execute(db)
+    .await?;
+    Ok(())
+}
+
+/// Every key, oldest first.
+pub async fn list_keys(db: &SqlitePool) -> Result<Vec<KeyRow>, StoreError> {
+    Ok(sqlx::query_as(
+        "SELECT id, tenant, prefix, created, revoked FROM api_keys ORDER BY created, id",
+    )
+    .fetch_all(db)
+    .await?)
+}
+
+/// Revokes a key; false when there is no such active key.
+pub async fn revoke_key(db: &SqlitePool, id: &str) -> Result<bool, StoreError> {
+    let r = sqlx::query("UPDATE api_keys SET revoked = ? WHERE id = ? AND revoked IS NULL")
+        .bind(now())
+        .bind(id)
+        .execute(db)
+        .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// The tenant of the active key whose hash is `sha256`.
+pub async fn key_tenant(db: &SqlitePool, sha256: &str) -> Result<Option<String>, StoreError> {
+    Ok(
+        sqlx::query_scalar("SELECT tenant FROM api_keys WHERE sha256 = ? AND revoked IS NULL")
+            .bind(sha256)
+            .fetch_optional(db)
+            .await?,
+    )
+}
+
+/// How many keys are active.
+pub async fn active_keys(db: &SqlitePool) -> Result<i64, StoreError> {
+    Ok(
+        sqlx::query_scalar("SELECT COUNT(*) FROM api_keys WHERE revoked IS NULL")
+            .fetch_one(db)
+            .await?,
+    )
+}
+
+/// Writes the probe row: proves the database takes writes now.
+pub async fn probe_write(db: &SqlitePool) -> Result<(), StoreError> {
+    sqlx::query(
+        "INSERT INTO probe (id, at) VALUES (1, ?) ON CONFLICT (id) DO UPDATE SET at = excluded.at",
+    )
+    .bind(now())
+    .execute(db)
+    .await?;
+    Ok(())
 }

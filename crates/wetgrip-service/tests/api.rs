@@ -6,61 +6,6 @@ mod support;
 use serde_json::{json, Value};
 use std::time::{Duration, Instant};
 use support::*;
-use wetgrip_service::{Config, Server};
-
-struct Running {
-    base: String,
-    stop: Option<tokio::sync::oneshot::Sender<()>>,
-    task: Option<tokio::task::JoinHandle<()>>,
-    _dir: TempDir,
-}
-
-fn config(dir: &TempDir, workers: usize) -> Config {
-    Config {
-        bind: "127.0.0.1:0".parse().unwrap(),
-        database: dir.0.join("wetgrip.db").to_string_lossy().into_owned(),
-        workers,
-        solver_threads: 1,
-        max_queue: 1000,
-        body_limit: 64 * 1024 * 1024,
-        max_attempts: 3,
-        grace: Duration::from_secs(2),
-    }
-}
-
-async fn start_with(tag: &str, f: impl FnOnce(&mut Config)) -> Running {
-    let dir = TempDir::new(tag);
-    let mut c = config(&dir, 2);
-    f(&mut c);
-    let server = Server::bind(c).await.unwrap();
-    let base = format!("http://{}", server.addr);
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    let task = tokio::spawn(async move {
-        server
-            .run(async move {
-                let _ = rx.await;
-            })
-            .await
-            .unwrap();
-    });
-    Running {
-        base,
-        stop: Some(tx),
-        task: Some(task),
-        _dir: dir,
-    }
-}
-
-impl Running {
-    async fn shutdown(mut self) {
-        if let Some(tx) = self.stop.take() {
-            let _ = tx.send(());
-        }
-        if let Some(t) = self.task.take() {
-            let _ = tokio::time::timeout(Duration::from_secs(20), t).await;
-        }
-    }
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_input_gets_problem_details() {
@@ -135,13 +80,23 @@ async fn bad_input_gets_problem_details() {
     let v = check(r, 422).await;
     assert!(v["detail"].as_str().unwrap().contains("line 3"), "{v}");
     // 409: the profile is used by a queued job; 503 once the queue is full.
-    submit(&c, base, &small_job("captif-station-0")).await;
+    let own = upload_example(&c, base).await;
+    submit(&c, base, &small_job(&own)).await;
+    check(
+        c.delete(format!("{base}/profiles/{own}"))
+            .send()
+            .await
+            .unwrap(),
+        409,
+    )
+    .await;
+    // 403: a built-in is deletable by none (it answered 204).
     check(
         c.delete(format!("{base}/profiles/captif-station-0"))
             .send()
             .await
             .unwrap(),
-        409,
+        403,
     )
     .await;
     let r = c

@@ -156,7 +156,9 @@ pub(super) fn run(
             .map_err(|e| fail(c.velocity_m_s, Stage::Friction, step as f64 * dt, e))?;
         max_it = max_it.max(out.iterations);
         it_sum += out.iterations;
-        v.thermal.apply(&mut chain, model, &mut table, dt);
+        v.thermal
+            .apply(&mut chain, model, &mut table, dt)
+            .map_err(|t| super::run::too_hot(v, Stage::Friction, step as f64 * dt, t))?;
         book.add(&out, chain.rim_force);
         on_step(Stage::Friction, pen_steps + step, pen_steps + n_s);
         if ends.get(windows.len()) == Some(&step) {

@@ -95,8 +95,6 @@ pub struct ChainSettings {
     pub periodic: bool,
     /// Most active-set iterations per step (100).
     pub max_active_set_iterations: usize,
-    /// Largest job accepted, in ERE x arm x step units over all velocities (4e11).
-    pub max_work: f64,
     /// Most points of the stored deformed shape (2,000; `usize::MAX` keeps every ERE).
     pub shape_points: usize,
 }
@@ -124,7 +122,6 @@ impl Default for ChainSettings {
             rim: RimControl::Load,
             periodic: false,
             max_active_set_iterations: 100,
-            max_work: 4e11,
             shape_points: run::SHAPE_POINTS,
         }
     }
@@ -172,14 +169,6 @@ pub enum ChainError {
         /// Length available, mm.
         available_mm: f64,
     },
-    /// The job is bigger than the configured limit.
-    #[error("the job needs {work:.3e} ERE x arm x steps, above the limit of {limit:.3e}; use fewer elements, velocities or a shorter slide")]
-    TooLarge {
-        /// Work units needed.
-        work: f64,
-        /// The limit.
-        limit: f64,
-    },
     /// The solver failed at a velocity and time.
     #[error(
         "solver failed at {velocity_m_s} m/s in the {stage} module at t = {time_s:.6e} s: {reason}"
@@ -193,6 +182,22 @@ pub enum ChainError {
         time_s: f64,
         /// What happened.
         reason: String,
+    },
+    /// An ERE's flash temperature left the rubber's range during the run.
+    #[error(
+        "at {velocity_m_s} m/s in the {stage} module at t = {time_s:.6e} s the flash temperature reached {temperature_c:.1} degC, above this material's range (at most {max_c} degC); lower the pressure or the velocity, or give the material's temperature_range_c"
+    )]
+    TooHot {
+        /// Velocity, m/s.
+        velocity_m_s: f64,
+        /// Module.
+        stage: Stage,
+        /// Simulated time, s.
+        time_s: f64,
+        /// The temperature reached, degC.
+        temperature_c: f64,
+        /// The range's upper end, degC.
+        max_c: f64,
     },
     /// The run was cancelled through its [`Control`].
     #[error("cancelled")]

@@ -57,7 +57,9 @@ pub(super) fn run(
         dissipation += out.dissipation;
         load_work += out.load_work;
         road_work += out.road_work;
-        v.thermal.apply(&mut chain, model, &mut table, dt_p);
+        v.thermal
+            .apply(&mut chain, model, &mut table, dt_p)
+            .map_err(|t| super::run::too_hot(v, Stage::Penetration, k as f64 * dt_p, t))?;
         if k.is_multiple_of(hist_every) || k == pen_steps {
             let depth = w_max - chain.y.iter().cloned().fold(f64::INFINITY, f64::min);
             history.push((k as f64 * dt_p, k as f64 / pen_steps as f64, depth));

@@ -65,7 +65,53 @@ impl Control<'_> {
     }
 }
 
-/// Checks every setting and condition before any work (MODEL.md 7 ranges).
+/// Physical and numerical ranges of the settings, in the API's units: what
+/// a tyre on a road can be, and what the solver's counters can hold. Every
+/// refusal names the field, its allowed range and the value given, in the
+/// field's own unit.
+pub mod ranges {
+    /// Nominal pressure, MPa: a car tyre is about 0.2, a truck's 0.8.
+    pub const PRESSURE_MPA: (f64, f64) = (1e-3, 2.0);
+    /// Sliding velocity, m/s.
+    pub const VELOCITY_M_S: (f64, f64) = (1e-4, 100.0);
+    /// ERE spacing, um.
+    pub const SPACING_UM: (f64, f64) = (0.1, 1000.0);
+    /// Tread height L0, mm.
+    pub const TREAD_HEIGHT_MM: (f64, f64) = (0.01, 100.0);
+    /// Coupling length l_c, mm.
+    pub const COUPLING_LENGTH_MM: (f64, f64) = (0.0, 100.0);
+    /// Road modulus, GPa.
+    pub const ROAD_MODULUS_GPA: (f64, f64) = (1e-3, 1e3);
+    /// Sliding distance S, mm.
+    pub const SLIDE_MM: (f64, f64) = (1e-4, 1e4);
+    /// Contact window offset, mm (a kilometre of survey line is 1e6).
+    pub const OFFSET_MM: (f64, f64) = (0.0, 1e8);
+    /// Penetration loading time, s.
+    /// (quasi-static loading slower than the longest relaxation time is a
+    /// test of MODEL.md 8: 1e12 s).
+    pub const LOADING_TIME_S: (f64, f64) = (1e-9, 1e15);
+    /// Flash layer thickness, mm.
+    pub const THERMAL_LAYER_MM: (f64, f64) = (1e-6, 100.0);
+    /// Factor on the node mass.
+    pub const MASS_SCALE: (f64, f64) = (1e-12, 1e6);
+    /// Steps of one velocity's run (penetration plus friction, after the
+    /// inertia limit): counted in f64 first, so no counter can wrap.
+    pub const STEPS: f64 = 1e9;
+}
+
+fn in_range(field: &str, v: f64, (lo, hi): (f64, f64), unit: &str) -> Result<(), ChainError> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(invalid(
+            field,
+            format!("must be from {lo} to {hi} {unit}, got {v} {unit}"),
+        ))
+    }
+}
+
+/// Checks every setting and condition before any work (MODEL.md 7 ranges,
+/// [`ranges`]); the messages are in the API's units.
 pub fn validate(
     profile: &PreparedProfile,
     material: &Material,
@@ -74,41 +120,98 @@ pub fn validate(
     pressure_pa: f64,
     velocities_m_s: &[f64],
 ) -> Result<(), ChainError> {
-    let positive = |field: &str, v: f64| {
-        if v.is_finite() && v > 0.0 {
-            Ok(())
-        } else {
-            Err(invalid(
-                field,
-                format!("must be a positive number, got {v}"),
-            ))
-        }
-    };
     if s.elements < 1 || s.elements > 10_000_000 {
         return Err(invalid(
             "elements",
             format!("must be 1 to 10,000,000, got {}", s.elements),
         ));
     }
-    if !(s.spacing_m.is_finite() && s.spacing_m >= 1e-7) {
-        return Err(invalid(
-            "spacing_um",
-            format!("must be at least 0.1 um, got {} um", s.spacing_m * 1e6),
-        ));
-    }
-    positive("tread_height_mm", s.tread_height_m)?;
-    if !(s.coupling_length_m.is_finite() && s.coupling_length_m >= 0.0) {
-        return Err(invalid(
-            "coupling_length_mm",
-            format!("must be >= 0, got {}", s.coupling_length_m * 1e3),
-        ));
-    }
-    positive("road_modulus_gpa", s.road_modulus_pa)?;
-    positive("slide_mm", s.slide_m)?;
+    in_range("spacing_um", s.spacing_m * 1e6, ranges::SPACING_UM, "um")?;
+    in_range(
+        "tread_height_mm",
+        s.tread_height_m * 1e3,
+        ranges::TREAD_HEIGHT_MM,
+        "mm",
+    )?;
+    in_range(
+        "coupling_length_mm",
+        s.coupling_length_m * 1e3,
+        ranges::COUPLING_LENGTH_MM,
+        "mm",
+    )?;
+    in_range(
+        "road_modulus_gpa",
+        s.road_modulus_pa / 1e9,
+        ranges::ROAD_MODULUS_GPA,
+        "GPa",
+    )?;
+    in_range("slide_mm", s.slide_m * 1e3, ranges::SLIDE_MM, "mm")?;
     if s.substeps < 1 || s.substeps > 1000 {
         return Err(invalid(
             "substeps",
             format!("must be 1 to 1000, got {}", s.substeps),
+        ));
+    }
+    if s.penetration_steps < 1 || s.penetration_steps > 1_000_000 {
+        return Err(invalid(
+            "penetration_steps",
+            format!("must be 1 to 1,000,000, got {}", s.penetration_steps),
+        ));
+    }
+    in_range(
+        "profile_offset_mm",
+        s.offset_m * 1e3,
+        ranges::OFFSET_MM,
+        "mm",
+    )?;
+    if let Some(t) = s.loading_time_s {
+        in_range("loading_time_s", t, ranges::LOADING_TIME_S, "s")?;
+    }
+    if let Some(d) = s.thermal_layer_m {
+        in_range("thermal_layer_mm", d * 1e3, ranges::THERMAL_LAYER_MM, "mm")?;
+    }
+    in_range("mass_scale", s.mass_scale, ranges::MASS_SCALE, "")?;
+    if !(0.0..=1.0).contains(&s.rho_inf) {
+        return Err(invalid(
+            "rho_inf",
+            format!("must be from 0 to 1, got {}", s.rho_inf),
+        ));
+    }
+    if s.max_active_set_iterations < 1 {
+        return Err(invalid("max_active_set_iterations", "must be at least 1"));
+    }
+    in_range(
+        "pressure_mpa",
+        pressure_pa / 1e6,
+        ranges::PRESSURE_MPA,
+        "MPa",
+    )?;
+    if !temperature_k.is_finite() {
+        return Err(invalid("temperature_c", "must be a finite number"));
+    }
+    material.check_temperature_range(temperature_k, temperature_k)?;
+    material.check_rubber_range("temperature_c", temperature_k)?;
+    if velocities_m_s.is_empty() {
+        return Err(invalid("velocities_m_s", "give at least one velocity"));
+    }
+    for (i, v) in velocities_m_s.iter().enumerate() {
+        in_range(
+            &format!("velocities_m_s[{i}]"),
+            *v,
+            ranges::VELOCITY_M_S,
+            "m/s",
+        )?;
+    }
+    // Counted in f64 before any usize: a slide of 1e16 mm must not wrap.
+    let cells = (s.slide_m / s.spacing_m).ceil();
+    let friction = cells * s.substeps as f64;
+    if friction > ranges::STEPS {
+        return Err(invalid(
+            "slide_mm",
+            format!(
+                "needs {friction:.3e} friction steps (slide / spacing x substeps), above the limit of {:.0e}; shorten the slide or coarsen the spacing",
+                ranges::STEPS
+            ),
         ));
     }
     if s.windows < 1 || s.windows > s.friction_steps() {
@@ -121,50 +224,6 @@ pub fn validate(
             ),
         ));
     }
-    if s.penetration_steps < 1 || s.penetration_steps > 1_000_000 {
-        return Err(invalid(
-            "penetration_steps",
-            format!("must be 1 to 1,000,000, got {}", s.penetration_steps),
-        ));
-    }
-    if !(s.offset_m.is_finite() && s.offset_m >= 0.0) {
-        return Err(invalid(
-            "profile_offset_mm",
-            format!("must be >= 0, got {}", s.offset_m * 1e3),
-        ));
-    }
-    if let Some(t) = s.loading_time_s {
-        positive("loading_time_s", t)?;
-    }
-    if let Some(d) = s.thermal_layer_m {
-        positive("thermal_layer_mm", d)?;
-    }
-    positive("mass_scale", s.mass_scale)?;
-    if !(0.0..=1.0).contains(&s.rho_inf) {
-        return Err(invalid(
-            "rho_inf",
-            format!("must be in [0, 1], got {}", s.rho_inf),
-        ));
-    }
-    if s.max_active_set_iterations < 1 {
-        return Err(invalid("max_active_set_iterations", "must be at least 1"));
-    }
-    positive("pressure_mpa", pressure_pa)?;
-    if !temperature_k.is_finite() {
-        return Err(invalid("temperature_c", "must be a finite number"));
-    }
-    material.check_temperature_range(temperature_k, temperature_k)?;
-    if velocities_m_s.is_empty() {
-        return Err(invalid("velocities_m_s", "give at least one velocity"));
-    }
-    for (i, v) in velocities_m_s.iter().enumerate() {
-        if !(v.is_finite() && *v > 0.0) {
-            return Err(invalid(
-                &format!("velocities_m_s[{i}]"),
-                format!("must be > 0 m/s, got {v}"),
-            ));
-        }
-    }
     let needed = s.offset_m + s.contact_length_m() + s.slide_m;
     if !s.periodic && needed > profile.length_m() * (1.0 + 1e-12) + 1e-12 {
         return Err(ChainError::ProfileTooShort {
@@ -172,26 +231,59 @@ pub fn validate(
             available_mm: profile.length_m() * 1e3,
         });
     }
+    for &v in velocities_m_s {
+        let (pen, fr) = step_counts_f64(material, s, v);
+        if pen + fr > ranges::STEPS {
+            return Err(invalid(
+                "velocities_m_s",
+                format!(
+                    "the run at {v} m/s needs {:.3e} steps (the inertia limit dt <= 0.2 / w_max), above the limit of {:.0e}; turn inertia off or shorten the slide",
+                    pen + fr,
+                    ranges::STEPS
+                ),
+            ));
+        }
+    }
+    // How much work is the operator's limit (crate::job::check_limits).
+    Ok(())
+}
+
+/// The work of a run over `velocities_m_s`: EREs x arms x steps, summed
+/// (the unit the limits count; about 1 ns each on one core).
+pub fn work(material: &Material, s: &ChainSettings, velocities_m_s: &[f64]) -> f64 {
     let arms = material
         .terms()
         .iter()
         .filter(|t| t.e_pa > 0.0)
         .count()
         .max(1) as f64;
-    let work: f64 = velocities_m_s
+    velocities_m_s
         .iter()
         .map(|&v| {
-            let (pen, fr) = step_counts(material, s, v);
-            s.elements as f64 * arms * (pen + fr) as f64
+            let (pen, fr) = step_counts_f64(material, s, v);
+            s.elements as f64 * arms * (pen + fr)
         })
-        .sum();
-    if work > s.max_work {
-        return Err(ChainError::TooLarge {
-            work,
-            limit: s.max_work,
-        });
+        .sum()
+}
+
+/// [`step_counts`] in f64, for limits: never wraps.
+fn step_counts_f64(material: &Material, s: &ChainSettings, v: f64) -> (f64, f64) {
+    let cells = (s.slide_m / s.spacing_m - 1e-9).ceil().max(1.0);
+    if !s.inertia {
+        return (s.penetration_steps as f64, cells * s.substeps as f64);
     }
-    Ok(())
+    let model = ChainModel::new(
+        material,
+        &ChainSettings {
+            elements: 1,
+            ..s.clone()
+        },
+    );
+    let dt_max = 0.2 / model.max_frequency_rad_s();
+    let t_load = s.loading_time_s.unwrap_or(s.contact_length_m() / v);
+    let pen = (s.penetration_steps as f64).max((t_load / dt_max).ceil());
+    let sub = (s.substeps as f64).max(((s.spacing_m / v) / dt_max).ceil());
+    (pen, cells * sub)
 }
 
 /// (penetration steps, friction steps) at velocity v, with the inertia limit
@@ -213,6 +305,23 @@ fn step_counts(material: &Material, s: &ChainSettings, v: f64) -> (usize, usize)
     let pen = s.penetration_steps.max((t_load / dt_max).ceil() as usize);
     let sub = s.substeps.max(((s.spacing_m / v) / dt_max).ceil() as usize);
     (pen, cells * sub)
+}
+
+/// The error of a flash temperature `t` that left the rubber's range.
+pub(super) fn too_hot(
+    v: &Velocity<'_>,
+    stage: Stage,
+    time_s: f64,
+    t: super::thermal::TooHot,
+) -> ChainError {
+    use crate::material::KELVIN_OFFSET;
+    ChainError::TooHot {
+        velocity_m_s: v.c.velocity_m_s,
+        stage,
+        time_s,
+        temperature_c: t.0 - KELVIN_OFFSET,
+        max_c: v.model.material.temperature_range_k().1 - KELVIN_OFFSET,
+    }
 }
 
 pub(super) fn fail(v: f64, stage: Stage, t: f64, e: StepFailure) -> ChainError {

@@ -15,7 +15,14 @@ pub(super) struct Thermal {
     heat_capacity: f64,
     /// tau_th, s.
     tau_s: f64,
+    /// The rubber's highest temperature, K: a flash temperature above it
+    /// ends the run (it also bounds the arm table's rows).
+    t_max_k: f64,
 }
+
+/// A flash temperature that left the rubber's range, K.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct TooHot(pub(super) f64);
 
 impl Thermal {
     pub(super) fn new(model: &ChainModel, s: &ChainSettings, c: &Conditions) -> Thermal {
@@ -31,21 +38,24 @@ impl Thermal {
             t0_k: c.temperature_k,
             heat_capacity: rho_cp * s.spacing_m * d_h,
             tau_s: d_h * d_h * rho_cp / kappa,
+            t_max_k: m.temperature_range_k().1,
         }
     }
 
     /// Heats each ERE by its share of the step's dissipation, relaxes it
     /// toward T0, and moves columns and links whose temperature bin changed
-    /// onto their new arm coefficients.
+    /// onto their new arm coefficients. An ERE hotter than the rubber's
+    /// range (or not finite) stops the update with its temperature, before
+    /// any table row is made for it.
     pub(super) fn apply(
         &self,
         chain: &mut Chain,
         model: &ChainModel,
         table: &mut ArmTable,
         dt: f64,
-    ) {
+    ) -> Result<(), TooHot> {
         if !self.on {
-            return;
+            return Ok(());
         }
         let relax = (-dt / self.tau_s).exp();
         let inv_capacity = 1.0 / self.heat_capacity;
@@ -56,6 +66,9 @@ impl Thermal {
             let right = if j + 1 < n { chain.diss_link[j] } else { 0.0 };
             let heat = chain.diss_col[j] + 0.5 * (left + right);
             chain.temp[j] = self.t0_k + (chain.temp[j] - self.t0_k) * relax + heat * inv_capacity;
+            if chain.temp[j] > self.t_max_k || chain.temp[j].is_nan() {
+                return Err(TooHot(chain.temp[j]));
+            }
             let bin = table.bin_of(chain.temp[j]);
             if bin != chain.bin_col[j] {
                 table.ensure(bin, model);
@@ -71,5 +84,6 @@ impl Thermal {
                 }
             }
         }
+        Ok(())
     }
 }

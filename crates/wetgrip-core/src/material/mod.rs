@@ -45,7 +45,19 @@ pub struct MaterialDoc {
     pub specific_heat_j_kg_k: f64,
     /// Thermal conductivity, in W/(m K) (> 0).
     pub conductivity_w_m_k: f64,
+    /// The temperatures the compound's data hold for, `[min, max]` in degC
+    /// (absent: [`DEFAULT_TEMPERATURE_RANGE_C`], raised to 1 K above the WLF
+    /// singularity when that is higher). A job's start temperature and its
+    /// flash temperatures must stay inside.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub temperature_range_c: Option<[f64; 2]>,
 }
+
+/// The rubber's temperature range of a document that gives none, degC: a
+/// tread compound is glassy below about -50 degC, and above 300 degC it
+/// decomposes (a flash temperature of 200 degC on a sharp asperity is
+/// what the flash-layer model gives a 300-ERE chain at 10 m/s).
+pub const DEFAULT_TEMPERATURE_RANGE_C: [f64; 2] = [-50.0, 300.0];
 
 /// The Prony series part of a [`MaterialDoc`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -123,6 +135,24 @@ pub enum MaterialError {
         /// temperatures strictly above it.
         limit_c: f64,
     },
+    /// A temperature outside the rubber's range (the document's
+    /// `temperature_range_c`).
+    #[error(
+        "{field}: {} degC is outside this material's temperature range, {} to {} degC",
+        tidy(.temperature_c),
+        tidy(.min_c),
+        tidy(.max_c)
+    )]
+    TemperatureOutOfRange {
+        /// Which temperature (`temperature_c`, or the flash temperature).
+        field: String,
+        /// The offending temperature, in degC.
+        temperature_c: f64,
+        /// The range's lower end, degC.
+        min_c: f64,
+        /// Its upper end, degC.
+        max_c: f64,
+    },
 }
 
 impl From<serde_json::Error> for MaterialError {
@@ -137,6 +167,45 @@ impl From<serde_json::Error> for MaterialError {
 
 /// Rounds to 1e-6 for messages: kelvin-to-Celsius conversion leaves
 /// representation noise (e.g. -81.60000000000002) that users should not see.
+/// Most characters of a name (a material's, a profile's).
+pub const MAX_NAME_CHARS: usize = 200;
+/// Most characters of a material's description.
+pub const MAX_DESCRIPTION_CHARS: usize = 10_000;
+
+/// Checks a name or free text: `min..=max` characters, no control
+/// characters (a NUL made an invalid SVG), line breaks and tabs only where
+/// `multiline`.
+pub fn check_text(
+    field: &str,
+    text: &str,
+    min: usize,
+    max: usize,
+    multiline: bool,
+) -> Result<(), MaterialError> {
+    let n = text.chars().count();
+    if n < min || n > max {
+        return Err(invalid(
+            field,
+            format!("must be {min} to {max} characters, got {n}"),
+        ));
+    }
+    if let Some((i, c)) = text
+        .chars()
+        .enumerate()
+        .find(|&(_, c)| c.is_control() && !(multiline && matches!(c, '\n' | '\t' | '\r')))
+    {
+        return Err(invalid(
+            field,
+            format!(
+                "must not contain control characters; character {} is U+{:04X}",
+                i + 1,
+                c as u32
+            ),
+        ));
+    }
+    Ok(())
+}
+
 fn tidy(v: &f64) -> f64 {
     (v * 1e6).round() / 1e6
 }
@@ -187,6 +256,10 @@ impl Material {
     /// Validates a document. Errors name the field path and the rule broken,
     /// e.g. `prony.terms[3].tau_s: must be > 0 and finite, got 0`.
     pub fn from_doc(doc: MaterialDoc) -> Result<Material, MaterialError> {
+        check_text("name", &doc.name, 1, MAX_NAME_CHARS, false)?;
+        if let Some(d) = &doc.description {
+            check_text("description", d, 0, MAX_DESCRIPTION_CHARS, true)?;
+        }
         require_positive("prony.e0_pa", doc.prony.e0_pa)?;
         let n = doc.prony.terms.len();
         if n == 0 || n > MAX_PRONY_TERMS {
@@ -258,6 +331,18 @@ impl Material {
         require_positive("density_kg_m3", doc.density_kg_m3)?;
         require_positive("specific_heat_j_kg_k", doc.specific_heat_j_kg_k)?;
         require_positive("conductivity_w_m_k", doc.conductivity_w_m_k)?;
+        if let Some([lo, hi]) = doc.temperature_range_c {
+            let wlf_limit = w.t_ref_c - w.c2_k;
+            if !(lo.is_finite() && hi.is_finite() && lo < hi && lo > wlf_limit && hi <= 1000.0) {
+                return Err(invalid(
+                    "temperature_range_c",
+                    format!(
+                        "must be [min, max] degC with {} < min < max <= 1000 (above the WLF singularity), got [{lo}, {hi}]",
+                        tidy(&wlf_limit)
+                    ),
+                ));
+            }
+        }
 
         Ok(Material { doc, wlf, kraus })
     }
@@ -363,6 +448,33 @@ impl Material {
             });
         }
         Ok(())
+    }
+
+    /// The rubber's temperature range, K: the document's
+    /// `temperature_range_c`, or [`DEFAULT_TEMPERATURE_RANGE_C`] kept 1 K
+    /// above the WLF singularity.
+    pub fn temperature_range_k(&self) -> (f64, f64) {
+        let [lo, hi] = self.doc.temperature_range_c.unwrap_or_else(|| {
+            let floor = self.doc.wlf.t_ref_c - self.doc.wlf.c2_k + 1.0;
+            let [lo, hi] = DEFAULT_TEMPERATURE_RANGE_C;
+            [lo.max(floor), hi.max(floor + 1.0)]
+        });
+        (lo + KELVIN_OFFSET, hi + KELVIN_OFFSET)
+    }
+
+    /// Checks that `t_k` (K) is inside the rubber's range
+    /// ([`Material::temperature_range_k`]); `field` names it in the error.
+    pub fn check_rubber_range(&self, field: &str, t_k: f64) -> Result<(), MaterialError> {
+        let (lo, hi) = self.temperature_range_k();
+        if t_k.is_finite() && t_k >= lo && t_k <= hi {
+            return Ok(());
+        }
+        Err(MaterialError::TemperatureOutOfRange {
+            field: field.to_string(),
+            temperature_c: t_k - KELVIN_OFFSET,
+            min_c: lo - KELVIN_OFFSET,
+            max_c: hi - KELVIN_OFFSET,
+        })
     }
 
     /// `log10 a_T` at `t_k` (K); 0 at the reference temperature. `+inf` at or

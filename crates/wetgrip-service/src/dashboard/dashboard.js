@@ -27,6 +27,9 @@ function clearError() {
   errorBox.textContent = "";
 }
 
+// The server wants an API key this page has not given (or one it revoked).
+class KeyNeeded extends Error {}
+
 async function api(path, options = {}) {
   const response = await fetch(path, { headers: { accept: "application/json" }, ...options });
   const type = response.headers.get("content-type") || "";
@@ -36,6 +39,7 @@ async function api(path, options = {}) {
       const problem = await response.json();
       detail = problem.field ? `${problem.title}: ${problem.detail} (field ${problem.field})` : `${problem.title}: ${problem.detail}`;
     }
+    if (response.status === 401) throw new KeyNeeded(detail);
     throw new Error(detail);
   }
   if (response.status === 204) return null;
@@ -311,6 +315,28 @@ async function materialPage(mine, id) {
   draw();
 }
 
+// The key form: the key goes to POST /session, which keeps it in an
+// HttpOnly cookie (so plots, downloads and event streams carry it too).
+function keyPage(mine, why) {
+  const input = el("input", { type: "password", id: "api-key", autocomplete: "current-password", "aria-label": "API key", required: "" });
+  const form = el("form", { id: "key-form" },
+    el("p", {}, "This server needs an API key (ask its operator; `wetgrip keys create` makes one)."),
+    el("label", {}, "API key ", input), " ", el("button", { type: "submit" }, "Sign in"));
+  form.addEventListener("submit", async (e) => {
+    e.preventDefault();
+    clearError();
+    try {
+      await api("/session", { method: "POST", headers: { "content-type": "application/json", accept: "application/json" }, body: JSON.stringify({ key: input.value }) });
+      route();
+    } catch (err) {
+      showError(err.message);
+    }
+  });
+  show(mine, el("h2", {}, "Sign in"), form);
+  if (why) showError(why);
+  input.focus();
+}
+
 async function route() {
   closeStreams();
   clearError();
@@ -328,7 +354,8 @@ async function route() {
     else await jobsPage(mine, params);
     if (mine === generation) main.focus();
   } catch (e) {
-    showError(e.message);
+    if (e instanceof KeyNeeded) keyPage(generation);
+    else showError(e.message);
   }
 }
 

@@ -84,5 +84,56 @@ pub fn integer_text<'de, D: Deserializer<'de>>(d: D) -> Result<Option<String>, D
     Ok(Some(String::deserialize(d)?))
 }
 
+/// A page of a list: `limit` items from `offset` (OGC API's paging).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Page {
+    /// Items per page.
+    pub limit: i64,
+    /// Items skipped.
+    pub offset: i64,
+}
+
+/// Most items on one page of any list.
+pub const MAX_PAGE: i64 = 1000;
+
+impl Page {
+    /// The page a query's `limit` and `offset` name (text, as the queries
+    /// keep them), `default` items when no limit is given.
+    pub fn parse(
+        limit: Option<&str>,
+        offset: Option<&str>,
+        default: i64,
+    ) -> Result<Page, AppError> {
+        let int = |field: &str, v: &str, min: i64, max: i64| {
+            v.parse::<i64>()
+                .ok()
+                .filter(|n| (min..=max).contains(n))
+                .ok_or_else(|| AppError::Invalid {
+                    field: field.into(),
+                    detail: format!("must be an integer from {min} to {max}, got '{v}'"),
+                })
+        };
+        Ok(Page {
+            limit: limit.map_or(Ok(default), |v| int("limit", v, 1, MAX_PAGE))?,
+            offset: offset.map_or(Ok(0), |v| int("offset", v, 0, i64::MAX / 2))?,
+        })
+    }
+
+    /// The `self`, `prev` and `next` links of this page of `path` (with
+    /// `extra` query parameters, `&`-prefixed), `more` when a next page has items.
+    pub fn links(&self, path: &str, extra: &str, more: bool) -> Vec<serde_json::Value> {
+        let href = |offset: i64| format!("{path}?limit={}&offset={offset}{extra}", self.limit);
+        let link = |offset: i64, rel: &str| serde_json::json!({"href": href(offset), "rel": rel, "type": "application/json"});
+        let mut links = vec![link(self.offset, "self")];
+        if self.offset > 0 {
+            links.push(link((self.offset - self.limit).max(0), "prev"));
+        }
+        if more {
+            links.push(link(self.offset + self.limit, "next"));
+        }
+        links
+    }
+}
+
 #[cfg(test)]
 mod tests;

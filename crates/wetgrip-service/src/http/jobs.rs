@@ -1,13 +1,14 @@
 //! Jobs (OGC API - Processes): execution, status, the job list, results and
 //! their CSV, dismissal, and each job's event stream.
 
+use super::auth::Tenant;
 use super::error::AppError;
-use super::extract::{integer_text, Body, Query};
+use super::extract::{integer_text, Body, Page, Query};
 use super::{content_type, json_response, located, typed, Shared};
 use crate::catalog::{self, parse_inputs};
 use crate::state::{AppState, PROCESS_ID};
 use crate::store::{self, JobRow, JobStatus};
-use axum::extract::Path;
+use axum::extract::{Extension, Path};
 use axum::http::{HeaderMap, HeaderValue, StatusCode};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::Response;
@@ -59,6 +60,7 @@ fn status_info(j: &JobRow) -> Value {
 
 async fn execute(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Path(id): Path<String>,
     headers: HeaderMap,
     Body(body): Body,
@@ -66,8 +68,10 @@ async fn execute(
     if id != PROCESS_ID {
         return Err(AppError::NotFound(format!("process '{id}'")));
     }
+    // A body without a media type is what a cross-site form or no-cors
+    // fetch sends: refused.
     let ct = content_type(&headers);
-    if !ct.is_empty() && !ct.starts_with("application/json") {
+    if !ct.starts_with("application/json") {
         return Err(AppError::UnsupportedMediaType(format!(
             "execution requests are application/json, got '{ct}'"
         )));
@@ -94,18 +98,19 @@ async fn execute(
             other => other,
         }
     };
-    let profile = catalog::load_profile(&s.db, &stored.profile)
+    let profile = catalog::load_profile(&s.db, &s.cpu, Some(&tenant), &stored.profile)
         .await
         .map_err(as_input("inputs.profile"))?;
-    let material = catalog::load_material(&s.db, &stored.material)
+    let material = catalog::load_material(&s.db, Some(&tenant), &stored.material)
         .await
         .map_err(as_input("inputs.material"))?;
-    wetgrip_core::validate(&profile, &material, &stored.inputs).map_err(|e| AppError::Invalid {
-        field: format!("inputs.{}", e.field().unwrap_or_default())
-            .trim_end_matches('.')
-            .to_string(),
-        detail: e.to_string(),
-    })?;
+    let estimate = catalog::check_submission(
+        &profile,
+        &material,
+        &stored.inputs,
+        &s.config.limits,
+        s.config.solver_threads,
+    )?;
     let mut canonical =
         serde_json::to_value(&stored.inputs).map_err(|e| AppError::Internal(e.to_string()))?;
     canonical["profile"] = json!(stored.profile);
@@ -125,8 +130,11 @@ async fn execute(
         finished: None,
         updated: now,
         attempts: 0,
+        claim: 0,
+        work: estimate.work,
+        tenant: tenant.clone(),
     };
-    store::insert_job(&s.db, &row, s.config.max_queue).await?;
+    store::insert_job(&s.db, &row, s.config.max_queue, s.config.tenant_max_work).await?;
     s.wake.notify_one();
     tracing::info!(job = %row.id, profile = %stored.profile, "job accepted");
     let prefer = headers
@@ -135,16 +143,17 @@ async fn execute(
         .unwrap_or("");
     // Synchronous execution only for small jobs: a big one would hold the
     // connection for minutes, so it is answered asynchronously instead.
-    let chain = stored.inputs.chain_settings();
-    let work = (chain.elements
-        * material.terms().len()
-        * (chain.penetration_steps + chain.friction_steps())) as f64
-        * stored.inputs.velocities_m_s.len() as f64;
-    if prefer.contains("respond-sync") && work <= SYNC_WORK_LIMIT {
-        // Wait for the job (the solver is the worker pool's; this only waits).
+    if prefer.contains("respond-sync") && estimate.work <= SYNC_WORK_LIMIT {
+        // Wait for the job (the solver is the worker pool's; this only
+        // waits), short of the request's time limit: a job still queued
+        // then is answered as an asynchronous one.
         let mut watch = s.events.subscribe();
-        loop {
-            let j = store::get_job(&s.db, &row.id).await?;
+        let deadline = tokio::time::Instant::now()
+            + s.config
+                .request_timeout
+                .saturating_sub(Duration::from_secs(2));
+        while tokio::time::Instant::now() < deadline {
+            let j = store::get_job(&s.db, &tenant, &row.id).await?;
             if j.status.is_terminal() {
                 let resp = if j.status == JobStatus::Successful {
                     let doc = store::get_result(&s.db, &j.id).await?.unwrap_or_default();
@@ -162,7 +171,7 @@ async fn execute(
             watch.changed(&row.id, Duration::from_millis(500)).await;
         }
     }
-    let j = store::get_job(&s.db, &row.id).await?;
+    let j = store::get_job(&s.db, &tenant, &row.id).await?;
     let mut resp = located(
         json_response(StatusCode::CREATED, status_info(&j)),
         &format!("/jobs/{}", j.id),
@@ -186,22 +195,9 @@ struct ListQuery {
     offset: Option<String>,
 }
 
-fn bounded(field: &str, v: Option<&str>, default: i64, max: i64) -> Result<i64, AppError> {
-    match v {
-        None => Ok(default),
-        Some(v) => v
-            .parse::<i64>()
-            .ok()
-            .filter(|n| (0..=max).contains(n))
-            .ok_or_else(|| AppError::Invalid {
-                field: field.into(),
-                detail: format!("must be an integer from 0 to {max}, got '{v}'"),
-            }),
-    }
-}
-
 async fn list_jobs(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Query(q): Query<ListQuery>,
 ) -> Result<Response, AppError> {
     let statuses = q
@@ -221,40 +217,38 @@ async fn list_jobs(
         })
         .transpose()?
         .unwrap_or_default();
-    let limit = bounded("limit", q.limit.as_deref(), 10, 10_000)?.max(1);
-    let offset = bounded("offset", q.offset.as_deref(), 0, i64::MAX)?;
-    let jobs = store::list_jobs(&s.db, &statuses, limit + 1, offset).await?;
-    let more = jobs.len() as i64 > limit;
+    let page = Page::parse(q.limit.as_deref(), q.offset.as_deref(), 10)?;
+    let jobs = store::list_jobs(&s.db, &tenant, &statuses, page.limit + 1, page.offset).await?;
+    let more = jobs.len() as i64 > page.limit;
     let status_q = if statuses.is_empty() {
         String::new()
     } else {
         let names: Vec<&str> = statuses.iter().map(|s| s.as_str()).collect();
         format!("&status={}", names.join(","))
     };
-    let mut links = vec![
-        json!({"href": format!("/jobs?limit={limit}&offset={offset}{status_q}"), "rel": "self", "type": "application/json"}),
-    ];
-    if more {
-        links.push(json!({"href": format!("/jobs?limit={limit}&offset={}{status_q}", offset + limit), "rel": "next", "type": "application/json"}));
-    }
-    let list: Vec<Value> = jobs.iter().take(limit as usize).map(status_info).collect();
+    let list: Vec<Value> = jobs
+        .iter()
+        .take(page.limit as usize)
+        .map(status_info)
+        .collect();
     Ok(json_response(
         StatusCode::OK,
-        json!({"jobs": list, "links": links}),
+        json!({"jobs": list, "links": page.links("/jobs", &status_q, more)}),
     ))
 }
 
 async fn job_status(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Path(id): Path<String>,
 ) -> Result<Response, AppError> {
-    let j = store::get_job(&s.db, &id).await?;
+    let j = store::get_job(&s.db, &tenant, &id).await?;
     Ok(json_response(StatusCode::OK, status_info(&j)))
 }
 
 /// A successful job's stored result document, as stored.
-async fn result_text(s: &AppState, id: &str, what: &str) -> Result<String, AppError> {
-    let j = store::get_job(&s.db, id).await?;
+async fn result_text(s: &AppState, tenant: &str, id: &str, what: &str) -> Result<String, AppError> {
+    let j = store::get_job(&s.db, tenant, id).await?;
     if j.status != JobStatus::Successful {
         return Err(AppError::ResultNotReady(format!(
             "job '{id}' is {}; {what} exist once it is successful",
@@ -269,65 +263,71 @@ async fn result_text(s: &AppState, id: &str, what: &str) -> Result<String, AppEr
 /// A successful job's result document, parsed (for plots and CSV).
 pub(super) async fn result_document(
     s: &AppState,
+    tenant: &str,
     id: &str,
     what: &str,
 ) -> Result<ResultDocument, AppError> {
-    let text = result_text(s, id, what).await?;
-    serde_json::from_str(&text)
+    let text = result_text(s, tenant, id, what).await?;
+    let id = id.to_string();
+    s.cpu
+        .run(move || serde_json::from_str(&text))
+        .await
+        .map_err(|e| AppError::Internal(format!("reading the result of job '{id}': {e}")))?
         .map_err(|e| AppError::Internal(format!("stored result of job '{id}': {e}")))
 }
 
 async fn job_results(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Path(id): Path<String>,
 ) -> Result<Response, AppError> {
     Ok(typed(
         "application/json",
-        result_text(&s, &id, "results").await?,
+        result_text(&s, &tenant, &id, "results").await?,
     ))
 }
 
 async fn job_results_csv(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Path(id): Path<String>,
 ) -> Result<Response, AppError> {
-    let doc = result_document(&s, &id, "plots").await?;
-    Ok(typed("text/csv", wetgrip_core::plots::results_csv(&doc)))
+    let doc = result_document(&s, &tenant, &id, "plots").await?;
+    let csv = s
+        .cpu
+        .run(move || wetgrip_core::plots::results_csv(&doc))
+        .await
+        .map_err(|e| AppError::Internal(format!("writing the CSV: {e}")))?;
+    Ok(typed("text/csv", csv))
 }
 
+/// `DELETE /jobs/{id}`: an accepted or running job is dismissed in one
+/// transaction (a running one's worker stops at its next check, within a
+/// second: its claim is void); a finished one is deleted with its result.
 async fn dismiss(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Path(id): Path<String>,
 ) -> Result<Response, AppError> {
-    let before = store::request_dismiss(&s.db, &id).await?;
+    let before = store::dismiss(&s.db, &tenant, &id).await?;
     s.events.changed(&id);
     match before {
         JobStatus::Running => {
             if let Some(flag) = s.running.lock().expect("running map").get(&id) {
                 flag.store(true, Ordering::SeqCst);
             }
-            // The worker stops the solver at its next check (a few hundred
-            // steps) and records the dismissal; wait for it briefly.
-            let mut watch = s.events.subscribe();
-            let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
-            while tokio::time::Instant::now() < deadline {
-                if store::get_job(&s.db, &id).await?.status != JobStatus::Running {
-                    break;
-                }
-                watch.changed(&id, Duration::from_millis(100)).await;
-            }
         }
         JobStatus::Accepted => {}
-        _ => store::delete_job(&s.db, &id).await?,
+        _ => {
+            store::delete_job(&s.db, &tenant, &id).await?;
+            return Ok(json_response(
+                StatusCode::OK,
+                json!({"jobID": id, "processID": PROCESS_ID, "type": "process", "status": JobStatus::Dismissed, "message": "deleted with its result", "links": []}),
+            ));
+        }
     }
-    match store::get_job(&s.db, &id).await {
-        Ok(j) => Ok(json_response(StatusCode::OK, status_info(&j))),
-        Err(store::StoreError::NotFound(_)) => Ok(json_response(
-            StatusCode::OK,
-            json!({"jobID": id, "processID": PROCESS_ID, "type": "process", "status": JobStatus::Dismissed, "message": "deleted with its result", "links": []}),
-        )),
-        Err(e) => Err(e.into()),
-    }
+    let j = store::get_job(&s.db, &tenant, &id).await?;
+    Ok(json_response(StatusCode::OK, status_info(&j)))
 }
 
 /// Server-sent events of a job's status: the current statusInfo first, then
@@ -337,11 +337,12 @@ async fn dismiss(
 /// the job from the store, which stays the record.
 async fn job_events(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> Result<Sse<impl futures_util::Stream<Item = Result<Event, std::convert::Infallible>>>, AppError>
 {
-    store::get_job(&s.db, &id).await?;
+    store::get_job(&s.db, &tenant, &id).await?;
     let last_id = headers
         .get("last-event-id")
         .and_then(|v| v.to_str().ok())
@@ -350,6 +351,7 @@ async fn job_events(
         state: Arc<AppState>,
         watch: crate::events::JobWatch,
         id: String,
+        tenant: String,
         last_id: Option<String>,
         done: bool,
     }
@@ -357,6 +359,7 @@ async fn job_events(
         watch: s.events.subscribe(),
         state: s,
         id,
+        tenant,
         last_id,
         done: false,
     };
@@ -368,7 +371,7 @@ async fn job_events(
             if c.state.shutting_down.load(Ordering::SeqCst) {
                 return None;
             }
-            let j = store::get_job(&c.state.db, &c.id).await.ok()?;
+            let j = store::get_job(&c.state.db, &c.tenant, &c.id).await.ok()?;
             let terminal = j.status.is_terminal();
             if c.last_id.as_deref() != Some(j.updated.as_str()) {
                 c.last_id = Some(j.updated.clone());

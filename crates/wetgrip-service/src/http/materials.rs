@@ -1,13 +1,15 @@
 //! Rubber materials: upload (checked by the core), list, the document and
 //! its master curve.
 
+use super::auth::Tenant;
 use super::error::AppError;
 use super::extract::{finite, Body, Query};
+use super::profiles::PageQuery;
 use super::{content_type, json_response, located, Shared};
 use crate::catalog;
 use crate::state::AppState;
 use crate::store::{self, MaterialRow};
-use axum::extract::Path;
+use axum::extract::{Extension, Path};
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::Response;
 use axum::routing::get;
@@ -35,11 +37,12 @@ fn material_doc(m: &MaterialRow) -> Value {
 
 async fn upload_material(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     headers: HeaderMap,
     Body(body): Body,
 ) -> Result<Response, AppError> {
     let ct = content_type(&headers);
-    if !ct.is_empty() && !ct.starts_with("application/json") {
+    if !ct.starts_with("application/json") {
         return Err(AppError::UnsupportedMediaType(format!(
             "materials are application/json, got '{ct}'"
         )));
@@ -57,7 +60,12 @@ async fn upload_material(
             detail: other.to_string(),
         },
     })?;
-    let row = catalog::material_row(uuid::Uuid::new_v4().to_string(), &m, false, store::now());
+    let row = catalog::material_row(
+        uuid::Uuid::new_v4().to_string(),
+        &m,
+        Some(tenant),
+        store::now(),
+    );
     store::insert_material(&s.db, &row).await?;
     Ok(located(
         json_response(StatusCode::CREATED, material_doc(&row)),
@@ -65,22 +73,33 @@ async fn upload_material(
     ))
 }
 
-async fn list_materials(axum::extract::State(s): Shared) -> Result<Response, AppError> {
-    let list: Vec<Value> = store::list_materials(&s.db)
-        .await?
+async fn list_materials(
+    axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
+    Query(q): Query<PageQuery>,
+) -> Result<Response, AppError> {
+    let page = q.page(100)?;
+    let rows = store::list_materials(&s.db, &tenant, page.limit + 1, page.offset).await?;
+    let more = rows.len() as i64 > page.limit;
+    let list: Vec<Value> = rows
         .iter()
+        .take(page.limit as usize)
         .map(material_doc)
         .collect();
-    Ok(json_response(StatusCode::OK, json!({"materials": list})))
+    Ok(json_response(
+        StatusCode::OK,
+        json!({"materials": list, "links": page.links("/materials", "", more)}),
+    ))
 }
 
 async fn material(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Path(id): Path<String>,
 ) -> Result<Response, AppError> {
     Ok(json_response(
         StatusCode::OK,
-        material_doc(&store::get_material(&s.db, &id).await?),
+        material_doc(&store::get_material(&s.db, &tenant, &id).await?),
     ))
 }
 
@@ -109,11 +128,12 @@ pub(super) fn curve(m: &Material, t_c: f64) -> Result<Vec<MasterCurvePoint>, App
 
 async fn master_curve(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Path(id): Path<String>,
     Query(q): Query<CurveQuery>,
 ) -> Result<Response, AppError> {
     let t_c = q.temperature_c();
-    let m = catalog::load_material(&s.db, &id).await?;
+    let m = catalog::load_material(&s.db, Some(&tenant), &id).await?;
     let points = curve(&m, t_c)?;
     Ok(json_response(
         StatusCode::OK,

@@ -3,9 +3,11 @@
 //! their plots, operations and the dashboard. Each file offers a `router()`;
 //! this one merges them and adds the layers every route shares.
 
+pub mod auth;
 mod dashboard;
 pub mod error;
 pub mod extract;
+pub mod guard;
 mod jobs;
 mod materials;
 mod ogc;
@@ -24,10 +26,14 @@ use std::sync::Arc;
 
 type Shared = axum::extract::State<Arc<AppState>>;
 
-/// Every route of the API.
+/// Every route of the API, behind the layers every route shares (outermost
+/// first): the request log, the panic guard, the request guard (URI length,
+/// Host and Origin, time limit, security headers), authentication, the
+/// body limit.
 pub fn router(state: Arc<AppState>) -> Router {
     let limit = state.config.body_limit;
     Router::new()
+        .merge(auth::router())
         .merge(dashboard::router())
         .merge(ogc::router())
         .merge(ops::router())
@@ -36,14 +42,20 @@ pub fn router(state: Arc<AppState>) -> Router {
         .merge(materials::router())
         .merge(plots::router())
         .fallback(|| async { AppError::NotFound("no such route".into()) })
-        .method_not_allowed_fallback(|| async {
-            let mut r =
-                AppError::BadRequest("method not allowed on this route".into()).into_response();
-            *r.status_mut() = StatusCode::METHOD_NOT_ALLOWED;
-            r
-        })
+        .method_not_allowed_fallback(|| async { AppError::MethodNotAllowed })
         .layer(axum::extract::DefaultBodyLimit::max(limit))
         .layer(axum::Extension(BodyLimit(limit)))
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            auth::authenticate,
+        ))
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            guard::guard,
+        ))
+        .layer(tower_http::catch_panic::CatchPanicLayer::custom(
+            guard::panicked,
+        ))
         .layer(
             // One line per request at info level.
             tower_http::trace::TraceLayer::new_for_http()

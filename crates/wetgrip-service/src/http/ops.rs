@@ -24,18 +24,37 @@ async fn healthz() -> Response {
     json_response(StatusCode::OK, json!({"status": "ok"}))
 }
 
+/// Ready when the database takes a write now and is still the file this
+/// process opened (a deleted or replaced file would take uploads and lose
+/// them), workers are alive (or none were asked for) and the server is not
+/// stopping.
 async fn readyz(axum::extract::State(s): Shared) -> Response {
-    let db_ok = sqlx::query("SELECT 1").execute(&s.db).await.is_ok();
+    let writable = match store::probe_write(&s.db).await {
+        Ok(()) => Ok(()),
+        Err(e) => Err(e.to_string()),
+    };
+    let same_file =
+        s.db_identity.is_none() || crate::state::file_identity(&s.config.database) == s.db_identity;
     let workers = s.workers_alive.load(Ordering::SeqCst);
-    let ready = db_ok && workers > 0 && !s.shutting_down.load(Ordering::SeqCst);
+    let workers_ok = workers > 0 || s.config.workers == 0;
+    let ready =
+        writable.is_ok() && same_file && workers_ok && !s.shutting_down.load(Ordering::SeqCst);
     let status = if ready {
         StatusCode::OK
     } else {
         StatusCode::SERVICE_UNAVAILABLE
     };
+    if let Err(e) = &writable {
+        tracing::warn!(error = %e, "readiness: the database does not take writes");
+    }
     json_response(
         status,
-        json!({"database": db_ok, "workers_alive": workers, "ready": ready}),
+        json!({
+            "database_writable": writable.is_ok(),
+            "database_same_file": same_file,
+            "workers_alive": workers,
+            "ready": ready
+        }),
     )
 }
 

@@ -1,6 +1,7 @@
 //! Server-rendered SVG plots of jobs, profiles and materials (drawn by the
 //! core's report module, off the async runtime).
 
+use super::auth::Tenant;
 use super::error::AppError;
 use super::extract::{finite, Query};
 use super::jobs::result_document;
@@ -8,7 +9,7 @@ use super::materials::{curve, CurveQuery};
 use super::{typed, Shared};
 use crate::catalog::{self, SpectrumDoc};
 use crate::state::AppState;
-use axum::extract::Path;
+use axum::extract::{Extension, Path};
 use axum::response::Response;
 use axum::routing::get;
 use axum::Router;
@@ -23,11 +24,15 @@ pub fn router() -> Router<Arc<AppState>> {
         .route("/materials/{id}/plots/{plot}", get(material_plot))
 }
 
-/// Draws off the runtime (a plot of a long profile is real work).
+/// Draws off the runtime, in the bounded pool (a plot of a long profile is
+/// real work).
 async fn draw(
+    s: &AppState,
     f: impl FnOnce() -> Result<String, PlotError> + Send + 'static,
 ) -> Result<Response, AppError> {
-    let svg = tokio::task::spawn_blocking(f)
+    let svg = s
+        .cpu
+        .run(f)
         .await
         .map_err(|e| AppError::Internal(format!("drawing: {e}")))?
         .map_err(|e| AppError::Internal(e.to_string()))?;
@@ -43,6 +48,7 @@ struct ShapeQuery {
 
 async fn job_plot(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Path((id, plot)): Path<(String, String)>,
     Query(q): Query<ShapeQuery>,
 ) -> Result<Response, AppError> {
@@ -58,8 +64,8 @@ async fn job_plot(
             known.join(", ")
         )));
     }
-    let doc = result_document(&s, &id, "plots").await?;
-    draw(move || match plot.as_str() {
+    let doc = result_document(&s, &tenant, &id, "plots").await?;
+    draw(&s, move || match plot.as_str() {
         "convergence.svg" => plots::convergence(&doc),
         "friction.svg" => plots::friction(&doc),
         "penetration.svg" => plots::penetration(&doc),
@@ -76,12 +82,13 @@ async fn job_plot(
 
 async fn profile_plot(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Path((id, plot)): Path<(String, String)>,
 ) -> Result<Response, AppError> {
     match plot.as_str() {
         "profile.svg" => {
-            let p = catalog::load_profile(&s.db, &id).await?;
-            draw(move || {
+            let p = catalog::load_profile(&s.db, &s.cpu, Some(&tenant), &id).await?;
+            draw(&s, move || {
                 let x: Vec<f64> = p.prepared.x_m.iter().map(|v| v * 1e3).collect();
                 let h: Vec<f64> = p.prepared.h_m.iter().map(|v| v * 1e3).collect();
                 plots::profile(&x, &h, &p.name)
@@ -89,16 +96,15 @@ async fn profile_plot(
             .await
         }
         "psd.svg" => {
-            let text =
-                catalog::load_spectrum(&s.db, &id)
-                    .await?
-                    .map_err(|why| AppError::Invalid {
-                        field: "profile".into(),
-                        detail: why,
-                    })?;
+            let text = catalog::load_spectrum(&s.db, &tenant, &id)
+                .await?
+                .map_err(|why| AppError::Invalid {
+                    field: "profile".into(),
+                    detail: why,
+                })?;
             let doc: SpectrumDoc = serde_json::from_str(&text)
                 .map_err(|e| AppError::Internal(format!("stored spectrum of '{id}': {e}")))?;
-            draw(move || plots::psd(&doc.binned, doc.hurst_fit.as_ref())).await
+            draw(&s, move || plots::psd(&doc.binned, doc.hurst_fit.as_ref())).await
         }
         _ => Err(AppError::NotFound(format!(
             "plot '{plot}' (there are profile.svg, psd.svg)"
@@ -108,6 +114,7 @@ async fn profile_plot(
 
 async fn material_plot(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Path((id, plot)): Path<(String, String)>,
     Query(q): Query<CurveQuery>,
 ) -> Result<Response, AppError> {
@@ -117,7 +124,7 @@ async fn material_plot(
         )));
     }
     let t_c = q.temperature_c();
-    let m = catalog::load_material(&s.db, &id).await?;
+    let m = catalog::load_material(&s.db, Some(&tenant), &id).await?;
     let points = curve(&m, t_c)?;
-    draw(move || plots::master_curve(&points, m.name(), t_c)).await
+    draw(&s, move || plots::master_curve(&points, m.name(), t_c)).await
 }

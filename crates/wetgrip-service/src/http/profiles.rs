@@ -1,13 +1,14 @@
 //! Texture profiles: upload (read, checked and prepared once by the
 //! catalog), list, metadata, deletion, the prepared samples and the spectrum.
 
+use super::auth::Tenant;
 use super::error::AppError;
-use super::extract::{finite, Body, Query};
+use super::extract::{finite, integer_text, Body, Page, Query};
 use super::{content_type, json_response, located, typed, Shared};
 use crate::catalog::{self, UploadOptions};
 use crate::state::AppState;
 use crate::store::{self, ProfileRow};
-use axum::extract::{FromRequest, Path, Request};
+use axum::extract::{Extension, FromRequest, Path, Request};
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
@@ -28,6 +29,7 @@ pub fn router() -> Router<Arc<AppState>> {
 
 fn profile_doc(p: &ProfileRow) -> Value {
     let mut v = serde_json::to_value(p).unwrap_or_default();
+    v["builtin"] = json!(p.tenant.is_none());
     v["links"] = json!([
         {"href": format!("/profiles/{}", p.id), "rel": "self", "type": "application/json"},
         {"href": format!("/profiles/{}/data", p.id), "rel": "data", "type": "text/csv"},
@@ -54,6 +56,7 @@ struct UploadQuery {
 
 async fn upload_profile(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Query(q): Query<UploadQuery>,
     req: Request,
 ) -> Result<Response, AppError> {
@@ -99,16 +102,20 @@ async fn upload_profile(
         crop_end_mm: q.crop_end_mm,
         spike_alpha: q.spike_alpha,
     };
-    // Reading, analysing and preparing a profile is CPU work: off the runtime.
-    let (ingested, bytes) = tokio::task::spawn_blocking(move || {
-        let id = uuid::Uuid::new_v4().to_string();
-        let ingested = catalog::ingest_profile(id, &bytes, &options, store::now());
-        (ingested, bytes)
-    })
-    .await
-    .map_err(|e| AppError::Internal(format!("reading the profile: {e}")))?;
-    let ingested = ingested?;
-    catalog::store_profile(&s.db, &ingested, &bytes).await?;
+    // Reading, analysing and preparing a profile is CPU work: off the
+    // runtime, in the bounded pool.
+    let (ingested, bytes) = s
+        .cpu
+        .run(move || {
+            let id = uuid::Uuid::new_v4().to_string();
+            let ingested = catalog::ingest_profile(id, &bytes, &options, store::now());
+            (ingested, bytes)
+        })
+        .await
+        .map_err(|e| AppError::Internal(format!("reading the profile: {e}")))?;
+    let mut ingested = ingested?;
+    ingested.row.tenant = Some(tenant);
+    catalog::store_profile(&s.db, &ingested, &bytes, s.config.tenant_max_storage_bytes).await?;
     tracing::info!(profile = %ingested.row.id, samples = ingested.samples, "profile stored");
     Ok(located(
         json_response(StatusCode::CREATED, profile_doc(&ingested.row)),
@@ -145,56 +152,88 @@ async fn multipart_file(
     })
 }
 
-async fn list_profiles(axum::extract::State(s): Shared) -> Result<Response, AppError> {
-    let list: Vec<Value> = store::list_profiles(&s.db)
-        .await?
+/// A list's page query.
+#[derive(Deserialize)]
+pub(super) struct PageQuery {
+    #[serde(default, deserialize_with = "integer_text")]
+    limit: Option<String>,
+    #[serde(default, deserialize_with = "integer_text")]
+    offset: Option<String>,
+}
+
+impl PageQuery {
+    /// The page, `default` items long unless asked otherwise.
+    pub(super) fn page(&self, default: i64) -> Result<Page, AppError> {
+        Page::parse(self.limit.as_deref(), self.offset.as_deref(), default)
+    }
+}
+
+async fn list_profiles(
+    axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
+    Query(q): Query<PageQuery>,
+) -> Result<Response, AppError> {
+    let page = q.page(100)?;
+    let rows = store::list_profiles(&s.db, &tenant, page.limit + 1, page.offset).await?;
+    let more = rows.len() as i64 > page.limit;
+    let list: Vec<Value> = rows
         .iter()
+        .take(page.limit as usize)
         .map(profile_doc)
         .collect();
-    Ok(json_response(StatusCode::OK, json!({"profiles": list})))
+    Ok(json_response(
+        StatusCode::OK,
+        json!({"profiles": list, "links": page.links("/profiles", "", more)}),
+    ))
 }
 
 async fn profile(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Path(id): Path<String>,
 ) -> Result<Response, AppError> {
     Ok(json_response(
         StatusCode::OK,
-        profile_doc(&store::get_profile(&s.db, &id).await?),
+        profile_doc(&store::get_profile(&s.db, &tenant, &id).await?),
     ))
 }
 
 async fn delete_profile(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Path(id): Path<String>,
 ) -> Result<Response, AppError> {
-    store::delete_profile(&s.db, &id).await?;
+    store::delete_profile(&s.db, &tenant, &id).await?;
     Ok(StatusCode::NO_CONTENT.into_response())
 }
 
 async fn profile_data(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Path(id): Path<String>,
 ) -> Result<Response, AppError> {
-    let p = catalog::load_profile(&s.db, &id).await?;
+    let p = catalog::load_profile(&s.db, &s.cpu, Some(&tenant), &id).await?;
     // Formatting millions of samples is CPU work: off the runtime.
-    let csv = tokio::task::spawn_blocking(move || {
-        let mut csv = String::from("distance_mm,height_mm\n");
-        for (x, h) in p.prepared.x_m.iter().zip(&p.prepared.h_m) {
-            let _ = writeln!(csv, "{},{}", x * 1e3, h * 1e3);
-        }
-        csv
-    })
-    .await
-    .map_err(|e| AppError::Internal(format!("writing the profile: {e}")))?;
+    let csv = s
+        .cpu
+        .run(move || {
+            let mut csv = String::from("distance_mm,height_mm\n");
+            for (x, h) in p.prepared.x_m.iter().zip(&p.prepared.h_m) {
+                let _ = writeln!(csv, "{},{}", x * 1e3, h * 1e3);
+            }
+            csv
+        })
+        .await
+        .map_err(|e| AppError::Internal(format!("writing the profile: {e}")))?;
     Ok((StatusCode::OK, [(header::CONTENT_TYPE, "text/csv")], csv).into_response())
 }
 
 async fn profile_psd(
     axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
     Path(id): Path<String>,
 ) -> Result<Response, AppError> {
-    match catalog::load_spectrum(&s.db, &id).await? {
+    match catalog::load_spectrum(&s.db, &tenant, &id).await? {
         Ok(doc) => Ok(typed("application/json", doc)),
         Err(why) => Err(AppError::Invalid {
             field: "profile".into(),

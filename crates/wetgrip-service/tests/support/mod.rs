@@ -6,6 +6,7 @@
 use serde_json::{json, Value};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
+use wetgrip_service::{Config, Server};
 
 pub struct TempDir(pub PathBuf);
 
@@ -83,4 +84,135 @@ pub fn assert_problem(v: &Value, status: u16) {
     assert_eq!(v["status"], status, "{v}");
     assert!(v["type"].as_str().unwrap().starts_with("https://"), "{v}");
     assert!(v["title"].is_string() && v["detail"].is_string(), "{v}");
+}
+
+/// Uploads the built-in example's file as the caller's own profile (cropped
+/// as the example is); returns its id.
+pub async fn upload_example(c: &reqwest::Client, base: &str) -> String {
+    let bytes = wetgrip_core::example::BYTES;
+    let (a, b) = wetgrip_core::example::CROP_M;
+    let r = c
+        .post(format!(
+            "{base}/profiles?format=captif&unit=mm&crop_start_mm={}&crop_end_mm={}&spike_alpha=6&name=own",
+            a * 1e3,
+            b * 1e3
+        ))
+        .header("content-type", "text/plain")
+        .body(bytes.to_vec())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201, "{:?}", r.text().await);
+    let v: Value = r.json().await.unwrap();
+    v["id"].as_str().unwrap().to_string()
+}
+
+/// A server of this process on a random loopback port and a temporary database.
+pub struct Running {
+    pub base: String,
+    pub db: String,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    task: Option<tokio::task::JoinHandle<()>>,
+    _dir: TempDir,
+}
+
+pub fn config(dir: &TempDir, workers: usize) -> Config {
+    let mut c = Config::new(
+        "127.0.0.1:0".parse().unwrap(),
+        dir.0.join("wetgrip.db").to_string_lossy(),
+    );
+    c.workers = workers;
+    c.solver_threads = 1;
+    c.grace = Duration::from_secs(2);
+    c
+}
+
+pub async fn start_with(tag: &str, f: impl FnOnce(&mut Config)) -> Running {
+    let dir = TempDir::new(tag);
+    let mut c = config(&dir, 2);
+    f(&mut c);
+    let db = c.database.clone();
+    let server = Server::bind(c).await.unwrap();
+    let base = format!("http://{}", server.addr);
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(async move {
+        server
+            .run(async move {
+                let _ = rx.await;
+            })
+            .await
+            .unwrap();
+    });
+    Running {
+        base,
+        db,
+        stop: Some(tx),
+        task: Some(task),
+        _dir: dir,
+    }
+}
+
+impl Running {
+    pub async fn shutdown(mut self) {
+        if let Some(tx) = self.stop.take() {
+            let _ = tx.send(());
+        }
+        if let Some(t) = self.task.take() {
+            let _ = tokio::time::timeout(Duration::from_secs(20), t).await;
+        }
+    }
+}
+
+/// A server that needs keys: one key per tenant, made before it starts.
+pub async fn start_with_keys(
+    tag: &str,
+    tenants: &[&str],
+    f: impl FnOnce(&mut Config),
+) -> (Running, Vec<String>) {
+    let dir = TempDir::new(tag);
+    let mut c = config(&dir, 1);
+    f(&mut c);
+    let db = wetgrip_service::store::open(&c.database).await.unwrap();
+    let mut keys = Vec::new();
+    for t in tenants {
+        keys.push(wetgrip_service::keys::create(&db, t).await.unwrap().1);
+    }
+    db.close().await;
+    let database = c.database.clone();
+    let server = Server::bind(c).await.unwrap();
+    assert_eq!(server.access(), wetgrip_service::Access::Keys);
+    let base = format!("http://{}", server.addr);
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(async move {
+        server
+            .run(async move {
+                let _ = rx.await;
+            })
+            .await
+            .unwrap();
+    });
+    (
+        Running {
+            base,
+            db: database,
+            stop: Some(tx),
+            task: Some(task),
+            _dir: dir,
+        },
+        keys,
+    )
+}
+
+/// A client that sends `key` with every request.
+pub fn client_with_key(key: &str) -> reqwest::Client {
+    let mut h = reqwest::header::HeaderMap::new();
+    h.insert(
+        reqwest::header::AUTHORIZATION,
+        format!("Bearer {key}").parse().unwrap(),
+    );
+    reqwest::Client::builder()
+        .timeout(Duration::from_secs(120))
+        .default_headers(h)
+        .build()
+        .unwrap()
 }
