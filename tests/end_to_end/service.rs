@@ -312,3 +312,180 @@ async fn a_killed_server_loses_nothing_and_finishes_the_job_after_restart() {
     second.child.kill().unwrap();
     second.child.wait().unwrap();
 }
+
+/// Issue 16: SIGKILLs at random points (during uploads, claims, progress
+/// and result writes) while clients upload and submit: every upload and
+/// every job the server acknowledged is there after the restart, and once
+/// the queue drains every job is terminal. The kill times are pseudo-random
+/// from a fixed seed, so a failure repeats.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn twenty_kills_at_random_points_lose_nothing() {
+    let dir = TempDir::new("kills");
+    let db = dir.0.join("wetgrip.db");
+    let c = client();
+    let mut seed: u64 = 0x9e3779b97f4a7c15;
+    let mut next = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        seed
+    };
+    let csv: String = (0..4_000)
+        .map(|i| {
+            format!(
+                "{}\n",
+                0.3 * (i as f64 * 0.013).sin() + 0.1 * (i as f64 * 0.41).cos()
+            )
+        })
+        .collect();
+    let small = json!({"inputs": {"profile": "captif-station-0", "elements": 500, "spacing_um": 10.0, "slide_mm": 1.0, "velocities_m_s": [1.0, 10.0], "profile_offset_mm": 100.0}});
+    let medium = json!({"inputs": {"profile": "captif-station-0", "elements": 4000, "spacing_um": 5.0, "slide_mm": 2.0, "velocities_m_s": [3.0]}});
+    let (mut profiles, mut jobs) = (Vec::<String>::new(), Vec::<String>::new());
+    for kill in 0..20 {
+        let mut srv = spawn_server(&db, "2");
+        let base = srv.base.clone();
+        // Everything acknowledged before this start is still there.
+        for p in &profiles {
+            let r = c.get(format!("{base}/profiles/{p}")).send().await.unwrap();
+            assert_eq!(r.status(), 200, "profile {p} lost before kill {kill}");
+        }
+        for j in &jobs {
+            let r = c.get(format!("{base}/jobs/{j}")).send().await.unwrap();
+            assert_eq!(r.status(), 200, "job {j} lost before kill {kill}");
+        }
+        let deadline = std::time::Instant::now() + Duration::from_millis(200 + next() % 1500);
+        // Clients: an upload and two submissions in each life, then the
+        // workers run until the kill; only what was acknowledged (201) counts.
+        let mut k = 0u64;
+        while std::time::Instant::now() < deadline {
+            k += 1;
+            if k > 3 {
+                tokio::time::sleep(Duration::from_millis(20)).await;
+                continue;
+            }
+            let r = match k % 3 {
+                0 => {
+                    c.post(format!(
+                        "{base}/profiles?spacing_mm=0.05&name=kill-{kill}-{k}"
+                    ))
+                    .header("content-type", "text/csv")
+                    .body(csv.clone())
+                    .send()
+                    .await
+                }
+                1 => {
+                    c.post(format!("{base}/processes/wet-grip/execution"))
+                        .json(&small)
+                        .send()
+                        .await
+                }
+                _ => {
+                    c.post(format!("{base}/processes/wet-grip/execution"))
+                        .json(&medium)
+                        .send()
+                        .await
+                }
+            };
+            if let Ok(r) = r {
+                if r.status() == 201 {
+                    let v: Value = r.json().await.unwrap_or_default();
+                    match (k % 3, v["id"].as_str(), v["jobID"].as_str()) {
+                        (0, Some(id), _) => profiles.push(id.into()),
+                        (_, _, Some(id)) => jobs.push(id.into()),
+                        _ => {}
+                    }
+                }
+            }
+        }
+        srv.child.kill().unwrap();
+        srv.child.wait().unwrap();
+    }
+    // Drain: every job ends, none is lost.
+    let mut srv = spawn_server(&db, "2");
+    let base = srv.base.clone();
+    let mut counts = std::collections::BTreeMap::new();
+    for j in &jobs {
+        let st = wait_for(&c, &base, j, &["successful", "failed", "dismissed"]).await;
+        if st["status"] == "failed" {
+            let msg = st["message"].as_str().unwrap_or("");
+            assert!(
+                msg.contains("attempts"),
+                "only a job killed on each attempt may fail: {st}"
+            );
+        }
+        *counts
+            .entry(st["status"].as_str().unwrap().to_string())
+            .or_insert(0) += 1;
+    }
+    for p in &profiles {
+        let r = c.get(format!("{base}/profiles/{p}")).send().await.unwrap();
+        assert_eq!(r.status(), 200, "profile {p} lost");
+    }
+    eprintln!(
+        "20 SIGKILLs: {} uploads and {} jobs acknowledged, none lost; jobs ended {counts:?}",
+        profiles.len(),
+        jobs.len()
+    );
+    assert!(
+        jobs.len() >= 30 && profiles.len() >= 15,
+        "the clients got work in"
+    );
+    srv.child.kill().unwrap();
+    srv.child.wait().unwrap();
+}
+
+/// Issue 16: a job that crashed the server on each attempt is failed, not
+/// retried forever; a recovered job is dismissed within 2 s.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_job_killed_on_every_attempt_fails_and_a_recovered_one_dismisses() {
+    let dir = TempDir::new("attempts");
+    let db = dir.0.join("wetgrip.db");
+    let c = client();
+    let long = json!({"inputs": {"profile": "captif-station-0", "elements": 30000, "slide_mm": 30.0, "velocities_m_s": [1.0]}});
+    let mut job = String::new();
+    for attempt in 1..=3 {
+        let mut srv = spawn_server(&db, "1");
+        if attempt == 1 {
+            job = submit(&c, &srv.base, &long).await;
+        }
+        let st = wait_for(&c, &srv.base, &job, &["running"]).await;
+        assert_eq!(st["attempts"], attempt, "{st}");
+        srv.child.kill().unwrap();
+        srv.child.wait().unwrap();
+    }
+    let mut srv = spawn_server(&db, "1");
+    let st = wait_for(&c, &srv.base, &job, &["failed", "successful"]).await;
+    assert_eq!(st["status"], "failed", "{st}");
+    assert!(
+        st["message"]
+            .as_str()
+            .unwrap()
+            .contains("each of its 3 attempts"),
+        "{st}"
+    );
+    // A recovered job (running again after a kill) stops within 2 s of its
+    // dismissal: the job queued behind it starts.
+    let again = submit(&c, &srv.base, &long).await;
+    wait_for(&c, &srv.base, &again, &["running"]).await;
+    srv.child.kill().unwrap();
+    srv.child.wait().unwrap();
+    let mut srv = spawn_server(&db, "1");
+    let st = wait_for(&c, &srv.base, &again, &["running"]).await;
+    assert_eq!(st["attempts"], 2, "recovered: {st}");
+    let behind = submit(&c, &srv.base, &small_job("captif-station-0")).await;
+    let t = std::time::Instant::now();
+    let r = c
+        .delete(format!("{}/jobs/{again}", srv.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(v["status"], "dismissed", "{v}");
+    wait_for(&c, &srv.base, &behind, &["running", "successful"]).await;
+    let took = t.elapsed();
+    eprintln!("a recovered job's worker was free {took:?} after its dismissal");
+    assert!(took < Duration::from_secs(2), "{took:?}");
+    srv.child.kill().unwrap();
+    srv.child.wait().unwrap();
+}

@@ -743,3 +743,43 @@ async fn lists_page_names_are_bounded_and_errors_say_no_sql() {
     db.close().await;
     srv.shutdown().await;
 }
+
+// What must hold: each job runs under a time budget and a memory estimate
+// checked at submission (422 naming the limit).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_job_over_its_time_budget_fails_and_memory_is_estimated_at_submission() {
+    let srv = start_with("budget", |c| {
+        c.workers = 1;
+        c.budget_floor = Duration::from_secs(1);
+        c.budget_per_work = Duration::ZERO;
+        c.limits.max_memory_bytes = 64.0 * 1024.0 * 1024.0;
+    })
+    .await;
+    let c = client();
+    let base = &srv.base;
+    let v = problem(
+        execute(&c, base, json!({"profile": "captif-station-0", "elements": 200_000, "periodic": true, "velocities_m_s": [1.0]})).await,
+        422,
+    )
+    .await;
+    let detail = v["detail"].as_str().unwrap();
+    assert!(
+        detail.contains("MiB of memory") && detail.contains("limit of 64 MiB"),
+        "{detail}"
+    );
+    let long = json!({"inputs": {"profile": "captif-station-0", "elements": 30000, "slide_mm": 50.0, "velocities_m_s": [1.0]}});
+    let job = submit(&c, base, &long).await;
+    let t = Instant::now();
+    let st = wait_for(&c, base, &job, &["failed", "successful"]).await;
+    assert_eq!(st["status"], "failed", "{st}");
+    assert!(
+        st["message"]
+            .as_str()
+            .unwrap()
+            .contains("time budget of 1 s"),
+        "{st}"
+    );
+    eprintln!("a job over its 1 s budget failed after {:?}", t.elapsed());
+    assert!(t.elapsed() < Duration::from_secs(10));
+    srv.shutdown().await;
+}
