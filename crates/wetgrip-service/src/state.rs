@@ -199,7 +199,7 @@ impl CpuPool {
         CpuPool(Semaphore::new(n.max(1)))
     }
 
-    /// Runs `f` when a permit is free.
+    /// Runs `f` when a permit is free, at [`background_priority`].
     pub async fn run<T: Send + 'static>(
         &self,
         f: impl FnOnce() -> T + Send + 'static,
@@ -209,7 +209,24 @@ impl CpuPool {
             .acquire()
             .await
             .expect("the semaphore is never closed");
-        tokio::task::spawn_blocking(f).await
+        tokio::task::spawn_blocking(move || {
+            background_priority();
+            f()
+        })
+        .await
+    }
+}
+
+/// Lowers the calling thread's scheduling priority (nice 10) for CPU work
+/// beside the server (the solver, the request pool), so that the async
+/// runtime's threads win a busy machine's cores at once: /healthz had a p99
+/// of 88 ms under uploads and solving without it. Linux's nice is per
+/// thread; elsewhere this does nothing.
+pub fn background_priority() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: setpriority touches no memory; `who = 0` is the calling thread.
+    unsafe {
+        libc::setpriority(libc::PRIO_PROCESS, 0, 10);
     }
 }
 

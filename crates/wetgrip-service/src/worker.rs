@@ -169,6 +169,7 @@ async fn run_one(state: &Arc<AppState>, job: JobRow) {
     let handle = {
         let (cancel, progress, stage) = (cancel.clone(), progress.clone(), stage.clone());
         tokio::task::spawn_blocking(move || {
+            crate::state::background_priority();
             let report = |p: Progress| {
                 progress.store(p.fraction.to_bits(), Ordering::Relaxed);
                 if let Ok(mut s) = stage.try_lock() {

@@ -783,3 +783,33 @@ async fn a_job_over_its_time_budget_fails_and_memory_is_estimated_at_submission(
     assert!(t.elapsed() < Duration::from_secs(10));
     srv.shutdown().await;
 }
+
+// Per-tenant quota on storage: 429 with Retry-After, naming the quota.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_tenant_over_its_storage_quota_gets_429() {
+    // The example upload holds about 2 MB (1.3 MB raw, 0.8 MB prepared).
+    let srv = start_with("storage", |c| {
+        c.workers = 0;
+        c.tenant_max_storage_bytes = 3_000_000;
+    })
+    .await;
+    let c = client();
+    upload_example(&c, &srv.base).await;
+    let (a, b) = wetgrip_core::example::CROP_M;
+    let r = c
+        .post(format!(
+            "{}/profiles?format=captif&unit=mm&crop_start_mm={}&crop_end_mm={}",
+            srv.base,
+            a * 1e3,
+            b * 1e3
+        ))
+        .header("content-type", "text/plain")
+        .body(wetgrip_core::example::BYTES.to_vec())
+        .send()
+        .await
+        .unwrap();
+    assert!(r.headers().contains_key("retry-after"));
+    let v = problem(r, 429).await;
+    assert!(v["detail"].as_str().unwrap().contains("storage"), "{v}");
+    srv.shutdown().await;
+}

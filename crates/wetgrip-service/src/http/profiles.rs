@@ -70,7 +70,7 @@ async fn upload_profile(
         || ct.starts_with("application/octet-stream")
     {
         let Body(body) = Body::from_request(req, &s).await?;
-        (body.to_vec(), None)
+        (body, None)
     } else {
         return Err(AppError::UnsupportedMediaType(format!(
             "profiles are text/csv, application/json, text/plain (CAPTIF, ERD) or multipart/form-data; got '{ct}'"
@@ -102,24 +102,29 @@ async fn upload_profile(
         crop_end_mm: q.crop_end_mm,
         spike_alpha: q.spike_alpha,
     };
-    // Reading, analysing and preparing a profile is CPU work: off the
-    // runtime, in the bounded pool.
-    let (ingested, bytes) = s
+    // Reading, analysing and preparing a profile is CPU work, and storing
+    // it copies its bytes twice more (into the statement, into SQLite):
+    // all of it in the bounded pool, so that the runtime's threads only
+    // move the body. Large buffers are freed there too.
+    let db = s.db.clone();
+    let quota = s.config.tenant_max_storage_bytes;
+    let runtime = tokio::runtime::Handle::current();
+    let ingested = s
         .cpu
         .run(move || {
             let id = uuid::Uuid::new_v4().to_string();
-            let ingested = catalog::ingest_profile(id, &bytes, &options, store::now());
-            (ingested, bytes)
+            let mut ingested = catalog::ingest_profile(id, &bytes, &options, store::now())?;
+            ingested.row.tenant = Some(tenant);
+            runtime.block_on(catalog::store_profile(&db, &ingested, &bytes, quota))?;
+            Ok::<_, catalog::CatalogError>((ingested.row, ingested.samples))
         })
         .await
-        .map_err(|e| AppError::Internal(format!("reading the profile: {e}")))?;
-    let mut ingested = ingested?;
-    ingested.row.tenant = Some(tenant);
-    catalog::store_profile(&s.db, &ingested, &bytes, s.config.tenant_max_storage_bytes).await?;
-    tracing::info!(profile = %ingested.row.id, samples = ingested.samples, "profile stored");
+        .map_err(|e| AppError::Internal(format!("reading the profile: {e}")))??;
+    let (row, samples) = ingested;
+    tracing::info!(profile = %row.id, samples, "profile stored");
     Ok(located(
-        json_response(StatusCode::CREATED, profile_doc(&ingested.row)),
-        &format!("/profiles/{}", ingested.row.id),
+        json_response(StatusCode::CREATED, profile_doc(&row)),
+        &format!("/profiles/{}", row.id),
     ))
 }
 
@@ -127,7 +132,7 @@ async fn upload_profile(
 async fn multipart_file(
     req: Request,
     s: &Arc<AppState>,
-) -> Result<(Vec<u8>, Option<String>), AppError> {
+) -> Result<(axum::body::Bytes, Option<String>), AppError> {
     let limit = s.config.body_limit;
     let mut form = axum::extract::Multipart::from_request(req, s)
         .await
@@ -143,7 +148,7 @@ async fn multipart_file(
         let filename = field.file_name().map(str::to_string);
         if filename.is_some() || field.name() == Some("file") {
             let data = field.bytes().await.map_err(too_large)?;
-            return Ok((data.to_vec(), filename));
+            return Ok((data, filename));
         }
     }
     Err(AppError::Invalid {
