@@ -489,3 +489,73 @@ async fn a_job_killed_on_every_attempt_fails_and_a_recovered_one_dismisses() {
     srv.child.kill().unwrap();
     srv.child.wait().unwrap();
 }
+
+/// Issue 16, defect 8: at about 20,000 held connections accept failed with
+/// EMFILE and /healthz stopped answering. Under a descriptor limit of 64,
+/// 100 idle connections make accept fail; the server logs it, waits, cuts
+/// the idle ones at the header timeout and answers again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn accept_errors_are_survived_when_descriptors_run_out() {
+    use std::io::BufRead;
+    let dir = TempDir::new("emfile");
+    let db = dir.0.join("wetgrip.db");
+    let mut child = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!(
+            "ulimit -n 64 && exec {} serve --bind 127.0.0.1:0 --workers 0 --header-timeout-s 1 --database {}",
+            env!("CARGO_BIN_EXE_wetgrip"),
+            db.display()
+        ))
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
+    let base = loop {
+        let line = lines
+            .next()
+            .expect("the server printed its address")
+            .unwrap();
+        if let Some(addr) = line.strip_prefix("wetgrip listening on ") {
+            break addr.trim().to_string();
+        }
+    };
+    let log = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+    let sink = log.clone();
+    std::thread::spawn(move || {
+        for l in lines.map_while(Result::ok) {
+            sink.lock().unwrap().push_str(&l);
+        }
+    });
+    let addr = base.trim_start_matches("http://").to_string();
+    let mut idle = Vec::new();
+    for _ in 0..100 {
+        if let Ok(s) = tokio::net::TcpStream::connect(&addr).await {
+            idle.push(s);
+        }
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert!(
+        log.lock().unwrap().contains("accept failed"),
+        "the descriptors ran out: {}",
+        log.lock().unwrap()
+    );
+    // The idle connections are cut after the header timeout; then it answers.
+    let c = client();
+    let t = std::time::Instant::now();
+    let r = tokio::time::timeout(
+        Duration::from_secs(20),
+        c.get(format!("{base}/healthz")).send(),
+    )
+    .await
+    .expect("answered")
+    .unwrap();
+    assert_eq!(r.status(), 200);
+    eprintln!(
+        "with descriptors exhausted, /healthz answered after {:?}",
+        t.elapsed()
+    );
+    assert!(child.try_wait().unwrap().is_none(), "the server lives");
+    drop(idle);
+    child.kill().unwrap();
+    child.wait().unwrap();
+}

@@ -367,7 +367,8 @@ pub struct JobEstimate {
     pub runs: usize,
     /// Peak memory of the runs that may be in flight at once on `threads`
     /// threads, bytes: per run about 1.2 kB per ERE at 21 + 21 arms (measured
-    /// 0.9 kB: 24 MB at N = 1e4, 365 MB at 4e5), the road under the slide
+    /// 0.9 kB: 24 MB at N = 1e4, 365 MB at 4e5), the road under the chain
+    /// over the slide at the friction step ((N + S / dx) x substeps heights)
     /// and a full-resolution shape when asked for; plus the profile.
     pub memory_bytes: f64,
 }
@@ -389,7 +390,15 @@ pub fn estimate(
     let work = chain::run::work(material, &s, &inputs.velocities_m_s);
     let arms = 2.0 * material.terms().len() as f64;
     let n = s.elements as f64;
-    let road = (n + s.slide_m / s.spacing_m) * 8.0 * 2.0;
+    // The road under the chain over the whole slide, sampled at the
+    // friction step: (L + S) / (S / steps) heights, at the velocity that
+    // needs the most steps (the inertia limit raises them).
+    let steps = inputs
+        .velocities_m_s
+        .iter()
+        .map(|&v| chain::run::step_counts_f64(material, &s, v).1)
+        .fold(1.0, f64::max);
+    let road = (s.contact_length_m() + s.slide_m) / (s.slide_m / steps) * 8.0;
     let shape = if inputs.full_shape {
         n * 8.0 * 4.0
     } else {

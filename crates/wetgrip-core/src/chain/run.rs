@@ -97,6 +97,8 @@ pub mod ranges {
     /// Steps of one velocity's run (penetration plus friction, after the
     /// inertia limit): counted in f64 first, so no counter can wrap.
     pub const STEPS: f64 = 1e9;
+    /// Report windows (each is a row of the result: MODEL.md's default is 24).
+    pub const WINDOWS: usize = 10_000;
 }
 
 fn in_range(field: &str, v: f64, (lo, hi): (f64, f64), unit: &str) -> Result<(), ChainError> {
@@ -214,12 +216,13 @@ pub fn validate(
             ),
         ));
     }
-    if s.windows < 1 || s.windows > s.friction_steps() {
+    if s.windows < 1 || s.windows > s.friction_steps().min(ranges::WINDOWS) {
         return Err(invalid(
             "windows",
             format!(
-                "must be 1 to the number of friction steps ({}), got {}",
-                s.friction_steps(),
+                "must be 1 to {} (the number of friction steps, at most {}), got {}",
+                s.friction_steps().min(ranges::WINDOWS),
+                ranges::WINDOWS,
                 s.windows
             ),
         ));
@@ -267,7 +270,7 @@ pub fn work(material: &Material, s: &ChainSettings, velocities_m_s: &[f64]) -> f
 }
 
 /// [`step_counts`] in f64, for limits: never wraps.
-fn step_counts_f64(material: &Material, s: &ChainSettings, v: f64) -> (f64, f64) {
+pub(crate) fn step_counts_f64(material: &Material, s: &ChainSettings, v: f64) -> (f64, f64) {
     let cells = (s.slide_m / s.spacing_m - 1e-9).ceil().max(1.0);
     if !s.inertia {
         return (s.penetration_steps as f64, cells * s.substeps as f64);

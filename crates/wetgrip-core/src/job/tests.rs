@@ -182,6 +182,31 @@ fn the_operators_limits_refuse_weeks_of_cpu_and_admit_a_survey() {
     };
     let mem = estimate(&p, &m, &big, 1).memory_bytes;
     assert!((365e6..2.0 * 365e6).contains(&mem), "{mem:e} bytes");
+    // The road is sampled at the friction step: a million EREs at 1000
+    // substeps would ask for 8 GB of road alone; the estimate says so.
+    let fine = JobInputs {
+        elements: 1_000_000,
+        slide_mm: 0.01,
+        substeps: 1000,
+        windows: 1,
+        periodic: true,
+        velocities_m_s: vec![1.0],
+        ..JobInputs::default()
+    };
+    let e = check(&fine).expect_err("8 GB of road");
+    assert!(e.message().contains("MiB of memory"), "{}", e.message());
+    // Windows are rows of the result: at most 10,000 (1e8 asked 16 GB).
+    let (field, msg) = refusal(&JobInputs {
+        windows: 100_000_000,
+        spacing_um: 0.1,
+        slide_mm: 10.0,
+        substeps: 1000,
+        elements: 1,
+        periodic: true,
+        ..JobInputs::default()
+    });
+    assert_eq!(field, "windows");
+    assert!(msg.contains("at most 10000"), "{msg}");
 }
 
 // Issue 16, defect 2: under 1e6 MPa the flash temperature grew the arm
