@@ -212,3 +212,39 @@ fn simulate_takes_the_services_job_document() {
     assert!(err.contains("temperature_c"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `wetgrip keys`: a key is printed once, listed by id and prefix (never
+/// itself), revoked by id; a bad tenant name or an unknown id is exit 2.
+#[test]
+fn keys_are_created_listed_and_revoked() {
+    let dir = std::env::temp_dir().join(format!("wetgrip-keys-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let db = dir.join("k.db");
+    let db = db.to_str().unwrap();
+    let (code, key, err) = wetgrip(&["keys", "create", "--tenant", "acme", "--database", db]);
+    assert_eq!(code, 0, "{err}");
+    let key = key.trim();
+    assert!(key.starts_with("wg_") && key.len() == 67, "{key}");
+    let (code, list, _) = wetgrip(&["keys", "list", "--database", db]);
+    assert_eq!(code, 0);
+    assert!(!list.contains(key), "the key itself is never listed");
+    let row = list.lines().nth(1).expect("one key");
+    assert!(
+        row.contains("acme") && row.contains(&key[..10]) && row.ends_with('-'),
+        "{row}"
+    );
+    let id = row.split('\t').next().unwrap();
+    let (code, _, err) = wetgrip(&["keys", "revoke", id, "--database", db]);
+    assert_eq!(code, 0, "{err}");
+    let (_, list, _) = wetgrip(&["keys", "list", "--database", db]);
+    assert!(
+        !list.lines().nth(1).unwrap().ends_with('-'),
+        "revoked: {list}"
+    );
+    let (code, _, err) = wetgrip(&["keys", "revoke", id, "--database", db]);
+    assert_eq!(code, 2, "{err}");
+    let (code, _, err) = wetgrip(&["keys", "create", "--tenant", "a b", "--database", db]);
+    assert_eq!(code, 2);
+    assert!(err.contains("tenant"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -531,6 +531,14 @@ async fn tenants_see_only_their_own_and_the_builtins() {
         .await
         .unwrap();
     assert_eq!(r.status(), 200);
+    // A revoked key is a 401 at once.
+    let db = wetgrip_service::store::open(&srv.db).await.unwrap();
+    let id = wetgrip_service::keys::list(&db).await.unwrap()[1]
+        .id
+        .clone();
+    assert!(wetgrip_service::keys::revoke(&db, &id).await.unwrap());
+    db.close().await;
+    problem(b.get(format!("{base}/jobs")).send().await.unwrap(), 401).await;
     srv.shutdown().await;
 }
 
