@@ -17,8 +17,15 @@ COPY --from=build /src/target/release/wetgrip /usr/local/bin/wetgrip
 USER wetgrip
 WORKDIR /var/lib/wetgrip
 VOLUME ["/var/lib/wetgrip"]
+# Bound beyond loopback, the server needs an API key in its database and
+# the host names clients use (requests for any other Host get 403):
+#   docker run --rm -v wetgrip:/var/lib/wetgrip IMAGE keys create --tenant me
+#   docker run -v wetgrip:/var/lib/wetgrip -p 8080:8080 \
+#     -e WETGRIP_ALLOWED_HOSTS=wetgrip.example.org,localhost IMAGE
+# (a name with a port, e.g. localhost:9000, when the published port differs).
 ENV WETGRIP_BIND=0.0.0.0:8080 \
-    WETGRIP_DATABASE=/var/lib/wetgrip/wetgrip.db
+    WETGRIP_DATABASE=/var/lib/wetgrip/wetgrip.db \
+    WETGRIP_ALLOWED_HOSTS=localhost,127.0.0.1
 EXPOSE 8080
 # No curl in the slim image: bash's /dev/tcp asks /healthz.
 HEALTHCHECK --interval=30s --timeout=5s --start-period=10s --retries=3 \
