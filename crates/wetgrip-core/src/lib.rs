@@ -24,6 +24,7 @@ mod material;
 mod persson;
 mod quadrature;
 mod report;
+mod sampling;
 mod texture;
 
 /// The wetgrip version, echoed in every result document.
@@ -60,6 +61,12 @@ pub use persson::{
 pub use chain::{
     run_velocities, run_velocity, Balance, ChainError, ChainSettings, Conditions, Control,
     FrictionResult, PenetrationResult, Progress, RimControl, Stage, VelocityResult, Window,
+};
+
+// MODEL.md 7.1: a pavement's patches and their statistics.
+pub use sampling::{
+    overlaps, patches_for_target, plan_patches, plan_segments, t975, van_der_corput, PatchPlan,
+    PatchStats, SamplingError, SegmentPlan, DEFAULT_PATCHES, MAX_PATCHES,
 };
 
 // MODEL.md 7: a job.
