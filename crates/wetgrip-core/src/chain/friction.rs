@@ -7,7 +7,7 @@ use super::run::{fail, strain_scales, Velocity};
 use super::state::Chain;
 use super::step::{RimDrive, StepOutcome};
 use super::table::ArmTable;
-use super::{Balance, ChainError, Conditions, Control, FrictionResult, RimControl, Stage, Window};
+use super::{Balance, ChainError, Conditions, FrictionResult, RimControl, Stage, Window};
 
 /// The running sums of one report window, J (per b = 1 m), and where it
 /// started: what a window's balance is closed from.
@@ -139,7 +139,7 @@ pub(super) fn run(
     let mut total_diss = 0.0;
     let (mut max_it, mut it_sum) = (0usize, 0usize);
     for step in 1..=n_s {
-        if step.is_multiple_of(Control::CHECK_EVERY) && v.control.cancelled() {
+        if v.control.cancelled() {
             return Err(ChainError::Cancelled);
         }
         if ramping {

@@ -5,7 +5,7 @@ use super::run::{fail, strain_scales, Velocity};
 use super::state::Chain;
 use super::step::RimDrive;
 use super::table::ArmTable;
-use super::{Balance, ChainError, ChainSettings, Control, PenetrationResult, Stage};
+use super::{Balance, ChainError, ChainSettings, PenetrationResult, Stage};
 
 /// The penetration of one velocity: the loaded chain (its table still the
 /// penetration step's), the module's result, and the road's highest peak
@@ -41,7 +41,7 @@ pub(super) fn run(
     // over the loading so far.
     chain.reset_range();
     for k in 1..=pen_steps {
-        if k.is_multiple_of(Control::CHECK_EVERY) && v.control.cancelled() {
+        if v.control.cancelled() {
             return Err(ChainError::Cancelled);
         }
         if v.strain {

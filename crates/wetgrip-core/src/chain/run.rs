@@ -46,8 +46,10 @@ pub struct Progress {
     pub velocity_m_s: f64,
 }
 
-/// Cooperative control of a run: a cancellation flag checked every
-/// [`Control::CHECK_EVERY`] steps and a progress callback.
+/// Cooperative control of a run: a cancellation flag checked before every
+/// step (one relaxed load against a step of 30 us or more: a dismissal
+/// stops even a million-ERE run, 40 ms a step, within one step), and a
+/// progress callback every [`Control::CHECK_EVERY`] steps.
 #[derive(Clone, Copy, Default)]
 pub struct Control<'a> {
     /// Set to stop the run; it then ends with [`ChainError::Cancelled`].
@@ -57,7 +59,7 @@ pub struct Control<'a> {
 }
 
 impl Control<'_> {
-    /// Steps between checks of the flag and progress reports.
+    /// Steps between progress reports.
     pub const CHECK_EVERY: usize = 64;
 
     pub(super) fn cancelled(&self) -> bool {
