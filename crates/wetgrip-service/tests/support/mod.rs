@@ -131,6 +131,11 @@ pub async fn start_with(tag: &str, f: impl FnOnce(&mut Config)) -> Running {
     let dir = TempDir::new(tag);
     let mut c = config(&dir, 2);
     f(&mut c);
+    serve(c, dir).await
+}
+
+/// Binds `c` and runs it in a task until [`Running::shutdown`].
+async fn serve(c: Config, dir: TempDir) -> Running {
     let db = c.database.clone();
     let server = Server::bind(c).await.unwrap();
     let base = format!("http://{}", server.addr);
@@ -178,29 +183,17 @@ pub async fn start_with_keys(
         keys.push(wetgrip_service::keys::create(&db, t).await.unwrap().1);
     }
     db.close().await;
-    let database = c.database.clone();
-    let server = Server::bind(c).await.unwrap();
-    assert_eq!(server.access(), wetgrip_service::Access::Keys);
-    let base = format!("http://{}", server.addr);
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    let task = tokio::spawn(async move {
-        server
-            .run(async move {
-                let _ = rx.await;
-            })
-            .await
-            .unwrap();
-    });
-    (
-        Running {
-            base,
-            db: database,
-            stop: Some(tx),
-            task: Some(task),
-            _dir: dir,
-        },
-        keys,
-    )
+    let srv = serve(c, dir).await;
+    let session: Value = client()
+        .get(format!("{}/session", srv.base))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(session["access"], "keys");
+    (srv, keys)
 }
 
 /// A client that sends `key` with every request.
