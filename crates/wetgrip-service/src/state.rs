@@ -166,7 +166,7 @@ impl AppState {
             running: Mutex::new(HashMap::new()),
             shutting_down: AtomicBool::new(false),
             workers_alive: AtomicUsize::new(0),
-            cpu: CpuPool(Semaphore::new(config.request_threads.max(1))),
+            cpu: CpuPool::new(config.request_threads),
             db_identity: file_identity(&config.database),
             keys_seen: Mutex::new(None),
             hosts: crate::http::guard::allowed_hosts(config.bind, &config.allowed_hosts),

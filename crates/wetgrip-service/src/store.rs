@@ -870,7 +870,7 @@ pub async fn dismiss(db: &SqlitePool, tenant: &str, id: &str) -> Result<JobStatu
             "dismissed before it started"
         };
         sqlx::query(
-            "UPDATE jobs SET status = 'dismissed', message = ?, finished = ?, updated = ?, lease_until = NULL, cancel_requested = 1
+            "UPDATE jobs SET status = 'dismissed', message = ?, finished = ?, updated = ?, lease_until = NULL
              WHERE id = ? AND status IN ('accepted', 'running')",
         )
         .bind(message)

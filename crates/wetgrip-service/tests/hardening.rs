@@ -571,32 +571,30 @@ async fn cross_site_requests_are_refused_and_pages_carry_security_headers() {
     let c = client();
     let base = &srv.base;
     let body = json!({"inputs": {"profile": "captif-station-0"}}).to_string();
+    let execute_with = |headers: &[(&str, &str)]| {
+        let mut r = c
+            .post(format!("{base}/processes/wet-grip/execution"))
+            .body(body.clone());
+        for (k, v) in headers {
+            r = r.header(*k, *v);
+        }
+        r.send()
+    };
     // What fetch(..., {mode: "no-cors"}) sends: text/plain, or no type.
-    let r = c
-        .post(format!("{base}/processes/wet-grip/execution"))
-        .body(body.clone())
-        .send()
-        .await
-        .unwrap();
-    problem(r, 415).await;
-    let r = c
-        .post(format!("{base}/processes/wet-grip/execution"))
-        .header("content-type", "text/plain")
-        .body(body.clone())
-        .send()
-        .await
-        .unwrap();
-    problem(r, 415).await;
+    problem(execute_with(&[]).await.unwrap(), 415).await;
+    problem(
+        execute_with(&[("content-type", "text/plain")])
+            .await
+            .unwrap(),
+        415,
+    )
+    .await;
     // Another origin, another Host (DNS rebinding).
-    let r = c
-        .post(format!("{base}/processes/wet-grip/execution"))
-        .header("content-type", "application/json")
-        .header("origin", "http://evil.example")
-        .body(body.clone())
-        .send()
-        .await
-        .unwrap();
-    problem(r, 403).await;
+    let evil = [
+        ("content-type", "application/json"),
+        ("origin", "http://evil.example"),
+    ];
+    problem(execute_with(&evil).await.unwrap(), 403).await;
     let r = c
         .get(format!("{base}/jobs"))
         .header("host", "evil.example:80")
@@ -605,14 +603,11 @@ async fn cross_site_requests_are_refused_and_pages_carry_security_headers() {
         .unwrap();
     problem(r, 403).await;
     // The same origin is fine.
-    let r = c
-        .post(format!("{base}/processes/wet-grip/execution"))
-        .header("content-type", "application/json")
-        .header("origin", base.as_str())
-        .body(body)
-        .send()
-        .await
-        .unwrap();
+    let same = [
+        ("content-type", "application/json"),
+        ("origin", base.as_str()),
+    ];
+    let r = execute_with(&same).await.unwrap();
     assert_eq!(r.status(), 201);
     for path in [
         "/",
@@ -803,19 +798,7 @@ async fn a_tenant_over_its_storage_quota_gets_429() {
     .await;
     let c = client();
     upload_example(&c, &srv.base).await;
-    let (a, b) = wetgrip_core::example::CROP_M;
-    let r = c
-        .post(format!(
-            "{}/profiles?format=captif&unit=mm&crop_start_mm={}&crop_end_mm={}",
-            srv.base,
-            a * 1e3,
-            b * 1e3
-        ))
-        .header("content-type", "text/plain")
-        .body(wetgrip_core::example::BYTES.to_vec())
-        .send()
-        .await
-        .unwrap();
+    let r = post_example(&c, &srv.base).await;
     assert!(r.headers().contains_key("retry-after"));
     let v = problem(r, 429).await;
     assert!(v["detail"].as_str().unwrap().contains("storage"), "{v}");

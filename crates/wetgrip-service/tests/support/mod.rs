@@ -86,22 +86,25 @@ pub fn assert_problem(v: &Value, status: u16) {
     assert!(v["title"].is_string() && v["detail"].is_string(), "{v}");
 }
 
-/// Uploads the built-in example's file as the caller's own profile (cropped
-/// as the example is); returns its id.
-pub async fn upload_example(c: &reqwest::Client, base: &str) -> String {
-    let bytes = wetgrip_core::example::BYTES;
+/// Posts the built-in example's file as an upload of the caller's own
+/// (cropped as the example is).
+pub async fn post_example(c: &reqwest::Client, base: &str) -> reqwest::Response {
     let (a, b) = wetgrip_core::example::CROP_M;
-    let r = c
-        .post(format!(
-            "{base}/profiles?format=captif&unit=mm&crop_start_mm={}&crop_end_mm={}&spike_alpha=6&name=own",
-            a * 1e3,
-            b * 1e3
-        ))
-        .header("content-type", "text/plain")
-        .body(bytes.to_vec())
-        .send()
-        .await
-        .unwrap();
+    c.post(format!(
+        "{base}/profiles?format=captif&unit=mm&crop_start_mm={}&crop_end_mm={}&spike_alpha=6&name=own",
+        a * 1e3,
+        b * 1e3
+    ))
+    .header("content-type", "text/plain")
+    .body(wetgrip_core::example::BYTES.to_vec())
+    .send()
+    .await
+    .unwrap()
+}
+
+/// Uploads the example as the caller's own profile; returns its id.
+pub async fn upload_example(c: &reqwest::Client, base: &str) -> String {
+    let r = post_example(c, base).await;
     assert_eq!(r.status(), 201, "{:?}", r.text().await);
     let v: Value = r.json().await.unwrap();
     v["id"].as_str().unwrap().to_string()
