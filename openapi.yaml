@@ -299,6 +299,44 @@ paths:
             application/problem+json:
               schema: {$ref: "#/components/schemas/Problem"}
         default: {$ref: "#/components/responses/Problem"}
+  /jobs/{jobId}/results.csv:
+    get:
+      summary: The result as a table, a row per survey segment (or per job) and velocity
+      description: >
+        Columns segment, start_chainage_m, end_chainage_m, mpd_mm (empty without
+        segments), velocity_m_s, patches, failed_patches, mu, mu_std_error,
+        mu_ci95_low, mu_ci95_high, mu_patch_std, mu_work, mu_work_ci95_low,
+        mu_work_ci95_high, depth_mm, mean_separation_mm, contact_ratio,
+        temperature_rise_max_c, persson_mu, target_reached, flagged, flagged_certain.
+      operationId: resultsCsv
+      parameters:
+        - {name: jobId, in: path, required: true, schema: {type: string}}
+      responses:
+        "200":
+          description: the table
+          content:
+            text/csv:
+              schema: {type: string}
+        "404": {$ref: "#/components/responses/Problem"}
+        default: {$ref: "#/components/responses/Problem"}
+  /jobs/{jobId}/patches.csv:
+    get:
+      summary: Every patch the result counts, a row per (segment, patch, velocity)
+      description: >
+        Columns segment, patch, velocity_m_s, start_mm, chainage_m, mu, mu_work,
+        depth_mm, mean_separation_mm, contact_ratio, temperature_rise_max_c,
+        temperature_rise_mean_c, load_work_share, error.
+      operationId: patchesCsv
+      parameters:
+        - {name: jobId, in: path, required: true, schema: {type: string}}
+      responses:
+        "200":
+          description: the patches
+          content:
+            text/csv:
+              schema: {type: string}
+        "404": {$ref: "#/components/responses/Problem"}
+        default: {$ref: "#/components/responses/Problem"}
   /profiles:
     get:
       summary: The profiles this tenant may read (its own and the built-ins), newest first
@@ -577,6 +615,15 @@ components:
         "additionalProperties": false,
         "description": "The job inputs in API units, every one with its MODEL.md default; the\nnames are the `wetgrip simulate` flags with underscores.",
         "properties": {
+          "ci_target_rel": {
+            "default": null,
+            "description": "Precision target on mu: patches are added one at a time until the\n95 % interval's half-width is at most this times |mean mu| (null:\nno target).",
+            "format": "double",
+            "maximum": 1.0,
+            "minimum": 0.0001,
+            "nullable": true,
+            "type": "number"
+          },
           "coupling_length_mm": {
             "default": 0.1,
             "description": "Coupling length l_c, mm.",
@@ -619,6 +666,31 @@ components:
             "default": "tread-default",
             "description": "Material id (POST /materials).",
             "type": "string"
+          },
+          "max_patches": {
+            "default": null,
+            "description": "Most patches the precision target may use (null: 32, or `patches`\nwhen that is more).",
+            "maximum": 1024,
+            "minimum": 1,
+            "nullable": true,
+            "type": "integer"
+          },
+          "mu_threshold": {
+            "default": null,
+            "description": "Flag a job or segment whose mean mu is below this (and flag it\ncertain when its interval's upper bound is too); null: no flag.",
+            "format": "double",
+            "maximum": 10.0,
+            "minimum": 0.0,
+            "nullable": true,
+            "type": "number"
+          },
+          "patches": {
+            "default": null,
+            "description": "Patches sampled per job or segment (MODEL.md 7.1; null: 8, lowered\nto the most that do not overlap; 1 is the single patch at the offset).",
+            "maximum": 1024,
+            "minimum": 1,
+            "nullable": true,
+            "type": "integer"
           },
           "penetration_steps": {
             "default": 200,
@@ -701,6 +773,15 @@ components:
             "minimum": 0.001,
             "type": "number"
           },
+          "segment_m": {
+            "default": null,
+            "description": "Survey line segment length, m: a multiple of 0.1 m, at least a\npatch's road (null: the profile is one pavement). Needs\n`profile_offset_mm` 0 and `periodic` off.",
+            "format": "double",
+            "maximum": 100000.0,
+            "minimum": 0.1,
+            "nullable": true,
+            "type": "number"
+          },
           "slide_mm": {
             "default": 10.0,
             "description": "Sliding distance S, mm.",
@@ -715,6 +796,14 @@ components:
             "format": "double",
             "maximum": 1000.0,
             "minimum": 0.1,
+            "type": "number"
+          },
+          "start_chainage_m": {
+            "default": 0.0,
+            "description": "Chainage of the profile's first distance, m (segments report start\nchainage + the crop start in the file's distances + i segment_m).",
+            "format": "double",
+            "maximum": 10000000.0,
+            "minimum": -10000000.0,
             "type": "number"
           },
           "strain": {

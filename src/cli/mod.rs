@@ -9,6 +9,7 @@ mod persson;
 mod profile_args;
 mod serve;
 mod simulate;
+mod synth;
 mod texture;
 
 use anyhow::Context as _;
@@ -53,6 +54,8 @@ enum Command {
     Persson(persson::PerssonArgs),
     /// Run a whole job (penetration then friction per velocity, and Persson) without the server.
     Simulate(Box<simulate::SimulateArgs>),
+    /// A seeded synthetic self-affine survey line as CSV (distance_mm, height_mm).
+    Synth(synth::SynthArgs),
     /// Run the HTTP service (OGC API - Processes jobs, SQLite, worker pool).
     Serve(Box<serve::ServeArgs>),
     /// API keys of a database: create, list, revoke.
@@ -67,6 +70,7 @@ impl Cli {
             Command::Material(a) => material::run(a, out),
             Command::Persson(a) => persson::run(a, out),
             Command::Simulate(a) => simulate::run(*a, out),
+            Command::Synth(a) => synth::run(a, out),
             Command::Serve(a) => serve::run(*a),
             Command::Keys(a) => keys::run(a, out),
         }

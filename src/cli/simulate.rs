@@ -100,7 +100,35 @@ pub struct SimulateArgs {
     /// Keep the deformed shape at full resolution.
     #[arg(long)]
     pub full_shape: bool,
-    /// Worker threads for the velocities [default: the number of cores].
+    /// Patches sampled per segment (MODEL.md 7.1) [default: 8, fewer when
+    /// they would overlap; 1 is a single patch].
+    #[arg(long)]
+    pub patches: Option<usize>,
+    /// Most patches the precision target may add up to [default: 32].
+    #[arg(long)]
+    pub max_patches: Option<usize>,
+    /// Precision target: patches are added until the 95 % interval's
+    /// half-width is at most this fraction of mean mu [default: none].
+    #[arg(long)]
+    pub ci_target_rel: Option<f64>,
+    /// Survey segment length, m: the profile is a survey line reported per
+    /// segment [default: none].
+    #[arg(long)]
+    pub segment_m: Option<f64>,
+    /// Chainage of the profile's start, m [default: 0].
+    #[arg(long, allow_negative_numbers = true)]
+    pub start_chainage_m: Option<f64>,
+    /// Flag segments (or the job) whose mean mu falls below this.
+    #[arg(long)]
+    pub mu_threshold: Option<f64>,
+    /// Also write the results table (a row per segment or job and
+    /// velocity) as CSV to this file.
+    #[arg(long, value_name = "FILE")]
+    pub csv: Option<PathBuf>,
+    /// Also write every patch's figures as CSV to this file.
+    #[arg(long, value_name = "FILE")]
+    pub patches_csv: Option<PathBuf>,
+    /// Worker threads for the units of work [default: the number of cores].
     #[arg(long)]
     pub threads: Option<usize>,
     /// A job document (JSON): the service's execution request or its
@@ -138,7 +166,13 @@ impl SimulateArgs {
                 }
             }
         }
-        let given: [(&str, Option<serde_json::Value>); 24] = [
+        let given: [(&str, Option<serde_json::Value>); 30] = [
+            ("patches", self.patches.map(Into::into)),
+            ("max_patches", self.max_patches.map(Into::into)),
+            ("ci_target_rel", self.ci_target_rel.map(Into::into)),
+            ("segment_m", self.segment_m.map(Into::into)),
+            ("start_chainage_m", self.start_chainage_m.map(Into::into)),
+            ("mu_threshold", self.mu_threshold.map(Into::into)),
             ("velocities_m_s", self.velocity.clone().map(Into::into)),
             ("temperature_c", self.temperature_c.map(Into::into)),
             ("pressure_mpa", self.pressure_mpa.map(Into::into)),
@@ -232,7 +266,7 @@ impl ProgressBar {
         let width = 30;
         let filled = ((p.fraction * width as f64).round() as usize).min(width);
         eprint!(
-            "\r[{}{}] {:5.1} %  {} at {} m/s   ",
+            "\r[{}{}] {:5.1} % of the units  {} at {} m/s   ",
             "#".repeat(filled),
             " ".repeat(width - filled),
             100.0 * p.fraction,
@@ -245,7 +279,7 @@ impl ProgressBar {
 pub fn run(a: SimulateArgs, o: &mut String) -> anyhow::Result<()> {
     let material = load_material(a.material.as_deref())?;
     let (raw, s, label) = a.profile_args.load(a.profile.as_deref())?;
-    let profile = JobProfile::new(&label, &raw, s.crop_start_m, s.crop_end_m)?;
+    let profile = JobProfile::with_settings(&label, &raw, &s)?;
     let inputs = a.inputs()?;
     let threads = a
         .threads
@@ -280,35 +314,112 @@ pub fn run(a: SimulateArgs, o: &mut String) -> anyhow::Result<()> {
         inputs.elements,
         inputs.spacing_um
     );
+    if let Some(path) = &a.csv {
+        std::fs::write(path, wetgrip_core::plots::results_csv(&doc))
+            .with_context(|| path.display().to_string())?;
+    }
+    if let Some(path) = &a.patches_csv {
+        std::fs::write(path, wetgrip_core::plots::patches_csv(&doc))
+            .with_context(|| path.display().to_string())?;
+    }
+    let s = &doc.sampling;
     out!(
         o,
-        "{:>8} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>8}",
+        "{} patch(es) per segment{}, {} unit(s) run, {} failed",
+        s.patches,
+        s.lowered_from
+            .map(|k| format!(" (lowered from {k}: more would overlap)"))
+            .unwrap_or_default(),
+        s.units_used,
+        s.units_failed
+    );
+    out!(
+        o,
+        "{:>8} {:>7} {:>8} {:>19} {:>8} {:>9} {:>8} {:>8} {:>9} {:>8}",
         "v_m_s",
-        "depth_mm",
-        "sep_mm",
-        "contact",
+        "patches",
         "mu",
-        "mu_std",
+        "mu_ci95",
         "mu_work",
+        "depth_mm",
+        "contact",
         "dT_c",
         "residual",
         "persson"
     );
+    let interval = |st: &Option<wetgrip_core::PatchStats>| {
+        st.as_ref().and_then(|x| x.ci95).map_or_else(
+            || "-".to_string(),
+            |c| format!("[{:.4}, {:.4}]", c[0], c[1]),
+        )
+    };
     for r in &doc.results {
         out!(
             o,
-            "{:>8} {:>9.4} {:>9.4} {:>8.4} {:>8.4} {:>8.4} {:>8.4} {:>8.2} {:>8.2}% {:>8.4}",
+            "{:>8} {:>7} {:>8.4} {:>19} {:>8.4} {:>9.4} {:>8.4} {:>8.2} {:>8.2}% {:>8.4}",
             r.velocity_m_s,
-            r.penetration.depth_mm,
-            r.penetration.mean_separation_mm,
-            r.penetration.contact_ratio,
+            r.sampling.mu.as_ref().map_or(0, |x| x.n),
             r.friction.mu,
-            r.friction.mu_std,
+            interval(&r.sampling.mu),
             r.friction.mu_work,
+            r.penetration.depth_mm,
+            r.penetration.contact_ratio,
             r.friction.temperature_rise_max_c,
             100.0 * r.friction.energy_residual_max_rel,
             r.persson_mu
         );
+    }
+    if !doc.segments.is_empty() {
+        out!(
+            o,
+            "{:>4} {:>10} {:>10} {:>7} {:>8} {:>7} {:>8} {:>19} {:>8} {:>5}",
+            "seg",
+            "from_m",
+            "to_m",
+            "mpd_mm",
+            "v_m_s",
+            "patches",
+            "mu",
+            "mu_ci95",
+            "persson",
+            "flag"
+        );
+        for g in &doc.segments {
+            if let Some(e) = &g.error {
+                out!(
+                    o,
+                    "{:>4} {:>10.2} {:>10.2}  failed: {e}",
+                    g.index,
+                    g.start_chainage_m,
+                    g.end_chainage_m
+                );
+                continue;
+            }
+            for r in &g.results {
+                let st = &r.sampling;
+                out!(
+                    o,
+                    "{:>4} {:>10.2} {:>10.2} {:>7} {:>8} {:>7} {:>8} {:>19} {:>8} {:>5}",
+                    g.index,
+                    g.start_chainage_m,
+                    g.end_chainage_m,
+                    g.mpd_mm.map_or_else(|| "-".into(), |m| format!("{m:.3}")),
+                    r.velocity_m_s,
+                    st.mu.as_ref().map_or(0, |x| x.n),
+                    st.mu
+                        .as_ref()
+                        .map_or_else(|| "-".into(), |x| format!("{:.4}", x.mean)),
+                    interval(&st.mu),
+                    r.persson_mu
+                        .map_or_else(|| "-".into(), |m| format!("{m:.4}")),
+                    match (st.flagged_certain, st.flagged) {
+                        (Some(true), _) => "low!",
+                        (_, Some(true)) => "low?",
+                        _ => "",
+                    }
+                );
+            }
+        }
     }
     for w in &doc.warnings {
         out!(o, "warning: {w}");

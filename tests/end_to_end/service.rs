@@ -275,7 +275,7 @@ async fn a_killed_server_loses_nothing_and_finishes_the_job_after_restart() {
     assert_eq!(r.status(), 201);
     let profile: Value = r.json().await.unwrap();
     // A job of several seconds, and one queued behind it.
-    let long = json!({"inputs": {"profile": "captif-station-0", "elements": 30000, "slide_mm": 3.0, "velocities_m_s": [10.0]}});
+    let long = json!({"inputs": {"profile": "captif-station-0", "elements": 30000, "slide_mm": 3.0, "velocities_m_s": [10.0], "patches": 1}});
     let job = submit(&c, &base, &long).await;
     let queued = submit(&c, &base, &small_job("captif-station-0")).await;
     wait_for(&c, &base, &job, &["running"]).await;
@@ -434,6 +434,23 @@ async fn twenty_kills_at_random_points_lose_nothing() {
     srv.child.wait().unwrap();
 }
 
+/// Waits until `job` runs its unit's attempt `attempt`: a job stays running
+/// over a restart, so its status alone does not say the new attempt began.
+async fn running_attempt(c: &reqwest::Client, base: &str, job: &str, attempt: i64) {
+    let t = std::time::Instant::now();
+    loop {
+        let st = wait_for(c, base, job, &["running"]).await;
+        if st["attempts"] == attempt {
+            return;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "attempt {attempt}: {st}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
 /// Issue 16: a job that crashed the server on each attempt is failed, not
 /// retried forever; a recovered job is dismissed within 2 s.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -441,15 +458,15 @@ async fn a_job_killed_on_every_attempt_fails_and_a_recovered_one_dismisses() {
     let dir = TempDir::new("attempts");
     let db = dir.0.join("wetgrip.db");
     let c = client();
-    let long = json!({"inputs": {"profile": "captif-station-0", "elements": 30000, "slide_mm": 30.0, "velocities_m_s": [1.0]}});
+    // One patch: one unit, which the kills hit on each of its attempts.
+    let long = json!({"inputs": {"profile": "captif-station-0", "elements": 30000, "slide_mm": 30.0, "velocities_m_s": [1.0], "patches": 1}});
     let mut job = String::new();
     for attempt in 1..=3 {
         let mut srv = spawn_server(&db, "1");
         if attempt == 1 {
             job = submit(&c, &srv.base, &long).await;
         }
-        let st = wait_for(&c, &srv.base, &job, &["running"]).await;
-        assert_eq!(st["attempts"], attempt, "{st}");
+        running_attempt(&c, &srv.base, &job, attempt).await;
         srv.child.kill().unwrap();
         srv.child.wait().unwrap();
     }
@@ -470,8 +487,7 @@ async fn a_job_killed_on_every_attempt_fails_and_a_recovered_one_dismisses() {
     srv.child.kill().unwrap();
     srv.child.wait().unwrap();
     let mut srv = spawn_server(&db, "1");
-    let st = wait_for(&c, &srv.base, &again, &["running"]).await;
-    assert_eq!(st["attempts"], 2, "recovered: {st}");
+    running_attempt(&c, &srv.base, &again, 2).await;
     let behind = submit(&c, &srv.base, &small_job("captif-station-0")).await;
     let t = std::time::Instant::now();
     let r = c

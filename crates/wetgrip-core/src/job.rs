@@ -2,19 +2,23 @@
 //! result document (MODEL.md 7). Shared by the CLI and the service, so both
 //! return the same numbers for the same inputs.
 
-use crate::chain::{self, ChainError, ChainSettings, Control, RimControl};
+use crate::chain::{self, ChainError, ChainSettings, Control, Progress, RimControl};
 use crate::material::{Material, MaterialError, KELVIN_OFFSET};
-use crate::persson::{self, PerssonError, PerssonSettings};
+use crate::persson::PerssonError;
 use crate::texture::{self, PreparedProfile, Profile, TextureError, TextureSettings};
 use serde::{Deserialize, Serialize};
 
+mod assemble;
 mod document;
-use document::velocity_document;
+mod units;
+pub use assemble::assemble;
 pub use document::{
-    BalanceDocument, DepthPoint, FrictionDocument, PenetrationDocument, PerssonCurve, Provenance,
-    ResultDocument, ShapeDocument, VelocityDocument, WindowDocument,
+    BalanceDocument, DepthPoint, FrictionDocument, PatchDocument, PenetrationDocument,
+    PerssonCurve, Provenance, ResultDocument, SampleDocument, SamplingDocument, SegmentDocument,
+    SegmentVelocityDocument, ShapeDocument, VelocityDocument, WindowDocument,
 };
 use sha2::{Digest, Sha256};
+pub use units::{run_unit, JobPlan, PlannedSegment, UnitResult, WorkUnit, DEFAULT_MAX_PATCHES};
 
 /// The job layer's one error type.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -39,6 +43,9 @@ pub enum JobError {
     /// Persson's theory refused the inputs.
     #[error("persson: {0}")]
     Persson(#[from] PerssonError),
+    /// A unit of work failed elsewhere (a worker), with its message.
+    #[error("{0}")]
+    Unit(String),
 }
 
 impl JobError {
@@ -160,6 +167,32 @@ pub struct JobInputs {
     pub persson_points_per_decade: usize,
     /// Store the deformed shape at full resolution instead of <= 2,000 points.
     pub full_shape: bool,
+    /// Patches sampled per job or segment (MODEL.md 7.1; null: 8, lowered
+    /// to the most that do not overlap; 1 is the single patch at the offset).
+    #[schemars(range(min = 1, max = 1024))]
+    pub patches: Option<usize>,
+    /// Most patches the precision target may use (null: 32, or `patches`
+    /// when that is more).
+    #[schemars(range(min = 1, max = 1024))]
+    pub max_patches: Option<usize>,
+    /// Precision target on mu: patches are added one at a time until the
+    /// 95 % interval's half-width is at most this times |mean mu| (null:
+    /// no target).
+    #[schemars(range(min = 0.0001, max = 1.0))]
+    pub ci_target_rel: Option<f64>,
+    /// Survey line segment length, m: a multiple of 0.1 m, at least a
+    /// patch's road (null: the profile is one pavement). Needs
+    /// `profile_offset_mm` 0 and `periodic` off.
+    #[schemars(range(min = 0.1, max = 100000.0))]
+    pub segment_m: Option<f64>,
+    /// Chainage of the profile's first distance, m (segments report start
+    /// chainage + the crop start in the file's distances + i segment_m).
+    #[schemars(range(min = -10000000.0, max = 10000000.0))]
+    pub start_chainage_m: f64,
+    /// Flag a job or segment whose mean mu is below this (and flag it
+    /// certain when its interval's upper bound is too); null: no flag.
+    #[schemars(range(min = 0.0, max = 10.0))]
+    pub mu_threshold: Option<f64>,
 }
 
 impl Default for JobInputs {
@@ -193,11 +226,27 @@ impl Default for JobInputs {
             persson_q1_max_per_m: 1e7,
             persson_points_per_decade: 10,
             full_shape: false,
+            patches: None,
+            max_patches: None,
+            ci_target_rel: None,
+            segment_m: None,
+            start_chainage_m: 0.0,
+            mu_threshold: None,
         }
     }
 }
 
 impl JobInputs {
+    /// The precision target's maximum patch count with its default filled.
+    pub fn effective_max_patches(&self) -> usize {
+        let first = self.patches.unwrap_or(crate::sampling::DEFAULT_PATCHES);
+        match self.max_patches {
+            Some(m) => m,
+            None if self.ci_target_rel.is_some() => DEFAULT_MAX_PATCHES.max(first),
+            None => first,
+        }
+    }
+
     /// The chain settings in SI units.
     pub fn chain_settings(&self) -> ChainSettings {
         ChainSettings {
@@ -272,19 +321,51 @@ pub struct JobProfile {
     pub crop_end_m: Option<f64>,
     /// SHA-256 of the cropped samples (x and h as little-endian f64, NaN kept).
     pub sha256: String,
+    /// The crop start in the file's distances, m (the first sample's
+    /// distance when not cropped; 0 for height-only uploads): where
+    /// chainages start.
+    pub origin_m: f64,
+    /// Indices of the samples that were dropouts (interpolated), ascending:
+    /// a survey segment counts its own.
+    pub dropout_at: Vec<usize>,
+    /// The MPD procedure's 100 mm segments: start from the crop start, m,
+    /// and the mean segment depth, m, of the valid ones (MODEL.md 1.1).
+    pub msd: Vec<(f64, Option<f64>)>,
 }
 
 impl JobProfile {
-    /// Crops and prepares a raw profile (MODEL.md 1).
+    /// Crops and prepares a raw profile (MODEL.md 1) with the default
+    /// texture settings.
     pub fn new(
         name: &str,
         raw: &Profile,
         crop_start_m: Option<f64>,
         crop_end_m: Option<f64>,
     ) -> Result<JobProfile, JobError> {
+        let settings = TextureSettings {
+            crop_start_m,
+            crop_end_m,
+            ..TextureSettings::default()
+        };
+        JobProfile::with_settings(name, raw, &settings)
+    }
+
+    /// Crops and prepares a raw profile (MODEL.md 1) with `settings`' crop,
+    /// dropout limit and MPD procedure (its spike threshold: a survey
+    /// segment's MPD comes from these segment depths).
+    pub fn with_settings(
+        name: &str,
+        raw: &Profile,
+        settings: &TextureSettings,
+    ) -> Result<JobProfile, JobError> {
+        let (crop_start_m, crop_end_m) = (settings.crop_start_m, settings.crop_end_m);
         let cropped = raw.crop(crop_start_m, crop_end_m)?;
-        let prepared =
-            PreparedProfile::new(&cropped, TextureSettings::default().max_dropout_fraction)?;
+        let prepared = PreparedProfile::new(&cropped, settings.max_dropout_fraction)?;
+        let msd = texture::mean_profile_depth(&cropped, &settings.mpd)?
+            .segments
+            .iter()
+            .map(|g| (g.start_m, g.valid.then_some(g.msd_m)))
+            .collect();
         let mut hash = Sha256::new();
         for (x, h) in cropped.x_m.iter().zip(&cropped.h_m) {
             hash.update(x.to_le_bytes());
@@ -296,6 +377,15 @@ impl JobProfile {
             crop_start_m,
             crop_end_m,
             sha256: hex(&hash.finalize()),
+            origin_m: crop_start_m.unwrap_or(raw.x_m[0]),
+            dropout_at: cropped
+                .h_m
+                .iter()
+                .enumerate()
+                .filter(|(_, h)| !h.is_finite())
+                .map(|(i, _)| i)
+                .collect(),
+            msd,
         })
     }
 }
@@ -316,7 +406,7 @@ pub fn material_sha256(m: &Material) -> String {
 }
 
 /// The result document's layout version (see [`ResultDocument::schema_version`]).
-pub const RESULT_SCHEMA_VERSION: u32 = 2;
+pub const RESULT_SCHEMA_VERSION: u32 = 3;
 
 /// What the chain does with the rubber's strain dependence (MODEL.md 2.3),
 /// for the result's provenance.
@@ -363,7 +453,8 @@ impl Default for JobLimits {
 pub struct JobEstimate {
     /// ERE x arm x steps over every run (about 1 ns each on one core).
     pub work: f64,
-    /// Independent runs (velocities).
+    /// Independent runs: units of work (segments x patches x velocities, with
+    /// every patch the precision target may add).
     pub runs: usize,
     /// Peak memory of the runs that may be in flight at once on `threads`
     /// threads, bytes: per run about 1.2 kB per ERE at 21 + 21 arms (measured
@@ -387,7 +478,13 @@ pub fn estimate(
     threads: usize,
 ) -> JobEstimate {
     let s = inputs.chain_settings();
-    let work = chain::run::work(material, &s, &inputs.velocities_m_s);
+    // Segments x patches, counting the precision target's most.
+    let pieces = match inputs.segment_m {
+        Some(seg) if seg > 0.0 => (profile.prepared.length_m() / seg).ceil().max(1.0),
+        _ => 1.0,
+    };
+    let patches = inputs.effective_max_patches() as f64;
+    let work = pieces * patches * chain::run::work(material, &s, &inputs.velocities_m_s);
     let arms = 2.0 * material.terms().len() as f64;
     let n = s.elements as f64;
     // The road under the chain over the whole slide, sampled at the
@@ -405,7 +502,7 @@ pub fn estimate(
         0.0
     };
     let per_run = n * (arms * BYTES_PER_ERE_ARM + BYTES_PER_ERE) + road + shape;
-    let runs = inputs.velocities_m_s.len();
+    let runs = (pieces * patches) as usize * inputs.velocities_m_s.len();
     let in_flight = runs.min(threads.max(1)) as f64;
     let profile_bytes = profile.prepared.x_m.len() as f64 * 16.0;
     JobEstimate {
@@ -511,6 +608,7 @@ pub fn validate(
             ),
         });
     }
+    validate_sampling(inputs)?;
     let s = inputs.chain_settings();
     chain::run::validate(
         &profile.prepared,
@@ -520,23 +618,16 @@ pub fn validate(
         inputs.pressure_mpa * 1e6,
         &inputs.velocities_m_s,
     )?;
+    // The patches and segments fit the profile.
+    JobPlan::new(profile, inputs)?;
     Ok(())
 }
 
-/// Runs a whole job: every velocity's penetration and friction (in parallel
-/// on `threads`), Persson at the same velocities and a dense sweep.
-pub fn run_job(
-    profile: &JobProfile,
-    material: &Material,
-    inputs: &JobInputs,
-    threads: usize,
-    control: &Control<'_>,
-) -> Result<ResultDocument, JobError> {
-    validate(profile, material, inputs)?;
+/// What every result of these inputs should say (a spacing finer than the
+/// profile's sampling, strain without Kraus parameters, inertia).
+fn base_warnings(profile: &JobProfile, material: &Material, inputs: &JobInputs) -> Vec<String> {
     let s = inputs.chain_settings();
     let mut warnings = Vec::new();
-    let t_k = inputs.temperature_c + KELVIN_OFFSET;
-    let sigma = inputs.pressure_mpa * 1e6;
     let sampling = profile.prepared.mean_spacing_m();
     if s.spacing_m < sampling {
         warnings.push(format!(
@@ -551,82 +642,287 @@ pub fn run_job(
     if s.inertia {
         warnings.push("inertia is on: where nodes snap off asperities the dynamic results do not tend to the quasi-static ones as the mass shrinks (the released spring energy rings down and is dissipated)".into());
     }
+    warnings
+}
 
-    // Persson's reference over the same profile and conditions.
-    let q0 = 2.0 * std::f64::consts::PI / s.contact_length_m();
-    let q1 = (std::f64::consts::PI / sampling).min(inputs.persson_q1_max_per_m);
-    let (spectrum, spec_warnings) =
-        texture::isotropic_spectrum(&profile.prepared, &TextureSettings::default(), q1)?;
-    warnings.extend(spec_warnings);
-    let measured = spectrum.measured_q_per_m;
-    let mut extrapolated = Vec::new();
-    if q0 < measured.0 {
-        extrapolated.push([q0, measured.0.min(q1)]);
-    }
-    if q1 > measured.1 {
-        extrapolated.push([measured.1.max(q0), q1]);
-    }
-    let ps = PerssonSettings::new(t_k, sigma, q0, q1);
-    let at_v = persson::persson_mu(&spectrum, material, &ps, &inputs.velocities_m_s)?;
-    let (v_lo, v_hi) = inputs
-        .velocities_m_s
-        .iter()
-        .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
-    let sweep_v =
-        persson::log_velocities(v_lo / 10.0, v_hi * 10.0, inputs.persson_points_per_decade)?;
-    let sweep = persson::persson_mu(&spectrum, material, &ps, &sweep_v)?;
-
-    let mut chain_results = chain::run_velocities(
-        &profile.prepared,
-        material,
-        &s,
-        t_k,
-        sigma,
-        &inputs.velocities_m_s,
-        threads,
-        control,
-    )?;
-    for r in &chain_results {
-        if r.friction.energy_residual_max_rel > 0.03 {
-            warnings.push(format!(
-                "at {} m/s a window's energy balance is off by {:.1} % of its turnover; more substeps reduce it",
-                r.velocity_m_s,
-                100.0 * r.friction.energy_residual_max_rel
-            ));
+/// The sampling inputs of MODEL.md 7.1 in their ranges.
+fn validate_sampling(inputs: &JobInputs) -> Result<(), JobError> {
+    let bad = |field: &str, message: String| {
+        Err(JobError::Invalid {
+            field: field.into(),
+            message,
+        })
+    };
+    let max = crate::sampling::MAX_PATCHES;
+    if let Some(k) = inputs.patches {
+        if !(1..=max).contains(&k) {
+            return bad("patches", format!("must be 1 to {max}, got {k}"));
         }
     }
-    let results = chain_results
-        .drain(..)
-        .zip(&at_v)
-        .map(|(r, p)| velocity_document(&r, (p.mu, p.contact_ratio)))
+    if let Some(m) = inputs.max_patches {
+        let first = inputs.patches.unwrap_or(crate::sampling::DEFAULT_PATCHES);
+        if !(1..=max).contains(&m) || m < first {
+            return bad(
+                "max_patches",
+                format!("must be from patches ({first}) to {max}, got {m}"),
+            );
+        }
+    }
+    if let Some(t) = inputs.ci_target_rel {
+        if !(t.is_finite() && (1e-4..=1.0).contains(&t)) {
+            return bad(
+                "ci_target_rel",
+                format!("must be from 0.0001 to 1, got {t}"),
+            );
+        }
+    }
+    if let Some(seg) = inputs.segment_m {
+        if !(seg.is_finite() && (0.1..=1e5).contains(&seg)) {
+            return bad(
+                "segment_m",
+                format!("must be from 0.1 to 100000 m, got {seg} m"),
+            );
+        }
+        if inputs.profile_offset_mm != 0.0 {
+            return bad(
+                "profile_offset_mm",
+                format!(
+                    "must be 0 for a survey line (segment_m set): segments start at the crop start, got {} mm",
+                    inputs.profile_offset_mm
+                ),
+            );
+        }
+        if inputs.periodic {
+            return bad(
+                "periodic",
+                "must be false for a survey line (segment_m set)".into(),
+            );
+        }
+    }
+    if !(inputs.start_chainage_m.is_finite() && inputs.start_chainage_m.abs() <= 1e7) {
+        return bad(
+            "start_chainage_m",
+            format!(
+                "must be from -1e7 to 1e7 m, got {} m",
+                inputs.start_chainage_m
+            ),
+        );
+    }
+    if let Some(t) = inputs.mu_threshold {
+        if !(t.is_finite() && (0.0..=10.0).contains(&t)) {
+            return bad("mu_threshold", format!("must be from 0 to 10, got {t}"));
+        }
+    }
+    Ok(())
+}
+
+/// Runs a whole job on `threads` threads: its units of work (segment x
+/// patch x velocity, MODEL.md 7.1), the precision target's extra patches
+/// one round at a time, then the assembly with Persson's reference. The
+/// numbers do not depend on `threads`: every unit is computed alone and
+/// the target counts patches in order.
+pub fn run_job(
+    profile: &JobProfile,
+    material: &Material,
+    inputs: &JobInputs,
+    threads: usize,
+    control: &Control<'_>,
+) -> Result<ResultDocument, JobError> {
+    validate(profile, material, inputs)?;
+    let plan = JobPlan::new(profile, inputs)?;
+    let units = plan.units();
+    let mut outcomes: Vec<Option<Result<UnitResult, JobError>>> = vec![None; units.len()];
+    let mut batch: Vec<usize> = units.iter().filter(|u| !u.held).map(|u| u.index).collect();
+    let segment_profiles: Vec<
+        std::sync::OnceLock<Result<std::borrow::Cow<'_, PreparedProfile>, JobError>>,
+    > = (0..plan.segments.len())
+        .map(|_| Default::default())
         .collect();
-    Ok(ResultDocument {
-        schema_version: RESULT_SCHEMA_VERSION,
-        results,
-        persson: PerssonCurve {
-            velocities_m_s: sweep.iter().map(|p| p.velocity_m_s).collect(),
-            mu: sweep.iter().map(|p| p.mu).collect(),
-            contact_ratio: sweep.iter().map(|p| p.contact_ratio).collect(),
-            q0_per_m: q0,
-            q1_per_m: q1,
-            q_measured_per_m: [measured.0, measured.1],
-            q_extrapolated_per_m: extrapolated,
-        },
-        warnings,
-        settings: inputs.clone(),
-        provenance: Provenance {
-            wetgrip_version: crate::VERSION.to_string(),
-            profile: profile.name.clone(),
-            profile_sha256: profile.sha256.clone(),
-            crop_start_mm: profile.crop_start_m.map(|v| v * 1e3),
-            crop_end_mm: profile.crop_end_m.map(|v| v * 1e3),
-            profile_length_mm: profile.prepared.length_m() * 1e3,
-            profile_spacing_mm: sampling * 1e3,
-            material: material.name().to_string(),
-            material_sha256: material_sha256(material),
-            strain_model: strain_model(&s, material),
-        },
-    })
+    let mut known = batch.len();
+    let mut done = 0;
+    while !batch.is_empty() {
+        let results = run_units(
+            &plan,
+            profile,
+            material,
+            inputs,
+            &units,
+            &batch,
+            &segment_profiles,
+            threads,
+            control,
+            (done, known),
+        );
+        done += batch.len();
+        for (i, r) in batch.iter().zip(results) {
+            if matches!(r, Err(JobError::Chain(ChainError::Cancelled))) {
+                return Err(JobError::Chain(ChainError::Cancelled));
+            }
+            outcomes[*i] = Some(r);
+        }
+        // The target's next round: one more patch for every (segment,
+        // velocity) that needs it.
+        let finished: Vec<Option<Option<f64>>> = outcomes
+            .iter()
+            .map(|o| {
+                o.as_ref()
+                    .map(|r| r.as_ref().ok().map(|u| u.velocity.friction.mu))
+            })
+            .collect();
+        batch = next_round(&plan, &units, &finished);
+        known += batch.len();
+    }
+    assemble(profile, material, inputs, &plan, &outcomes)
+}
+
+/// The held units the precision target asks for next: per (segment,
+/// velocity), the first not yet run when every earlier patch is finished
+/// and the target needs more. `finished[i]` is unit `i`'s state: `None`
+/// not finished, `Some(None)` failed, `Some(Some(mu))` done.
+pub fn next_round(
+    plan: &JobPlan,
+    units: &[WorkUnit],
+    finished: &[Option<Option<f64>>],
+) -> Vec<usize> {
+    let nv = plan.velocities_m_s.len();
+    let mut out = Vec::new();
+    for seg in 0..plan.segments.len() {
+        for v in 0..nv {
+            let group: Vec<&WorkUnit> = units
+                .iter()
+                .filter(|u| u.segment == seg && u.velocity == v)
+                .collect();
+            let mu: Vec<Option<f64>> = group.iter().map_while(|u| finished[u.index]).collect();
+            if mu.len() < group.len() && plan.needs_more(seg, &mu) {
+                out.push(group[mu.len()].index);
+            }
+        }
+    }
+    out
+}
+
+/// Runs `batch` (unit indices) on `threads` threads, longest first,
+/// returning the outcomes in the batch's order. Progress is reported over
+/// `(done, known)` units of the whole job.
+#[allow(clippy::too_many_arguments)]
+fn run_units<'p>(
+    plan: &JobPlan,
+    profile: &'p JobProfile,
+    material: &Material,
+    inputs: &JobInputs,
+    units: &[WorkUnit],
+    batch: &[usize],
+    segment_profiles: &[std::sync::OnceLock<
+        Result<std::borrow::Cow<'p, PreparedProfile>, JobError>,
+    >],
+    threads: usize,
+    control: &Control<'_>,
+    (done_before, known): (usize, usize),
+) -> Vec<Result<UnitResult, JobError>> {
+    use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+    let n = batch.len();
+    let s = inputs.chain_settings();
+    let cost: Vec<f64> = batch
+        .iter()
+        .map(|&i| chain::run::work(material, &s, &[plan.velocities_m_s[units[i].velocity]]))
+        .collect();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| cost[b].total_cmp(&cost[a]));
+    let next = AtomicUsize::new(0);
+    let results: std::sync::Mutex<Vec<Option<Result<UnitResult, JobError>>>> =
+        std::sync::Mutex::new(vec![None; n]);
+    // Each running unit's fraction, as f64 bits.
+    let fractions: Vec<AtomicU64> = (0..n).map(|_| AtomicU64::new(0)).collect();
+    let finished = AtomicUsize::new(0);
+    let stop = AtomicBool::new(false);
+    let threads = threads.max(1);
+    let workers = threads.min(n);
+    let cores = chain::run::Cores::new(threads - workers);
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|| {
+                loop {
+                    let k = next.fetch_add(1, Ordering::Relaxed);
+                    if k >= n || stop.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    let slot = order[k];
+                    let unit = units[batch[slot]];
+                    let v = plan.velocities_m_s[unit.velocity];
+                    let r = match segment_profiles[unit.segment]
+                        .get_or_init(|| plan.segment_profile(profile, unit.segment))
+                    {
+                        Err(e) => Err(e.clone()),
+                        Ok(p) => {
+                            let mut on_step = |stage: chain::Stage, k: usize, total: usize| {
+                                if !k.is_multiple_of(Control::CHECK_EVERY) {
+                                    return;
+                                }
+                                fractions[slot].store(
+                                    (k as f64 / total.max(1) as f64 * 0.5
+                                        + if stage == chain::Stage::Friction {
+                                            0.5
+                                        } else {
+                                            0.0
+                                        })
+                                    .to_bits(),
+                                    Ordering::Relaxed,
+                                );
+                                if let Some(report) = control.progress {
+                                    let running: f64 = fractions
+                                        .iter()
+                                        .map(|f| f64::from_bits(f.load(Ordering::Relaxed)))
+                                        .sum();
+                                    report(Progress {
+                                        fraction: (done_before as f64 + running)
+                                            / known.max(1) as f64,
+                                        stage,
+                                        velocity_m_s: v,
+                                    });
+                                }
+                            };
+                            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                                run_unit(
+                                    plan,
+                                    p,
+                                    material,
+                                    inputs,
+                                    unit,
+                                    control,
+                                    &mut on_step,
+                                    &cores,
+                                )
+                            }))
+                            .unwrap_or_else(|panic| {
+                                Err(JobError::Unit(format!(
+                                    "the solver panicked: {}",
+                                    panic
+                                        .downcast_ref::<&str>()
+                                        .map(|s| s.to_string())
+                                        .or_else(|| panic.downcast_ref::<String>().cloned())
+                                        .unwrap_or_else(|| "a panic without a message".into())
+                                )))
+                            })
+                        }
+                    };
+                    fractions[slot].store(1f64.to_bits(), Ordering::Relaxed);
+                    finished.fetch_add(1, Ordering::Relaxed);
+                    if matches!(r, Err(JobError::Chain(ChainError::Cancelled))) {
+                        stop.store(true, Ordering::Relaxed);
+                    }
+                    results.lock().unwrap_or_else(|e| e.into_inner())[slot] = Some(r);
+                }
+                // Out of units: lend this core to the ones still running.
+                cores.release_one();
+            });
+        }
+    });
+    results
+        .into_inner()
+        .unwrap_or_else(|e| e.into_inner())
+        .into_iter()
+        .map(|r| r.unwrap_or(Err(JobError::Chain(ChainError::Cancelled))))
+        .collect()
 }
 
 #[cfg(test)]

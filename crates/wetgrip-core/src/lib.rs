@@ -70,18 +70,21 @@ pub use sampling::{
 };
 
 // MODEL.md 7: a job.
+pub use chain::run::Cores;
 pub use job::{
-    check_limits, estimate, job_inputs_schema, material_sha256, run_job, sha256_hex, validate,
-    BalanceDocument, DepthPoint, FrictionDocument, JobError, JobEstimate, JobInputs, JobLimits,
-    JobProfile, PenetrationDocument, PerssonCurve, Provenance, ResultDocument, ShapeDocument,
-    VelocityDocument, WindowDocument, RESULT_SCHEMA_VERSION,
+    assemble, check_limits, estimate, job_inputs_schema, material_sha256, next_round, run_job,
+    run_unit, sha256_hex, validate, BalanceDocument, DepthPoint, FrictionDocument, JobError,
+    JobEstimate, JobInputs, JobLimits, JobPlan, JobProfile, PatchDocument, PenetrationDocument,
+    PerssonCurve, PlannedSegment, Provenance, ResultDocument, SampleDocument, SamplingDocument,
+    SegmentDocument, SegmentVelocityDocument, ShapeDocument, UnitResult, VelocityDocument,
+    WindowDocument, WorkUnit, DEFAULT_MAX_PATCHES, RESULT_SCHEMA_VERSION,
 };
 
 /// SVG plots and CSV tables of result documents, profiles and materials.
 pub mod plots {
     pub use crate::report::{
-        convergence, friction, master_curve, penetration, profile, psd, results_csv, shape,
-        PlotError,
+        convergence, friction, master_curve, patches_csv, penetration, profile, psd, results_csv,
+        shape, PlotError,
     };
 }
 

@@ -3,8 +3,8 @@
 //! and the statistics of their values with Student's t interval. Pure
 //! functions of lengths and numbers; the runs themselves are the chain's.
 //!
-//! Not yet wired into a job (issue 14 does that); every rule of 7.1 that
-//! is a function of lengths and values is here, with its tests.
+//! Every rule of 7.1 that is a function of lengths and values is here,
+//! with its tests; the job's units of work (`job::units`) apply them.
 
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
@@ -167,7 +167,7 @@ fn count_overlaps(starts: &[f64], window_m: f64, period_m: Option<f64>) -> usize
 /// The statistics of one quantity over a job's patches (MODEL.md 7.1):
 /// spread, standard error and the 95 % interval of the mean, all `None`
 /// for a single patch.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PatchStats {
     /// Patches.
     pub n: usize,

@@ -11,7 +11,7 @@ use sqlx::SqlitePool;
 use wetgrip_core::{
     analyze, binned_spectrum, check_limits, check_text, detect_format, estimate, example,
     fit_hurst, material_sha256, read_profile, sha256_hex, validate, BinnedSpectrum, Format,
-    HurstFit, JobEstimate, JobInputs, JobLimits, JobProfile, Material, MaterialDoc,
+    HurstFit, JobEstimate, JobInputs, JobLimits, JobPlan, JobProfile, Material, MaterialDoc,
     PreparedProfile, ReadOptions, TextureError, TextureSettings, Unit, MAX_NAME_CHARS,
 };
 
@@ -131,8 +131,8 @@ pub fn ingest_profile(
         wetgrip_core::MaterialError::Invalid { field, message } => invalid(&field, message),
         other => invalid("name", other),
     })?;
-    let job_profile = JobProfile::new(&name, &profile, settings.crop_start_m, settings.crop_end_m)
-        .map_err(|e| invalid("body", e))?;
+    let job_profile =
+        JobProfile::with_settings(&name, &profile, &settings).map_err(|e| invalid("body", e))?;
     let row = ProfileRow {
         id,
         name,
@@ -170,12 +170,19 @@ fn prepared_row(p: &JobProfile) -> PreparedRow {
         }
         Err(e) => (None, Some(e.to_string())),
     };
+    let mut dropout_index = Vec::with_capacity(p.dropout_at.len() * 4);
+    for &i in &p.dropout_at {
+        dropout_index.extend_from_slice(&(i as u32).to_le_bytes());
+    }
     PreparedRow {
         samples,
         dropouts: p.prepared.dropouts as i64,
         cropped_sha256: p.sha256.clone(),
         spectrum,
         spectrum_error,
+        origin_mm: p.origin_m * 1e3,
+        dropout_index,
+        msd: serde_json::to_string(&p.msd).unwrap_or_else(|_| "[]".into()),
     }
 }
 
@@ -236,6 +243,14 @@ pub async fn load_profile(
         crop_start_m: row.crop_start_mm.map(|v| v / 1e3),
         crop_end_m: row.crop_end_mm.map(|v| v / 1e3),
         sha256: prepared.cropped_sha256,
+        origin_m: prepared.origin_mm / 1e3,
+        dropout_at: prepared
+            .dropout_index
+            .chunks_exact(4)
+            .map(|c| u32::from_le_bytes(c.try_into().expect("4 bytes")) as usize)
+            .collect(),
+        msd: serde_json::from_str(&prepared.msd)
+            .map_err(|e| corrupt(id, &format!("its MPD segments: {e}")))?,
     })
 }
 
@@ -401,14 +416,14 @@ pub fn parse_inputs(v: &serde_json::Value) -> Result<StoredInputs, CatalogError>
 /// Everything submission checks of a job beyond its parse: the physical
 /// ranges (the core's `validate`), then its estimate against the operator's
 /// limits. Errors name the field as `inputs.<name>`; messages are in the
-/// API's units.
+/// API's units. Returns the estimate and the job's plan (its units).
 pub fn check_submission(
     profile: &JobProfile,
     material: &Material,
     inputs: &JobInputs,
     limits: &JobLimits,
     threads: usize,
-) -> Result<JobEstimate, CatalogError> {
+) -> Result<(JobEstimate, JobPlan), CatalogError> {
     let named = |e: wetgrip_core::JobError| {
         let field = match e.field() {
             Some(f) if !f.is_empty() => format!("inputs.{f}"),
@@ -419,7 +434,8 @@ pub fn check_submission(
     validate(profile, material, inputs).map_err(named)?;
     let e = estimate(profile, material, inputs, threads);
     check_limits(inputs, &e, limits).map_err(named)?;
-    Ok(e)
+    let plan = JobPlan::new(profile, inputs).map_err(named)?;
+    Ok((e, plan))
 }
 
 /// The upload options a fuzz input's first byte selects (spacing, crop,
@@ -511,7 +527,7 @@ pub fn fuzz_inputs(data: &[u8]) {
     };
     let limits = JobLimits::default();
     match check_submission(profile, &Material::builtin(), &stored.inputs, &limits, 2) {
-        Ok(e) => {
+        Ok((e, _)) => {
             assert!(e.work.is_finite() && e.work <= limits.max_work, "{e:?}");
             assert!(e.memory_bytes <= limits.max_memory_bytes, "{e:?}");
         }
@@ -524,3 +540,38 @@ pub fn fuzz_inputs(data: &[u8]) {
 
 #[cfg(test)]
 mod tests;
+
+/// The rows of a plan's units of work, as submission stores them.
+pub fn new_units(plan: &JobPlan) -> Vec<store::NewUnit> {
+    plan.units()
+        .into_iter()
+        .map(|u| store::NewUnit {
+            idx: u.index as i64,
+            segment: u.segment as i64,
+            patch: u.patch as i64,
+            velocity: u.velocity as i64,
+            held: u.held,
+        })
+        .collect()
+}
+
+/// Plans the units of jobs queued before units of work existed (once, at
+/// start); a job that can no longer be planned fails with the reason.
+pub async fn plan_unplanned_jobs(db: &SqlitePool) -> Result<usize, CatalogError> {
+    let ids = store::jobs_without_units(db).await?;
+    let cpu = CpuPool::new(1);
+    for id in &ids {
+        let job = store::get_job_any(db, id).await?;
+        let planned = async {
+            let stored = parse_inputs(&job.inputs.0)?;
+            let profile = load_profile(db, &cpu, None, &stored.profile).await?;
+            JobPlan::new(&profile, &stored.inputs).map_err(|e| invalid("inputs", e))
+        }
+        .await;
+        match planned {
+            Ok(plan) => store::add_units(db, id, &new_units(&plan)).await?,
+            Err(e) => store::fail_unplanned(db, id, &format!("could not be planned: {e}")).await?,
+        }
+    }
+    Ok(ids.len())
+}

@@ -140,13 +140,13 @@ impl Server {
                 source,
             })?;
         let addr = listener.local_addr().map_err(ServiceError::Serve)?;
-        let recovered = store::recover_running(&db, config.max_attempts)
+        let recovered = store::recover_units(&db, config.max_attempts)
             .await
             .map_err(CatalogError::from)?;
         if recovered > 0 {
             tracing::warn!(
-                jobs = recovered,
-                "jobs left running by an earlier process were queued again (or failed after their attempts)"
+                units = recovered,
+                "units left running by an earlier process were queued again (or failed after their attempts)"
             );
         }
         catalog::preload(&db).await?;
@@ -155,6 +155,13 @@ impl Server {
             tracing::info!(
                 profiles = backfilled,
                 "profiles stored before samples were kept are prepared"
+            );
+        }
+        let planned = catalog::plan_unplanned_jobs(&db).await?;
+        if planned > 0 {
+            tracing::info!(
+                jobs = planned,
+                "jobs queued before units of work existed are planned"
             );
         }
         let config = Config {

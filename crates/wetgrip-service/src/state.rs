@@ -137,8 +137,11 @@ pub struct AppState {
     pub wake: Notify,
     /// Job changes, for the streams that follow them.
     pub events: JobEvents,
-    /// Cancellation flags of running jobs, by id.
-    pub running: Mutex<HashMap<String, Arc<AtomicBool>>>,
+    /// Cancellation flags of the units running here, by job id.
+    pub running: Mutex<HashMap<String, Vec<Arc<AtomicBool>>>>,
+    /// What the workers know of the jobs whose units they run (parsed
+    /// once per job, not per unit), by job id.
+    pub jobs: Mutex<HashMap<String, Arc<crate::worker::JobContext>>>,
     /// Set when the server is stopping: workers claim nothing more.
     pub shutting_down: AtomicBool,
     /// Workers alive.
@@ -164,6 +167,7 @@ impl AppState {
             wake: Notify::new(),
             events: JobEvents::default(),
             running: Mutex::new(HashMap::new()),
+            jobs: Mutex::new(HashMap::new()),
             shutting_down: AtomicBool::new(false),
             workers_alive: AtomicUsize::new(0),
             cpu: CpuPool::new(config.request_threads),

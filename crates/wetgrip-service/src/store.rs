@@ -10,6 +10,9 @@ use sqlx::SqlitePool;
 use std::str::FromStr;
 use std::time::Duration;
 
+mod units;
+pub use units::*;
+
 /// The store layer's one error type.
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -197,6 +200,12 @@ pub struct PreparedRow {
     pub spectrum: Option<String>,
     /// Why there is no spectrum.
     pub spectrum_error: Option<String>,
+    /// Where chainages start, mm in the file's distances.
+    pub origin_mm: f64,
+    /// Indices of the samples that were dropouts, little-endian u32.
+    pub dropout_index: Vec<u8>,
+    /// The MPD procedure's 100 mm segments as JSON `[[start_m, msd_m|null]]`.
+    pub msd: String,
 }
 
 const PROFILE_COLUMNS: &str =
@@ -236,8 +245,9 @@ pub async fn insert_profile(
     }
     sqlx::query(
         "INSERT INTO profiles (id, name, format, unit, spacing_mm, crop_start_mm, crop_end_mm, raw, sha256, metrics, created,
-                               samples, dropouts, cropped_sha256, spectrum, spectrum_error, tenant, bytes)
-         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                               samples, dropouts, cropped_sha256, spectrum, spectrum_error, tenant, bytes,
+                               origin_mm, dropout_index, msd)
+         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
     )
     .bind(&p.id)
     .bind(&p.name)
@@ -257,6 +267,9 @@ pub async fn insert_profile(
     .bind(&prepared.spectrum_error)
     .bind(&p.tenant)
     .bind(bytes)
+    .bind(prepared.origin_mm)
+    .bind(&prepared.dropout_index)
+    .bind(&prepared.msd)
     .execute(&mut *tx)
     .await?;
     tx.commit().await?;
@@ -297,22 +310,39 @@ pub async fn get_profile_any(db: &SqlitePool, id: &str) -> Result<ProfileRow, St
 /// A profile's prepared samples and spectrum; `None` for a row stored
 /// before they were kept (see [`profiles_without_samples`]).
 pub async fn get_prepared(db: &SqlitePool, id: &str) -> Result<Option<PreparedRow>, StoreError> {
-    type Row = (Option<Vec<u8>>, i64, String, Option<String>, Option<String>);
+    type Row = (
+        Option<Vec<u8>>,
+        i64,
+        String,
+        Option<String>,
+        Option<String>,
+        Option<f64>,
+        Option<Vec<u8>>,
+        Option<String>,
+    );
     let row: Option<Row> = sqlx::query_as(
-        "SELECT samples, dropouts, cropped_sha256, spectrum, spectrum_error FROM profiles WHERE id = ?",
+        "SELECT samples, dropouts, cropped_sha256, spectrum, spectrum_error, origin_mm, dropout_index, msd
+         FROM profiles WHERE id = ?",
     )
     .bind(id)
     .fetch_optional(db)
     .await?;
-    let (samples, dropouts, cropped_sha256, spectrum, spectrum_error) =
+    let (samples, dropouts, cropped_sha256, spectrum, spectrum_error, origin, index, msd) =
         row.ok_or_else(|| profile_not_found(id))?;
-    Ok(samples.map(|samples| PreparedRow {
-        samples,
-        dropouts,
-        cropped_sha256,
-        spectrum,
-        spectrum_error,
-    }))
+    // A row without its survey columns is prepared again at start.
+    Ok(match (samples, origin, index, msd) {
+        (Some(samples), Some(origin_mm), Some(dropout_index), Some(msd)) => Some(PreparedRow {
+            samples,
+            dropouts,
+            cropped_sha256,
+            spectrum,
+            spectrum_error,
+            origin_mm,
+            dropout_index,
+            msd,
+        }),
+        _ => None,
+    })
 }
 
 /// A profile's spectrum document and the reason it has none, without its
@@ -337,7 +367,9 @@ pub async fn get_spectrum(
 /// Ids of profiles stored before their samples were kept.
 pub async fn profiles_without_samples(db: &SqlitePool) -> Result<Vec<String>, StoreError> {
     Ok(
-        sqlx::query_scalar("SELECT id FROM profiles WHERE samples IS NULL ORDER BY id")
+        sqlx::query_scalar(
+            "SELECT id FROM profiles WHERE samples IS NULL OR msd IS NULL OR dropout_index IS NULL OR origin_mm IS NULL ORDER BY id",
+        )
             .fetch_all(db)
             .await?,
     )
@@ -347,13 +379,16 @@ pub async fn profiles_without_samples(db: &SqlitePool) -> Result<Vec<String>, St
 pub async fn set_prepared(db: &SqlitePool, id: &str, p: &PreparedRow) -> Result<(), StoreError> {
     sqlx::query(
         "UPDATE profiles SET samples = ?, dropouts = ?, cropped_sha256 = ?, spectrum = ?, spectrum_error = ?,
-                             bytes = length(raw) + ? WHERE id = ?",
+                             origin_mm = ?, dropout_index = ?, msd = ?, bytes = length(raw) + ? WHERE id = ?",
     )
     .bind(&p.samples)
     .bind(p.dropouts)
     .bind(&p.cropped_sha256)
     .bind(&p.spectrum)
     .bind(&p.spectrum_error)
+    .bind(p.origin_mm)
+    .bind(&p.dropout_index)
+    .bind(&p.msd)
     .bind(p.samples.len() as i64)
     .bind(id)
     .execute(db)
@@ -559,11 +594,13 @@ fn job_not_found(id: &str) -> StoreError {
     StoreError::NotFound(format!("job '{id}'"))
 }
 
-/// Queues a job unless `max_queue` jobs already wait, or its tenant's
-/// queued and running work would pass `max_tenant_work`.
+/// Queues a job with its units of work unless `max_queue` jobs already
+/// wait, or its tenant's queued and running work would pass
+/// `max_tenant_work`.
 pub async fn insert_job(
     db: &SqlitePool,
     j: &JobRow,
+    units: &[NewUnit],
     max_queue: i64,
     max_tenant_work: f64,
 ) -> Result<(), StoreError> {
@@ -607,6 +644,7 @@ pub async fn insert_job(
     .bind(&j.tenant)
     .execute(&mut *tx)
     .await?;
+    units::insert_units(&mut tx, &j.id, units).await?;
     tx.commit().await?;
     Ok(())
 }
@@ -662,68 +700,6 @@ pub async fn job_counts(db: &SqlitePool) -> Result<Vec<(JobStatus, i64)>, StoreE
             .fetch_all(db)
             .await?,
     )
-}
-
-/// Claims the oldest accepted job in one statement, marking it running
-/// with a lease of `lease_s` seconds and a new fencing token (`claim`):
-/// every later write of the worker is conditional on that token.
-pub async fn claim_job(db: &SqlitePool, lease_s: i64) -> Result<Option<JobRow>, StoreError> {
-    let t = now();
-    let id: Option<String> = sqlx::query_scalar(
-        "UPDATE jobs SET status = 'running', started = ?, updated = ?, attempts = attempts + 1,
-                         claim = claim + 1, lease_until = ?, message = 'running'
-         WHERE id = (SELECT id FROM jobs WHERE status = 'accepted' ORDER BY created, id LIMIT 1)
-           AND status = 'accepted'
-         RETURNING id",
-    )
-    .bind(&t)
-    .bind(&t)
-    .bind(epoch_s() + lease_s)
-    .fetch_optional(db)
-    .await?;
-    match id {
-        Some(id) => Ok(Some(get_job_any(db, &id).await?)),
-        None => Ok(None),
-    }
-}
-
-/// Records progress (0-100) and renews the lease, if the job is still
-/// running under `claim`. Returns false when it is not (dismissed, or its
-/// lease was reclaimed): the worker must stop and write nothing more.
-pub async fn heartbeat(
-    db: &SqlitePool,
-    id: &str,
-    claim: i64,
-    progress: i64,
-    message: &str,
-    lease_s: i64,
-) -> Result<bool, StoreError> {
-    let r = sqlx::query(
-        "UPDATE jobs SET progress = ?, message = ?, updated = ?, lease_until = ?
-         WHERE id = ? AND claim = ? AND status = 'running'",
-    )
-    .bind(progress)
-    .bind(message)
-    .bind(now())
-    .bind(epoch_s() + lease_s)
-    .bind(id)
-    .bind(claim)
-    .execute(db)
-    .await?;
-    Ok(r.rows_affected() == 1)
-}
-
-/// Whether the job still runs under `claim` (read-only: what a worker asks
-/// when a heartbeat could not be written).
-pub async fn still_claimed(db: &SqlitePool, id: &str, claim: i64) -> Result<bool, StoreError> {
-    let n: i64 = sqlx::query_scalar(
-        "SELECT COUNT(*) FROM jobs WHERE id = ? AND claim = ? AND status = 'running'",
-    )
-    .bind(id)
-    .bind(claim)
-    .fetch_one(db)
-    .await?;
-    Ok(n == 1)
 }
 
 /// Stores the result and marks the job successful, in one transaction, if
@@ -782,71 +758,21 @@ pub async fn fail_job(
     Ok(r.rows_affected() == 1)
 }
 
-/// The SET clause that returns running jobs to the queue, or fails those
-/// that used their attempts: ?1 max attempts, ?2 the failure's message, ?3
-/// the requeue's, ?4 now; the WHERE clause's parameters start at ?5.
-const REQUEUE_SET: &str = "status = CASE WHEN attempts >= ?1 THEN 'failed' ELSE 'accepted' END,
-     message = CASE WHEN attempts >= ?1 THEN ?2 ELSE ?3 END,
-     finished = CASE WHEN attempts >= ?1 THEN ?4 ELSE NULL END,
-     progress = 0, updated = ?4, lease_until = NULL";
-
-/// Puts a job running under `claim` back in the queue (shutdown), or fails
-/// it when it has used its attempts.
-pub async fn requeue_job(
-    db: &SqlitePool,
-    id: &str,
-    claim: i64,
-    max_attempts: i64,
-    why: &str,
-) -> Result<bool, StoreError> {
-    let r = sqlx::query(&format!(
-        "UPDATE jobs SET {REQUEUE_SET} WHERE id = ?5 AND claim = ?6 AND status = 'running'"
-    ))
-    .bind(max_attempts)
-    .bind(format!("failed after {max_attempts} attempts; last: {why}"))
-    .bind(format!("queued again: {why}"))
-    .bind(now())
+/// Fails a queued or running job outside any claim (one that cannot even
+/// be planned at start).
+pub async fn fail_unplanned(db: &SqlitePool, id: &str, message: &str) -> Result<(), StoreError> {
+    let t = now();
+    sqlx::query(
+        "UPDATE jobs SET status = 'failed', message = ?, finished = ?, updated = ?, lease_until = NULL
+         WHERE id = ? AND status IN ('accepted', 'running')",
+    )
+    .bind(message)
+    .bind(&t)
+    .bind(&t)
     .bind(id)
-    .bind(claim)
     .execute(db)
     .await?;
-    Ok(r.rows_affected() == 1)
-}
-
-/// Jobs left running by a process that is gone (called at start, holding
-/// the database's lock, so no worker of it is alive): back to the queue, or
-/// failed once they used their attempts (a job that crashed the server on
-/// each attempt is not retried forever). Returns how many moved.
-pub async fn recover_running(db: &SqlitePool, max_attempts: i64) -> Result<u64, StoreError> {
-    let r = sqlx::query(&format!(
-        "UPDATE jobs SET {REQUEUE_SET} WHERE status = 'running'"
-    ))
-    .bind(max_attempts)
-    .bind(format!(
-        "failed: the server stopped during each of its {max_attempts} attempts"
-    ))
-    .bind("queued again after an interrupted run")
-    .bind(now())
-    .execute(db)
-    .await?;
-    Ok(r.rows_affected())
-}
-
-/// Running jobs whose lease expired (their worker stopped renewing it):
-/// back to the queue, or failed after their attempts. Returns their ids.
-pub async fn sweep_expired(db: &SqlitePool, max_attempts: i64) -> Result<Vec<String>, StoreError> {
-    Ok(sqlx::query_scalar(&format!(
-        "UPDATE jobs SET {REQUEUE_SET} WHERE status = 'running' AND lease_until < ?5 RETURNING id"
-    ))
-    .bind(max_attempts)
-    .bind(format!(
-        "failed: its lease expired on each of its {max_attempts} attempts"
-    ))
-    .bind("queued again: its lease expired")
-    .bind(now())
-    .bind(epoch_s())
-    .fetch_all(db)
-    .await?)
+    Ok(())
 }
 
 /// Dismisses a job of `tenant` that is accepted or running, in one
@@ -876,6 +802,14 @@ pub async fn dismiss(db: &SqlitePool, tenant: &str, id: &str) -> Result<JobStatu
         .bind(message)
         .bind(&t)
         .bind(&t)
+        .bind(id)
+        .execute(&mut *tx)
+        .await?;
+        // Its running units' heartbeats and results become no-ops now.
+        sqlx::query(
+            "UPDATE units SET status = 'dismissed', lease_until = NULL
+             WHERE job_id = ? AND status IN ('held', 'queued', 'running')",
+        )
         .bind(id)
         .execute(&mut *tx)
         .await?;

@@ -303,3 +303,112 @@ async fn events_stream_plots_and_dashboard() {
     assert_eq!(json_landing.headers()["content-type"], "application/json");
     srv.shutdown().await;
 }
+
+/// Issue 14: a small survey job over HTTP. The built-in profile (1.808 m
+/// after its crop) as a survey line of 0.6 m segments, 3 patches each (the
+/// last piece, 8 mm, is longer than a patch's 3.5 mm road, so MODEL.md 7.1
+/// keeps it as a short fourth segment): every unit spreads
+/// over both workers, and each segment's statistics and interval are
+/// those of the patch values the result returns (Student's t from the
+/// printed table, t(0.975, 2) = 4.303).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_survey_job_reports_segments_whose_intervals_match_their_patches() {
+    let srv = start_with("survey", |c| c.workers = 2).await;
+    let c = client();
+    let base = &srv.base;
+    let body = json!({"inputs": {"profile": "captif-station-0", "elements": 300, "spacing_um": 10.0,
+        "slide_mm": 0.5, "velocities_m_s": [1.0], "segment_m": 0.6, "patches": 3,
+        "start_chainage_m": 100.0, "mu_threshold": 0.5}});
+    let job = submit(&c, base, &body).await;
+    let st = wait_for(&c, base, &job, &["successful", "failed"]).await;
+    assert_eq!(st["status"], "successful", "{st}");
+    let doc: Value = c
+        .get(format!("{base}/jobs/{job}/results"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(doc["schema_version"], 3);
+    assert_eq!(doc["settings"]["segment_m"], 0.6, "the settings echo it");
+    let segments = doc["segments"].as_array().unwrap();
+    assert_eq!(segments.len(), 4, "1.808 m in 0.6 m segments");
+    let mut all = Vec::new();
+    for (k, g) in segments.iter().enumerate() {
+        let start = g["start_chainage_m"].as_f64().unwrap();
+        let end = g["end_chainage_m"].as_f64().unwrap();
+        if k < 3 {
+            assert!((end - start - 0.6).abs() < 1e-9, "{g}");
+        } else {
+            // The rest of the line, longer than a patch's 3.5 mm road.
+            let rest = end - start;
+            assert!(rest > 0.0035 && rest < 0.0081, "the short last piece: {g}");
+        }
+        assert!(start >= 100.0, "chainage from the start chainage: {start}");
+        if k > 0 {
+            let prev = segments[k - 1]["end_chainage_m"].as_f64().unwrap();
+            assert!((start - prev).abs() < 1e-9, "contiguous");
+        }
+        let s = &g["results"][0]["sampling"];
+        let mu: Vec<f64> = s["patches"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p["mu"].as_f64().unwrap())
+            .collect();
+        assert_eq!(mu.len(), 3, "{s}");
+        let n = mu.len() as f64;
+        let mean = mu.iter().sum::<f64>() / n;
+        let sd = (mu.iter().map(|m| (m - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        let half = 4.303 * sd / n.sqrt();
+        let st = &s["mu"];
+        assert!((st["mean"].as_f64().unwrap() - mean).abs() < 1e-12 * mean.abs().max(1.0));
+        assert!((st["std"].as_f64().unwrap() - sd).abs() < 1e-9 * sd.max(1e-12));
+        let ci = st["ci95"].as_array().unwrap();
+        let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+        // The printed t has 4 digits: 1e-4 relative on the half-width.
+        assert!(
+            ((hi - lo) / 2.0 - half).abs() <= 1e-4 * half,
+            "{st} vs {half}"
+        );
+        assert!((((hi + lo) / 2.0) - mean).abs() < 1e-12);
+        // The flag of 7.1: below the threshold, and certainly so when the
+        // interval's top is too.
+        assert_eq!(s["flagged"], json!(mean < 0.5));
+        assert_eq!(s["flagged_certain"], json!(hi < 0.5));
+        if k < 3 {
+            assert!(g["mpd_mm"].as_f64().is_some(), "{g}");
+        }
+        all.extend(mu);
+    }
+    // The job's figures pool the segments' patches.
+    let pooled = all.iter().sum::<f64>() / all.len() as f64;
+    let top = doc["results"][0]["friction"]["mu"].as_f64().unwrap();
+    assert!((top - pooled).abs() < 1e-12, "{top} vs {pooled}");
+    assert_eq!(doc["sampling"]["units_used"], 12);
+    // The CSVs: a row per segment and velocity, a row per patch.
+    let csv = c
+        .get(format!("{base}/jobs/{job}/results.csv"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows.len(), 5, "{csv}");
+    assert!(
+        rows[0].starts_with("segment,start_chainage_m,end_chainage_m,mpd_mm,velocity_m_s,patches")
+    );
+    let patches = c
+        .get(format!("{base}/jobs/{job}/patches.csv"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(patches.lines().count(), 13, "{patches}");
+    srv.shutdown().await;
+}

@@ -123,13 +123,13 @@ async fn out_of_range_and_oversized_jobs_are_refused_at_submission() {
             "the field once, not as a prefix: {detail}"
         );
     }
-    // The tenant's quota on queued work: the paper-default job (2e10) fits
-    // twice in 5e10, the third is a 429 with Retry-After.
+    // The tenant's quota on queued work: the paper-default single-patch job
+    // (2e10) fits twice in 5e10, the third is a 429 with Retry-After.
     for _ in 0..2 {
-        let r = execute(&c, base, json!({"profile": p})).await;
+        let r = execute(&c, base, json!({"profile": p, "patches": 1})).await;
         assert_eq!(r.status(), 201);
     }
-    let r = execute(&c, base, json!({"profile": p})).await;
+    let r = execute(&c, base, json!({"profile": p, "patches": 1})).await;
     assert!(r.headers().contains_key("retry-after"));
     let v = problem(r, 429).await;
     assert!(v["detail"].as_str().unwrap().contains("queued work"), "{v}");
@@ -227,28 +227,45 @@ async fn the_sweep_reclaims_an_expired_lease() {
     .await;
     let c = client();
     let job = submit(&c, &srv.base, &small_job("captif-station-0")).await;
-    // A worker elsewhere claimed it and died: running, lease in the past.
+    // A worker elsewhere claimed unit 0 and died: running, lease in the past.
     let db = wetgrip_service::store::open(&srv.db).await.unwrap();
-    sqlx::query("UPDATE jobs SET status = 'running', claim = claim + 1, attempts = 1, lease_until = 0 WHERE id = ?")
+    sqlx::query("UPDATE jobs SET status = 'running' WHERE id = ?")
         .bind(&job)
         .execute(&db)
         .await
         .unwrap();
-    let v = wait_for(&c, &srv.base, &job, &["accepted"]).await;
-    assert_eq!(v["message"], "queued again: its lease expired", "{v}");
+    let claim = |attempts: i64| {
+        sqlx::query("UPDATE units SET status = 'running', claim = claim + 1, attempts = ?, lease_until = 0 WHERE job_id = ? AND idx = 0")
+            .bind(attempts)
+            .bind(&job)
+            .execute(&db)
+    };
+    let unit = || {
+        sqlx::query_as::<_, (String, Option<String>)>(
+            "SELECT status, error FROM units WHERE job_id = ? AND idx = 0",
+        )
+        .bind(&job)
+        .fetch_one(&db)
+    };
+    let until = |want: &'static str| async move {
+        let t = Instant::now();
+        loop {
+            let (status, error) = unit().await.unwrap();
+            if status == want {
+                return error;
+            }
+            assert!(t.elapsed() < Duration::from_secs(20), "unit 0 is {status}");
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    };
+    claim(1).await.unwrap();
+    assert_eq!(until("queued").await, None, "queued again, no error");
     // Past its attempts, it fails instead of running forever.
-    sqlx::query("UPDATE jobs SET status = 'running', attempts = 3, lease_until = 0 WHERE id = ?")
-        .bind(&job)
-        .execute(&db)
-        .await
-        .unwrap();
-    let v = wait_for(&c, &srv.base, &job, &["failed"]).await;
+    claim(3).await.unwrap();
+    let error = until("failed").await.unwrap();
     assert!(
-        v["message"]
-            .as_str()
-            .unwrap()
-            .contains("lease expired on each of its 3 attempts"),
-        "{v}"
+        error.contains("lease expired on each of its 3 attempts"),
+        "{error}"
     );
     db.close().await;
     srv.shutdown().await;
@@ -256,8 +273,11 @@ async fn the_sweep_reclaims_an_expired_lease() {
 
 // Defect 6: with the database refusing writes as a job finished, "storing
 // the result failed" left the job running forever, and /readyz said ready.
+// With units of work (issue 14) the unit whose result cannot be stored is
+// not lost: its lease runs out, the sweep queues it again and it is
+// computed once more; the job then succeeds.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_result_write_that_fails_is_retried_then_the_job_fails_with_the_reason() {
+async fn a_unit_whose_result_cannot_be_stored_runs_again_after_its_lease() {
     let srv = start_with("writes", |c| {
         c.workers = 1;
         c.busy_timeout = Duration::from_millis(100);
@@ -268,7 +288,7 @@ async fn a_result_write_that_fails_is_retried_then_the_job_fails_with_the_reason
     let c = client();
     // A job of a few seconds (about 1e9 ERE x arm x steps), so that the
     // lock below is taken before it ends.
-    let job = submit(&c, &srv.base, &json!({"inputs": {"profile": "captif-station-0", "elements": 30000, "slide_mm": 3.0, "velocities_m_s": [3.0]}})).await;
+    let job = submit(&c, &srv.base, &json!({"inputs": {"profile": "captif-station-0", "elements": 30000, "slide_mm": 3.0, "velocities_m_s": [3.0], "patches": 1}})).await;
     wait_for(&c, &srv.base, &job, &["running"]).await;
     // Another connection holds the write lock: every write of the server
     // fails (after its 100 ms busy timeout).
@@ -313,14 +333,8 @@ async fn a_result_write_that_fails_is_retried_then_the_job_fails_with_the_reason
     tokio::time::sleep(Duration::from_secs(3)).await;
     sqlx::query("ROLLBACK").execute(&mut other).await.unwrap();
     let v = wait_for(&c, &srv.base, &job, &["failed", "successful"]).await;
-    assert_eq!(v["status"], "failed", "{v}");
-    assert!(
-        v["message"]
-            .as_str()
-            .unwrap()
-            .contains("storing the result failed after 3 attempts"),
-        "{v}"
-    );
+    assert_eq!(v["status"], "successful", "{v}");
+    assert_eq!(v["attempts"], 2, "computed again after its lease: {v}");
     let r = c.get(format!("{}/readyz", srv.base)).send().await.unwrap();
     assert_eq!(r.status(), 200);
     srv.shutdown().await;
@@ -770,7 +784,7 @@ async fn a_job_over_its_time_budget_fails_and_memory_is_estimated_at_submission(
         detail.contains("MiB of memory") && detail.contains("limit of 64 MiB"),
         "{detail}"
     );
-    let long = json!({"inputs": {"profile": "captif-station-0", "elements": 30000, "slide_mm": 50.0, "velocities_m_s": [1.0]}});
+    let long = json!({"inputs": {"profile": "captif-station-0", "elements": 30000, "slide_mm": 50.0, "velocities_m_s": [1.0], "patches": 1}});
     let job = submit(&c, base, &long).await;
     let t = Instant::now();
     let st = wait_for(&c, base, &job, &["failed", "successful"]).await;

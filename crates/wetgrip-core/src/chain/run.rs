@@ -474,6 +474,11 @@ impl Cores {
     fn release(&self) {
         self.free.fetch_add(1, Ordering::AcqRel);
     }
+
+    /// Gives one core to the pool (a thread out of work lends its own).
+    pub fn release_one(&self) {
+        self.release();
+    }
 }
 
 /// Runs the penetration and then the friction module at one velocity, on

@@ -3,16 +3,27 @@
 
 use super::JobInputs;
 use crate::chain::{Balance, VelocityResult};
+use crate::sampling::PatchStats;
 use serde::{Deserialize, Serialize};
 
 /// The result document of a job (API units in every name).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ResultDocument {
     /// The document's layout version: 2 since the energy balance is
-    /// relative to the turnover and the penetration reports its own.
+    /// relative to the turnover and the penetration reports its own; 3
+    /// since a job samples patches (and segments) and the per-velocity
+    /// figures are their means (MODEL.md 7.1).
     pub schema_version: u32,
-    /// One entry per velocity, in the order asked.
+    /// One entry per velocity, in the order asked: the means over the
+    /// patches (of every segment, for a survey) in the fields clients read
+    /// for one patch, the patches and their statistics in `sampling`.
     pub results: Vec<VelocityDocument>,
+    /// How the job sampled its profile.
+    #[serde(default)]
+    pub sampling: SamplingDocument,
+    /// A survey line's segments (empty without `segment_m`).
+    #[serde(default)]
+    pub segments: Vec<SegmentDocument>,
     /// Persson's dense sweep.
     pub persson: PerssonCurve,
     /// Things the user should know.
@@ -82,6 +93,138 @@ pub struct VelocityDocument {
     pub persson_mu: f64,
     /// Persson's contact ratio at this velocity.
     pub persson_contact_ratio: f64,
+    /// The patches and their statistics (MODEL.md 7.1). The fields above
+    /// that they cover (mu, mu_work, depth, mean separation, contact ratio,
+    /// temperature rises) hold the means; the windows, shape, history and
+    /// the rest are patch 0's (of segment 0), or of the first patch that
+    /// did not fail.
+    #[serde(default)]
+    pub sampling: SampleDocument,
+}
+
+/// How a job sampled its profile (MODEL.md 7.1).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SamplingDocument {
+    /// Patches per segment (or per job) the job started from: as asked, or
+    /// the default lowered to avoid overlap.
+    pub patches: usize,
+    /// The default this was lowered from, when it was.
+    pub lowered_from: Option<usize>,
+    /// Most patches the precision target could use.
+    pub max_patches: usize,
+    /// The precision target on mu (half-width of the 95 % interval over
+    /// |mean|), when set.
+    pub ci_target_rel: Option<f64>,
+    /// Whether every (segment,) velocity reached it (null without a target).
+    pub target_reached: Option<bool>,
+    /// The usable length the patches' starts spread over, mm (the job's;
+    /// each segment has its own).
+    pub usable_mm: f64,
+    /// Pairs of overlapping patches (over every segment).
+    pub overlapping_pairs: usize,
+    /// Units of work (segment x patch x velocity) the plan holds, with the
+    /// target's held ones.
+    pub units: usize,
+    /// Units the result counts.
+    pub units_used: usize,
+    /// Units that failed (their patch is reported with the reason).
+    pub units_failed: usize,
+}
+
+/// One patch's figures at one velocity.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PatchDocument {
+    /// Segment index (0 without segments).
+    pub segment: usize,
+    /// Patch index within its segment.
+    pub patch: usize,
+    /// Where the patch's contact window starts, mm from the crop start.
+    pub start_mm: f64,
+    /// Its chainage, m (the start chainage + the crop start + start_mm).
+    pub chainage_m: f64,
+    /// Equilibrium mu (energy).
+    pub mu: Option<f64>,
+    /// mu from the road's work.
+    pub mu_work: Option<f64>,
+    /// Penetration depth, mm.
+    pub depth_mm: Option<f64>,
+    /// Mean separation, mm.
+    pub mean_separation_mm: Option<f64>,
+    /// Contact ratio after penetration.
+    pub contact_ratio: Option<f64>,
+    /// Highest temperature rise, degC.
+    pub temperature_rise_max_c: Option<f64>,
+    /// Mean temperature rise, degC.
+    pub temperature_rise_mean_c: Option<f64>,
+    /// |load work| over the dissipation of the windows mu is taken from:
+    /// above 0.05 the rim is still settling (a warning says so).
+    pub load_work_share: Option<f64>,
+    /// Why the patch has no figures.
+    pub error: Option<String>,
+}
+
+/// The patches of one velocity (of a job or of a segment) and their
+/// statistics: the mean, sample std, standard error and the 95 % interval
+/// of the mean (Student t; null for one patch or when every patch failed).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SampleDocument {
+    /// The patches counted, in order (failed ones with their reason).
+    pub patches: Vec<PatchDocument>,
+    /// mu's statistics.
+    pub mu: Option<PatchStats>,
+    /// mu_work's.
+    pub mu_work: Option<PatchStats>,
+    /// Penetration depth's, mm.
+    pub depth_mm: Option<PatchStats>,
+    /// Mean separation's, mm.
+    pub mean_separation_mm: Option<PatchStats>,
+    /// Contact ratio's.
+    pub contact_ratio: Option<PatchStats>,
+    /// Highest temperature rise's, degC.
+    pub temperature_rise_max_c: Option<PatchStats>,
+    /// Mean temperature rise's, degC.
+    pub temperature_rise_mean_c: Option<PatchStats>,
+    /// Whether the precision target was reached (null without one).
+    pub target_reached: Option<bool>,
+    /// Patches that failed.
+    pub failed_patches: usize,
+    /// Mean mu below `mu_threshold` (null without a threshold).
+    pub flagged: Option<bool>,
+    /// The interval's upper bound below it too: certainly below.
+    pub flagged_certain: Option<bool>,
+}
+
+/// One velocity of a survey segment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SegmentVelocityDocument {
+    /// Velocity, m/s.
+    pub velocity_m_s: f64,
+    /// The segment's patches and their statistics.
+    pub sampling: SampleDocument,
+    /// Persson's mu from the segment's own spectrum.
+    pub persson_mu: Option<f64>,
+}
+
+/// One segment of a survey line (MODEL.md 7.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SegmentDocument {
+    /// Index along the line.
+    pub index: usize,
+    /// Start chainage, m.
+    pub start_chainage_m: f64,
+    /// End chainage, m.
+    pub end_chainage_m: f64,
+    /// Mean profile depth: the mean of the line's valid 100 mm segment
+    /// depths starting inside it, mm (null when fewer than half are valid).
+    pub mpd_mm: Option<f64>,
+    /// Patches it started from.
+    pub patches: usize,
+    /// Overlapping pairs among them.
+    pub overlapping_pairs: usize,
+    /// Per velocity.
+    pub results: Vec<SegmentVelocityDocument>,
+    /// Why the segment has no figures (too many dropouts, every patch failed...).
+    pub error: Option<String>,
 }
 
 /// The penetration module's figures, mm.
@@ -145,7 +288,7 @@ impl From<&Balance> for BalanceDocument {
 }
 
 /// The deformed rubber over the texture, mm.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct ShapeDocument {
     /// Position from the contact window's start, mm.
     pub x_mm: Vec<f64>,
@@ -240,6 +383,12 @@ fn mm(v: &[f64]) -> Vec<f64> {
     v.iter().map(|x| x * 1e3).collect()
 }
 
+/// The statistics of a quantity over the patches that have it.
+pub(super) fn stats_of(values: impl Iterator<Item = Option<f64>>) -> Option<PatchStats> {
+    let v: Vec<f64> = values.flatten().collect();
+    (!v.is_empty()).then(|| PatchStats::of(&v))
+}
+
 pub(super) fn velocity_document(r: &VelocityResult, persson: (f64, f64)) -> VelocityDocument {
     let p = &r.penetration;
     let f = &r.friction;
@@ -307,5 +456,6 @@ pub(super) fn velocity_document(r: &VelocityResult, persson: (f64, f64)) -> Velo
         },
         persson_mu: persson.0,
         persson_contact_ratio: persson.1,
+        sampling: SampleDocument::default(),
     }
 }

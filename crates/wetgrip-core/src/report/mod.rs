@@ -550,28 +550,125 @@ pub fn master_curve(
     Ok(svg)
 }
 
-/// One row per velocity with the summary figures.
+/// An optional figure as a CSV field (empty when absent).
+fn field(v: Option<f64>) -> String {
+    v.map(|x| x.to_string()).unwrap_or_default()
+}
+
+fn flag(v: Option<bool>) -> String {
+    v.map(|b| b.to_string()).unwrap_or_default()
+}
+
+/// The columns of [`results_csv`].
+pub const RESULTS_CSV_HEADER: &str = "segment,start_chainage_m,end_chainage_m,mpd_mm,velocity_m_s,patches,failed_patches,\
+mu,mu_std_error,mu_ci95_low,mu_ci95_high,mu_patch_std,mu_work,mu_work_ci95_low,mu_work_ci95_high,\
+depth_mm,mean_separation_mm,contact_ratio,temperature_rise_max_c,persson_mu,target_reached,flagged,flagged_certain";
+
+/// The figures of one (segment or job, velocity) row after its leading
+/// segment columns.
+fn sample_fields(v_m_s: f64, s: &crate::SampleDocument, persson: Option<f64>) -> String {
+    let mean = |st: &Option<crate::sampling::PatchStats>| st.as_ref().map(|x| x.mean);
+    let ci = |st: &Option<crate::sampling::PatchStats>, i: usize| {
+        st.as_ref().and_then(|x| x.ci95).map(|c| c[i])
+    };
+    let mu = &s.mu;
+    [
+        v_m_s.to_string(),
+        mu.as_ref().map_or(0, |x| x.n).to_string(),
+        s.failed_patches.to_string(),
+        field(mean(mu)),
+        field(mu.as_ref().and_then(|x| x.std_error)),
+        field(ci(mu, 0)),
+        field(ci(mu, 1)),
+        field(mu.as_ref().and_then(|x| x.std)),
+        field(mean(&s.mu_work)),
+        field(ci(&s.mu_work, 0)),
+        field(ci(&s.mu_work, 1)),
+        field(mean(&s.depth_mm)),
+        field(mean(&s.mean_separation_mm)),
+        field(mean(&s.contact_ratio)),
+        field(mean(&s.temperature_rise_max_c)),
+        field(persson),
+        flag(s.target_reached),
+        flag(s.flagged),
+        flag(s.flagged_certain),
+    ]
+    .join(",")
+}
+
+/// The result as a table: a row per segment and velocity for a survey
+/// line, else a row per velocity with the segment columns empty; each with
+/// the patch count, mu's mean, standard error and 95 % interval, and the
+/// means of the other figures.
 pub fn results_csv(doc: &ResultDocument) -> String {
-    let mut s = String::from(
-        "velocity_m_s,depth_mm,mean_separation_mm,contact_ratio,mu,mu_std,mu_min,mu_max,mu_work,temperature_rise_max_c,energy_residual_max_rel,persson_mu\n",
-    );
-    for r in &doc.results {
-        let (p, f) = (&r.penetration, &r.friction);
-        s.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{}\n",
-            r.velocity_m_s,
-            p.depth_mm,
-            p.mean_separation_mm,
-            p.contact_ratio,
-            f.mu,
-            f.mu_std,
-            f.mu_min,
-            f.mu_max,
-            f.mu_work,
-            f.temperature_rise_max_c,
-            f.energy_residual_max_rel,
-            r.persson_mu
-        ));
+    let mut s = String::from(RESULTS_CSV_HEADER);
+    s.push('\n');
+    if doc.segments.is_empty() {
+        for r in &doc.results {
+            s.push_str(",,,,");
+            s.push_str(&sample_fields(
+                r.velocity_m_s,
+                &r.sampling,
+                Some(r.persson_mu),
+            ));
+            s.push('\n');
+        }
+    }
+    for g in &doc.segments {
+        for r in &g.results {
+            s.push_str(&format!(
+                "{},{},{},{},",
+                g.index,
+                g.start_chainage_m,
+                g.end_chainage_m,
+                field(g.mpd_mm)
+            ));
+            s.push_str(&sample_fields(r.velocity_m_s, &r.sampling, r.persson_mu));
+            s.push('\n');
+        }
+    }
+    s
+}
+
+/// The columns of [`patches_csv`].
+pub const PATCHES_CSV_HEADER: &str = "segment,patch,velocity_m_s,start_mm,chainage_m,mu,mu_work,depth_mm,\
+mean_separation_mm,contact_ratio,temperature_rise_max_c,temperature_rise_mean_c,load_work_share,error";
+
+/// Every patch the result counts, a row per (segment, patch, velocity).
+pub fn patches_csv(doc: &ResultDocument) -> String {
+    let mut s = String::from(PATCHES_CSV_HEADER);
+    s.push('\n');
+    let mut rows = |v_m_s: f64, sample: &crate::SampleDocument| {
+        for p in &sample.patches {
+            let error = p.error.as_deref().unwrap_or("").replace(['"', '\n'], "'");
+            s.push_str(&format!(
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},\"{}\"\n",
+                p.segment,
+                p.patch,
+                v_m_s,
+                p.start_mm,
+                p.chainage_m,
+                field(p.mu),
+                field(p.mu_work),
+                field(p.depth_mm),
+                field(p.mean_separation_mm),
+                field(p.contact_ratio),
+                field(p.temperature_rise_max_c),
+                field(p.temperature_rise_mean_c),
+                field(p.load_work_share),
+                error
+            ));
+        }
+    };
+    if doc.segments.is_empty() {
+        for r in &doc.results {
+            rows(r.velocity_m_s, &r.sampling);
+        }
+    }
+    for g in &doc.segments {
+        for r in &g.results {
+            rows(r.velocity_m_s, &r.sampling);
+        }
     }
     s
 }

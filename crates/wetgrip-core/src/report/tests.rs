@@ -99,7 +99,7 @@ fn job_plots_hold_their_series() {
 
     let csv = results_csv(&doc);
     assert_eq!(csv.lines().count(), nv + 1);
-    assert!(csv.lines().nth(2).unwrap().starts_with("10,"));
+    assert!(csv.lines().nth(2).unwrap().starts_with(",,,,10,"));
 }
 
 #[test]

@@ -32,6 +32,7 @@ pub fn router() -> Router<Arc<AppState>> {
         .route("/jobs/{id}", get(job_status).delete(dismiss))
         .route("/jobs/{id}/results", get(job_results))
         .route("/jobs/{id}/results.csv", get(job_results_csv))
+        .route("/jobs/{id}/patches.csv", get(job_patches_csv))
         .route("/jobs/{id}/events", get(job_events))
 }
 
@@ -104,13 +105,14 @@ async fn execute(
     let material = catalog::load_material(&s.db, Some(&tenant), &stored.material)
         .await
         .map_err(as_input("inputs.material"))?;
-    let estimate = catalog::check_submission(
+    let (estimate, plan) = catalog::check_submission(
         &profile,
         &material,
         &stored.inputs,
         &s.config.limits,
         s.config.solver_threads,
     )?;
+    let units = catalog::new_units(&plan);
     let mut canonical =
         serde_json::to_value(&stored.inputs).map_err(|e| AppError::Internal(e.to_string()))?;
     canonical["profile"] = json!(stored.profile);
@@ -134,7 +136,14 @@ async fn execute(
         work: estimate.work,
         tenant: tenant.clone(),
     };
-    store::insert_job(&s.db, &row, s.config.max_queue, s.config.tenant_max_work).await?;
+    store::insert_job(
+        &s.db,
+        &row,
+        &units,
+        s.config.max_queue,
+        s.config.tenant_max_work,
+    )
+    .await?;
     s.wake.notify_one();
     tracing::info!(job = %row.id, profile = %stored.profile, "job accepted");
     let prefer = headers
@@ -287,6 +296,21 @@ async fn job_results(
     ))
 }
 
+/// `GET /jobs/{id}/patches.csv`: every patch the result counts.
+async fn job_patches_csv(
+    axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
+    Path(id): Path<String>,
+) -> Result<Response, AppError> {
+    let doc = result_document(&s, &tenant, &id, "patches").await?;
+    let csv = s
+        .cpu
+        .run(move || wetgrip_core::plots::patches_csv(&doc))
+        .await
+        .map_err(|e| AppError::Internal(format!("writing the CSV: {e}")))?;
+    Ok(typed("text/csv", csv))
+}
+
 async fn job_results_csv(
     axum::extract::State(s): Shared,
     Extension(Tenant(tenant)): Extension<Tenant>,
@@ -302,8 +326,9 @@ async fn job_results_csv(
 }
 
 /// `DELETE /jobs/{id}`: an accepted or running job is dismissed in one
-/// transaction (a running one's worker stops at its next check, within a
-/// second: its claim is void); a finished one is deleted with its result.
+/// transaction (its running units stop at their next step here, or at
+/// their next heartbeat, within a second, on another worker: their claims
+/// are void); a finished one is deleted with its result.
 async fn dismiss(
     axum::extract::State(s): Shared,
     Extension(Tenant(tenant)): Extension<Tenant>,
@@ -313,8 +338,11 @@ async fn dismiss(
     s.events.changed(&id);
     match before {
         JobStatus::Running => {
-            if let Some(flag) = s.running.lock().expect("running map").get(&id) {
-                flag.store(true, Ordering::SeqCst);
+            // Every unit of it running here stops at its next step.
+            if let Some(flags) = s.running.lock().expect("running map").get(&id) {
+                for flag in flags {
+                    flag.store(true, Ordering::SeqCst);
+                }
             }
         }
         JobStatus::Accepted => {}

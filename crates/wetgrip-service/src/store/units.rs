@@ -1,0 +1,501 @@
+//! Units of work (MODEL.md 7.1): one row per (segment, patch, velocity) of
+//! a job, claimed, leased and stored on its own under the rules of the
+//! job claims: a fencing token per unit (`claim`), a lease renewed while
+//! it runs, every write conditional on both and on its job still running.
+//!
+//! A job's life over its units: `accepted` until its first unit is
+//! claimed, then `running`; when none is held, queued or running any more,
+//! one worker claims the job's assembly (the job's own `claim` and
+//! `lease_until`, which are otherwise unset while units run) and writes the
+//! result under that claim.
+
+use super::{epoch_s, now, StoreError};
+use sqlx::SqlitePool;
+
+/// A unit as planned at submission.
+#[derive(Debug, Clone, Copy)]
+pub struct NewUnit {
+    /// Its index in the job's plan.
+    pub idx: i64,
+    /// Survey segment (0 for a single profile).
+    pub segment: i64,
+    /// Patch within the segment.
+    pub patch: i64,
+    /// Index of its velocity in the job's inputs.
+    pub velocity: i64,
+    /// Waiting for the precision target to ask for it.
+    pub held: bool,
+}
+
+/// A unit a worker claimed.
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct ClaimedUnit {
+    /// Its job.
+    pub job_id: String,
+    /// Its index in the job's plan.
+    pub idx: i64,
+    /// Its fencing token.
+    pub claim: i64,
+    /// Attempts made, this one included.
+    pub attempts: i64,
+}
+
+/// Where a unit is, for the precision target and the assembly.
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct UnitState {
+    /// Its index in the job's plan.
+    pub idx: i64,
+    /// `held`, `queued`, `running`, `done`, `failed`, `skipped` or `dismissed`.
+    pub status: String,
+    /// Its mu when done.
+    pub mu: Option<f64>,
+}
+
+/// A unit's stored outcome, for the assembly.
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct UnitOutcome {
+    /// Its index in the job's plan.
+    pub idx: i64,
+    /// `done` or `failed` (the rest were not run).
+    pub status: String,
+    /// The unit's result document when done.
+    pub result: Option<String>,
+    /// Why it failed.
+    pub error: Option<String>,
+}
+
+/// Counts of a job's units by status, for its status document.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct UnitCounts {
+    /// Waiting for the precision target.
+    pub held: i64,
+    /// Waiting for a worker.
+    pub queued: i64,
+    /// Running.
+    pub running: i64,
+    /// Finished with a result.
+    pub done: i64,
+    /// Finished without one.
+    pub failed: i64,
+    /// Not needed (the precision target was reached) or dismissed.
+    pub skipped: i64,
+}
+
+/// Inserts a job's units, in the caller's transaction.
+pub(super) async fn insert_units(
+    tx: &mut sqlx::SqliteConnection,
+    job_id: &str,
+    units: &[NewUnit],
+) -> Result<(), StoreError> {
+    for u in units {
+        sqlx::query(
+            "INSERT INTO units (job_id, idx, segment, patch, velocity, status) VALUES (?, ?, ?, ?, ?, ?)",
+        )
+        .bind(job_id)
+        .bind(u.idx)
+        .bind(u.segment)
+        .bind(u.patch)
+        .bind(u.velocity)
+        .bind(if u.held { "held" } else { "queued" })
+        .execute(&mut *tx)
+        .await?;
+    }
+    Ok(())
+}
+
+/// Plans units for a job stored before units existed (at start).
+pub async fn add_units(db: &SqlitePool, job_id: &str, units: &[NewUnit]) -> Result<(), StoreError> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let n: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM units WHERE job_id = ?")
+        .bind(job_id)
+        .fetch_one(&mut *tx)
+        .await?;
+    if n == 0 {
+        insert_units(&mut tx, job_id, units).await?;
+    }
+    tx.commit().await?;
+    Ok(())
+}
+
+/// Queued or running jobs without units (stored before units existed).
+pub async fn jobs_without_units(db: &SqlitePool) -> Result<Vec<String>, StoreError> {
+    Ok(sqlx::query_scalar(
+        "SELECT id FROM jobs WHERE status IN ('accepted', 'running')
+           AND NOT EXISTS (SELECT 1 FROM units WHERE job_id = jobs.id) ORDER BY created, id",
+    )
+    .fetch_all(db)
+    .await?)
+}
+
+/// Claims one queued unit with a lease of `lease_s` seconds and a new
+/// fencing token, and marks its job running. Fair across jobs: the unit
+/// comes from the live job with the fewest running units (the oldest of
+/// those), so one big job takes every idle worker and a small job queued
+/// behind it still gets the next free one.
+pub async fn claim_unit(db: &SqlitePool, lease_s: i64) -> Result<Option<ClaimedUnit>, StoreError> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let unit: Option<ClaimedUnit> = sqlx::query_as(
+        "UPDATE units SET status = 'running', claim = claim + 1, attempts = attempts + 1,
+                          lease_until = ?1, progress = 0
+         WHERE rowid = (
+             SELECT u.rowid FROM units u
+             WHERE u.status = 'queued' AND u.job_id = (
+                 SELECT j.id FROM jobs j
+                 WHERE j.status IN ('accepted', 'running')
+                   AND EXISTS (SELECT 1 FROM units q WHERE q.job_id = j.id AND q.status = 'queued')
+                 ORDER BY (SELECT COUNT(*) FROM units r WHERE r.job_id = j.id AND r.status = 'running'),
+                          j.created, j.id
+                 LIMIT 1)
+             ORDER BY u.idx LIMIT 1)
+           AND status = 'queued'
+         RETURNING job_id, idx, claim, attempts",
+    )
+    .bind(epoch_s() + lease_s)
+    .fetch_optional(&mut *tx)
+    .await?;
+    if let Some(u) = &unit {
+        let t = now();
+        sqlx::query(
+            "UPDATE jobs SET status = 'running', started = COALESCE(started, ?), updated = ?,
+                             attempts = MAX(attempts, ?)
+             WHERE id = ? AND status IN ('accepted', 'running')",
+        )
+        .bind(&t)
+        .bind(&t)
+        .bind(u.attempts)
+        .bind(&u.job_id)
+        .execute(&mut *tx)
+        .await?;
+    }
+    tx.commit().await?;
+    Ok(unit)
+}
+
+/// Records a unit's progress (0-1) and renews its lease, if it still runs
+/// under `claim` and its job still runs; false tells the worker to stop
+/// (dismissed, or its lease was reclaimed) and write nothing more. The
+/// job's progress is brought up to date with it.
+pub async fn unit_heartbeat(
+    db: &SqlitePool,
+    u: &ClaimedUnit,
+    progress: f64,
+    lease_s: i64,
+) -> Result<bool, StoreError> {
+    let r = sqlx::query(
+        "UPDATE units SET progress = ?, lease_until = ?
+         WHERE job_id = ? AND idx = ? AND claim = ? AND status = 'running'
+           AND EXISTS (SELECT 1 FROM jobs WHERE id = ? AND status = 'running')",
+    )
+    .bind(progress.clamp(0.0, 1.0))
+    .bind(epoch_s() + lease_s)
+    .bind(&u.job_id)
+    .bind(u.idx)
+    .bind(u.claim)
+    .bind(&u.job_id)
+    .execute(db)
+    .await?;
+    if r.rows_affected() != 1 {
+        return Ok(false);
+    }
+    refresh_progress(db, &u.job_id).await?;
+    Ok(true)
+}
+
+/// Sets a running job's progress to its units done plus the running ones'
+/// fractions, over the units it may still run (0-99: 100 is the result's).
+async fn refresh_progress<'e, E>(db: E, job_id: &str) -> Result<(), StoreError>
+where
+    E: sqlx::Executor<'e, Database = sqlx::Sqlite>,
+{
+    sqlx::query(
+        "UPDATE jobs SET
+             progress = MIN(99, (SELECT CAST(100.0 * SUM(CASE WHEN status IN ('done', 'failed') THEN 1.0
+                                                           WHEN status = 'running' THEN progress
+                                                           ELSE 0.0 END)
+                                         / MAX(1, SUM(CASE WHEN status IN ('skipped', 'dismissed') THEN 0 ELSE 1 END))
+                                         AS INTEGER)
+                                 FROM units WHERE job_id = ?1)),
+             message = (SELECT 'units: ' || SUM(status IN ('done', 'failed')) || ' of '
+                               || SUM(status NOT IN ('skipped', 'dismissed')) || ' finished, '
+                               || SUM(status = 'running') || ' running'
+                               || CASE WHEN SUM(status = 'failed') > 0
+                                       THEN ', ' || SUM(status = 'failed') || ' failed' ELSE '' END
+                        FROM units WHERE job_id = ?1),
+             updated = ?2
+         WHERE id = ?1 AND status = 'running'",
+    )
+    .bind(job_id)
+    .bind(now())
+    .execute(db)
+    .await?;
+    Ok(())
+}
+
+/// What a finished unit left: its result document and mu, or its failure.
+#[derive(Debug, Clone, Copy)]
+pub enum Finished<'a> {
+    /// Done: the unit's JSON result and its mu.
+    Done(&'a str, f64),
+    /// Failed with the reason.
+    Failed(&'a str),
+}
+
+/// What [`finish_unit`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Finish {
+    /// The unit was not ours any more (dismissed or reclaimed): nothing stored.
+    Lost,
+    /// Stored; the job has units left.
+    Stored,
+    /// Stored, and it was the job's last: the caller holds the job's
+    /// assembly under this claim.
+    Assemble(i64),
+}
+
+/// Stores a unit's outcome under its claim and, in the same transaction,
+/// releases the held units `release` names (the precision target, from
+/// the job's unit states after this one) or, when nothing is left to run,
+/// skips the held ones and claims the job's assembly with a lease of
+/// `lease_s`. One transaction, so a crash never leaves a job whose units
+/// are all finished but unassembled and unclaimable.
+pub async fn finish_unit(
+    db: &SqlitePool,
+    u: &ClaimedUnit,
+    outcome: Finished<'_>,
+    release: impl FnOnce(&[UnitState]) -> Vec<i64>,
+    lease_s: i64,
+) -> Result<Finish, StoreError> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let (status, result, mu, error) = match outcome {
+        Finished::Done(doc, mu) => ("done", Some(doc), Some(mu), None),
+        Finished::Failed(why) => ("failed", None, None, Some(why)),
+    };
+    let r = sqlx::query(
+        "UPDATE units SET status = ?, result = ?, mu = ?, error = ?, progress = 1, lease_until = NULL
+         WHERE job_id = ? AND idx = ? AND claim = ? AND status = 'running'
+           AND EXISTS (SELECT 1 FROM jobs WHERE id = ? AND status = 'running')",
+    )
+    .bind(status)
+    .bind(result)
+    .bind(mu)
+    .bind(error)
+    .bind(&u.job_id)
+    .bind(u.idx)
+    .bind(u.claim)
+    .bind(&u.job_id)
+    .execute(&mut *tx)
+    .await?;
+    if r.rows_affected() != 1 {
+        return Ok(Finish::Lost);
+    }
+    let finish = advance(&mut tx, &u.job_id, release, lease_s).await?;
+    refresh_progress(&mut *tx, &u.job_id).await?;
+    tx.commit().await?;
+    Ok(finish)
+}
+
+async fn advance(
+    tx: &mut sqlx::SqliteConnection,
+    job_id: &str,
+    release: impl FnOnce(&[UnitState]) -> Vec<i64>,
+    lease_s: i64,
+) -> Result<Finish, StoreError> {
+    let states: Vec<UnitState> =
+        sqlx::query_as("SELECT idx, status, mu FROM units WHERE job_id = ? ORDER BY idx")
+            .bind(job_id)
+            .fetch_all(&mut *tx)
+            .await?;
+    let mut released = 0;
+    for idx in release(&states) {
+        released += sqlx::query(
+            "UPDATE units SET status = 'queued' WHERE job_id = ? AND idx = ? AND status = 'held'",
+        )
+        .bind(job_id)
+        .bind(idx)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+    }
+    let busy = states
+        .iter()
+        .any(|s| s.status == "queued" || s.status == "running");
+    if released > 0 || busy {
+        return Ok(Finish::Stored);
+    }
+    sqlx::query("UPDATE units SET status = 'skipped' WHERE job_id = ? AND status = 'held'")
+        .bind(job_id)
+        .execute(&mut *tx)
+        .await?;
+    Ok(claim_assembly(&mut *tx, job_id, lease_s)
+        .await?
+        .map_or(Finish::Stored, Finish::Assemble))
+}
+
+/// Claims the assembly of `job_id` if all its units are finished and no
+/// one holds it: a new job claim (the fencing token of the result write)
+/// with a lease of `lease_s`.
+async fn claim_assembly<'e, E>(db: E, job_id: &str, lease_s: i64) -> Result<Option<i64>, StoreError>
+where
+    E: sqlx::Executor<'e, Database = sqlx::Sqlite>,
+{
+    Ok(sqlx::query_scalar(
+        "UPDATE jobs SET claim = claim + 1, lease_until = ?, updated = ?, message = 'assembling the result'
+         WHERE id = ? AND status = 'running' AND lease_until IS NULL
+           AND NOT EXISTS (SELECT 1 FROM units WHERE job_id = jobs.id AND status IN ('held', 'queued', 'running'))
+         RETURNING claim",
+    )
+    .bind(epoch_s() + lease_s)
+    .bind(now())
+    .bind(job_id)
+    .fetch_optional(db)
+    .await?)
+}
+
+/// A job whose units are all finished or held, with nothing queued or
+/// running and no one holding its assembly: one a worker left between its
+/// last unit and the assembly, or whose assembly lease expired. The caller
+/// settles it with [`release_or_claim`].
+pub async fn unsettled_job(db: &SqlitePool) -> Result<Option<String>, StoreError> {
+    Ok(sqlx::query_scalar(
+        "SELECT id FROM jobs WHERE status = 'running' AND lease_until IS NULL
+           AND EXISTS (SELECT 1 FROM units WHERE job_id = jobs.id)
+           AND NOT EXISTS (SELECT 1 FROM units WHERE job_id = jobs.id AND status IN ('queued', 'running'))
+         ORDER BY created, id LIMIT 1",
+    )
+    .fetch_optional(db)
+    .await?)
+}
+
+/// For a job with nothing queued or running: releases the held units
+/// `release` names or, if none, skips the held units and claims the
+/// assembly (what [`finish_unit`] does after a unit).
+pub async fn release_or_claim(
+    db: &SqlitePool,
+    job_id: &str,
+    release: impl FnOnce(&[UnitState]) -> Vec<i64>,
+    lease_s: i64,
+) -> Result<Finish, StoreError> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let finish = advance(&mut tx, job_id, release, lease_s).await?;
+    tx.commit().await?;
+    Ok(finish)
+}
+
+/// Every finished unit's outcome, for the assembly.
+pub async fn unit_outcomes(db: &SqlitePool, job_id: &str) -> Result<Vec<UnitOutcome>, StoreError> {
+    Ok(sqlx::query_as(
+        "SELECT idx, status, result, error FROM units WHERE job_id = ? AND status IN ('done', 'failed') ORDER BY idx",
+    )
+    .bind(job_id)
+    .fetch_all(db)
+    .await?)
+}
+
+/// A job's units by status.
+pub async fn unit_counts(db: &SqlitePool, job_id: &str) -> Result<UnitCounts, StoreError> {
+    let rows: Vec<(String, i64)> =
+        sqlx::query_as("SELECT status, COUNT(*) FROM units WHERE job_id = ? GROUP BY status")
+            .bind(job_id)
+            .fetch_all(db)
+            .await?;
+    let mut c = UnitCounts::default();
+    for (s, n) in rows {
+        match s.as_str() {
+            "held" => c.held = n,
+            "queued" => c.queued = n,
+            "running" => c.running = n,
+            "done" => c.done = n,
+            "failed" => c.failed = n,
+            _ => c.skipped += n,
+        }
+    }
+    Ok(c)
+}
+
+/// Attempts each unit of a job took (the resume test counts recomputed units).
+pub async fn unit_attempts(db: &SqlitePool, job_id: &str) -> Result<Vec<i64>, StoreError> {
+    Ok(
+        sqlx::query_scalar("SELECT attempts FROM units WHERE job_id = ? ORDER BY idx")
+            .bind(job_id)
+            .fetch_all(db)
+            .await?,
+    )
+}
+
+/// The SET clause returning running units to the queue, or failing those
+/// that used their attempts: ?1 max attempts, ?2 the failure's message.
+const UNIT_REQUEUE_SET: &str = "status = CASE WHEN attempts >= ?1 THEN 'failed' ELSE 'queued' END,
+     error = CASE WHEN attempts >= ?1 THEN ?2 ELSE NULL END,
+     progress = 0, lease_until = NULL";
+
+/// Returns a unit running under `claim` to the queue (shutdown), or fails
+/// it when it has used its attempts.
+pub async fn requeue_unit(
+    db: &SqlitePool,
+    u: &ClaimedUnit,
+    max_attempts: i64,
+    why: &str,
+) -> Result<bool, StoreError> {
+    let r = sqlx::query(&format!(
+        "UPDATE units SET {UNIT_REQUEUE_SET} WHERE job_id = ?3 AND idx = ?4 AND claim = ?5 AND status = 'running'"
+    ))
+    .bind(max_attempts)
+    .bind(format!("failed after {max_attempts} attempts; last: {why}"))
+    .bind(&u.job_id)
+    .bind(u.idx)
+    .bind(u.claim)
+    .execute(db)
+    .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// Units and assemblies left running by a process that is gone (at start,
+/// holding the database's lock): units back to the queue (or failed after
+/// their attempts: a unit that crashed the server on each attempt is not
+/// retried forever), assemblies free to be claimed again. Returns the
+/// units moved.
+pub async fn recover_units(db: &SqlitePool, max_attempts: i64) -> Result<u64, StoreError> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let r = sqlx::query(&format!(
+        "UPDATE units SET {UNIT_REQUEUE_SET} WHERE status = 'running'"
+    ))
+    .bind(max_attempts)
+    .bind(format!(
+        "failed: the server stopped during each of its {max_attempts} attempts"
+    ))
+    .execute(&mut *tx)
+    .await?;
+    sqlx::query("UPDATE jobs SET lease_until = NULL WHERE status = 'running'")
+        .execute(&mut *tx)
+        .await?;
+    tx.commit().await?;
+    Ok(r.rows_affected())
+}
+
+/// Units whose lease expired go back to the queue (or fail after their
+/// attempts) and expired assemblies become claimable again. Returns the
+/// jobs concerned.
+pub async fn sweep_units(db: &SqlitePool, max_attempts: i64) -> Result<Vec<String>, StoreError> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let mut ids: Vec<String> = sqlx::query_scalar(&format!(
+        "UPDATE units SET {UNIT_REQUEUE_SET} WHERE status = 'running' AND lease_until < ?3 RETURNING job_id"
+    ))
+    .bind(max_attempts)
+    .bind(format!(
+        "failed: its lease expired on each of its {max_attempts} attempts"
+    ))
+    .bind(epoch_s())
+    .fetch_all(&mut *tx)
+    .await?;
+    let jobs: Vec<String> = sqlx::query_scalar(
+        "UPDATE jobs SET lease_until = NULL WHERE status = 'running' AND lease_until < ? RETURNING id",
+    )
+    .bind(epoch_s())
+    .fetch_all(&mut *tx)
+    .await?;
+    tx.commit().await?;
+    ids.extend(jobs);
+    ids.sort();
+    ids.dedup();
+    Ok(ids)
+}
