@@ -319,6 +319,21 @@ paths:
               schema: {type: string}
         "404": {$ref: "#/components/responses/Problem"}
         default: {$ref: "#/components/responses/Problem"}
+  /jobs/{jobId}/results.geojson:
+    get:
+      summary: The result over its profile's alignment (RFC 7946), a LineString per segment with its figures
+      operationId: resultsGeojson
+      parameters:
+        - {name: jobId, in: path, required: true, schema: {type: string}}
+      responses:
+        "200":
+          description: a FeatureCollection
+          content:
+            application/geo+json:
+              schema: {type: object}
+        "404": {$ref: "#/components/responses/Problem"}
+        "422": {$ref: "#/components/responses/Problem"}
+        default: {$ref: "#/components/responses/Problem"}
   /jobs/{jobId}/patches.csv:
     get:
       summary: Every patch the result counts, a row per (segment, patch, velocity)
@@ -435,6 +450,60 @@ paths:
           content:
             text/csv:
               schema: {type: string}
+        "404": {$ref: "#/components/responses/Problem"}
+        default: {$ref: "#/components/responses/Problem"}
+  /profiles/{profileId}/alignment:
+    put:
+      summary: Set a survey line's alignment (chainage to WGS 84 longitude, latitude)
+      description: >
+        text/csv rows chainage_m,longitude,latitude (a header line allowed),
+        chainage increasing, in the frame of the job's start_chainage_m; used by
+        GET /jobs/{jobId}/results.geojson.
+      operationId: putAlignment
+      parameters:
+        - {name: profileId, in: path, required: true, schema: {type: string}}
+      requestBody:
+        required: true
+        content:
+          text/csv:
+            schema: {type: string}
+      responses:
+        "200":
+          description: the alignment's point count and chainage range
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  profile: {type: string}
+                  points: {type: integer}
+                  chainage_m: {type: array, items: {type: number}}
+        "403": {$ref: "#/components/responses/Problem"}
+        "404": {$ref: "#/components/responses/Problem"}
+        "415": {$ref: "#/components/responses/Problem"}
+        "422": {$ref: "#/components/responses/Problem"}
+        default: {$ref: "#/components/responses/Problem"}
+    get:
+      summary: A profile's alignment as CSV
+      operationId: getAlignment
+      parameters:
+        - {name: profileId, in: path, required: true, schema: {type: string}}
+      responses:
+        "200":
+          description: chainage_m,longitude,latitude rows
+          content:
+            text/csv:
+              schema: {type: string}
+        "404": {$ref: "#/components/responses/Problem"}
+        default: {$ref: "#/components/responses/Problem"}
+    delete:
+      summary: Remove a profile's alignment
+      operationId: deleteAlignment
+      parameters:
+        - {name: profileId, in: path, required: true, schema: {type: string}}
+      responses:
+        "204": {description: removed}
+        "403": {$ref: "#/components/responses/Problem"}
         "404": {$ref: "#/components/responses/Problem"}
         default: {$ref: "#/components/responses/Problem"}
   /profiles/{profileId}/psd:

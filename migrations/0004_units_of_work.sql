@@ -8,6 +8,9 @@
 ALTER TABLE profiles ADD COLUMN origin_mm REAL;
 ALTER TABLE profiles ADD COLUMN dropout_index BLOB;
 ALTER TABLE profiles ADD COLUMN msd TEXT;
+-- A survey line's alignment, chainage -> WGS 84 longitude, latitude, as
+-- JSON [[chainage_m, lon, lat]] (for results.geojson); NULL without one.
+ALTER TABLE profiles ADD COLUMN alignment TEXT;
 
 -- A unit: `held` waits for the precision target to ask for it, `skipped`
 -- was never needed. `claim` is the unit's fencing token: a worker writes

@@ -128,6 +128,19 @@ pub struct SimulateArgs {
     /// Also write every patch's figures as CSV to this file.
     #[arg(long, value_name = "FILE")]
     pub patches_csv: Option<PathBuf>,
+    /// A survey line's alignment: CSV rows chainage_m,longitude,latitude
+    /// (WGS 84 degrees, in the chainage of --start-chainage-m), for --geojson.
+    #[arg(long, value_name = "FILE", requires = "geojson")]
+    pub alignment: Option<PathBuf>,
+    /// Write the result over the alignment as GeoJSON (RFC 7946), a
+    /// LineString per segment with its figures, to this file.
+    #[arg(long, value_name = "FILE", requires = "alignment")]
+    pub geojson: Option<PathBuf>,
+    /// Write the plots the service draws (convergence, friction,
+    /// penetration, shape, spread and, for a survey, road) as SVG into this
+    /// directory.
+    #[arg(long, value_name = "DIR")]
+    pub plots: Option<PathBuf>,
     /// Worker threads for the units of work [default: the number of cores].
     #[arg(long)]
     pub threads: Option<usize>,
@@ -281,6 +294,16 @@ pub fn run(a: SimulateArgs, o: &mut String) -> anyhow::Result<()> {
     let (raw, s, label) = a.profile_args.load(a.profile.as_deref())?;
     let profile = JobProfile::with_settings(&label, &raw, &s)?;
     let inputs = a.inputs()?;
+    // Read before the run, so a bad alignment does not waste it.
+    let alignment = match &a.alignment {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| path.display().to_string())?;
+            let al = wetgrip_core::plots::Alignment::from_csv(&text)
+                .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+            Some((path.clone(), al))
+        }
+        None => None,
+    };
     let threads = a
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
@@ -321,6 +344,30 @@ pub fn run(a: SimulateArgs, o: &mut String) -> anyhow::Result<()> {
     if let Some(path) = &a.patches_csv {
         std::fs::write(path, wetgrip_core::plots::patches_csv(&doc))
             .with_context(|| path.display().to_string())?;
+    }
+    if let (Some((path, al)), Some(out_path)) = (&alignment, &a.geojson) {
+        let geo = wetgrip_core::plots::geojson(&doc, al)
+            .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+        std::fs::write(out_path, geo).with_context(|| out_path.display().to_string())?;
+    }
+    if let Some(dir) = &a.plots {
+        use wetgrip_core::plots as p;
+        std::fs::create_dir_all(dir).with_context(|| dir.display().to_string())?;
+        let v = doc.results.first().map_or(1.0, |r| r.velocity_m_s);
+        let mut svgs = vec![
+            ("convergence.svg", p::convergence(&doc)),
+            ("friction.svg", p::friction(&doc)),
+            ("penetration.svg", p::penetration(&doc)),
+            ("shape.svg", p::shape(&doc, v)),
+            ("spread.svg", p::spread(&doc)),
+        ];
+        if !doc.segments.is_empty() {
+            svgs.push(("road.svg", p::road(&doc, doc.settings.mu_threshold)));
+        }
+        for (name, svg) in svgs {
+            let path = dir.join(name);
+            std::fs::write(&path, svg?).with_context(|| path.display().to_string())?;
+        }
     }
     let s = &doc.sampling;
     out!(

@@ -1,6 +1,7 @@
 // End-to-end check of the dashboard in headless Chromium (run by .ci/run):
-// upload the example profile through the form, submit a small job, watch it
-// finish in the live job list, open its page and check the plots are shown.
+// upload the example profile through the form, submit a small survey job
+// (0.6 m segments, 2 patches each), watch it finish in the live job list,
+// open its page and check its results and segments tables and the plots.
 // With WETGRIP_KEY set (CI sets it) the server wants an API key: the page
 // must ask for it, refuse a wrong one and go on with the right one.
 // Screenshots go to $ARTIFACTS. Any console error fails the run.
@@ -64,7 +65,7 @@ async function main() {
   await page.waitForFunction(() => [...document.querySelectorAll(".plots img")].every((i) => i.complete && i.naturalWidth > 0));
   await shot("02-profile");
 
-  // Submit a small job with the form.
+  // Submit a small survey job with the form.
   await page.goto(`${base}/#/new`);
   await page.waitForSelector("#job-form");
   await page.selectOption('#job-form select[name="profile"]', profileId);
@@ -72,7 +73,10 @@ async function main() {
   await page.fill('#job-form input[name="elements"]', "300");
   await page.fill('#job-form input[name="spacing_um"]', "10");
   await page.fill('#job-form input[name="slide_mm"]', "0.5");
-  await page.fill('#job-form input[name="profile_offset_mm"]', "200");
+  await page.fill('#job-form input[name="patches"]', "2");
+  await page.fill('#job-form input[name="segment_m"]', "0.6");
+  await page.fill('#job-form input[name="start_chainage_m"]', "100");
+  await page.fill('#job-form input[name="mu_threshold"]', "0.5");
   await page.click('#job-form button[type="submit"]');
   await page.waitForURL(/#\/jobs\/[0-9a-f-]{36}$/);
   const jobId = page.url().split("/").pop();
@@ -88,12 +92,20 @@ async function main() {
   }
   await shot("03-jobs-done");
 
-  // The job page shows its four plots.
+  // The job page opens with its results table (one row per velocity, mu
+  // with its interval), the segments table (4 segments x 2 velocities: the
+  // 8 mm rest of the 1.808 m line is a short fourth one), then the six
+  // plots: the road, the spread and the four of a patch.
   await page.click(`tr[data-job="${jobId}"] a`);
+  await page.waitForSelector("#results-table");
+  const rows = await page.$$eval("#results-table tbody tr", (r) => r.map((x) => x.textContent));
+  if (rows.length !== 2 || !rows.every((t) => /\[-?\d+\.\d+, -?\d+\.\d+\]/.test(t))) throw new Error(`results table: ${rows}`);
+  const segs = await page.$$eval("#segments-table tbody tr", (r) => r.length);
+  if (segs !== 8) throw new Error(`segments table has ${segs} rows, expected 8`);
   await page.waitForSelector("#plots img");
   await page.waitForFunction(() => {
     const imgs = [...document.querySelectorAll("#plots img")];
-    return imgs.length === 4 && imgs.every((i) => i.complete && i.naturalWidth > 0);
+    return imgs.length === 6 && imgs.every((i) => i.complete && i.naturalWidth > 0);
   }, null, { timeout: 60000 });
   await shot("04-job");
 

@@ -83,8 +83,8 @@ pub use job::{
 /// SVG plots and CSV tables of result documents, profiles and materials.
 pub mod plots {
     pub use crate::report::{
-        convergence, friction, master_curve, patches_csv, penetration, profile, psd, results_csv,
-        shape, PlotError,
+        convergence, friction, geojson, master_curve, patches_csv, penetration, profile, psd,
+        results_csv, road, shape, spread, Alignment, PlotError, MAX_ALIGNMENT_POINTS,
     };
 }
 

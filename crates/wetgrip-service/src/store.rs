@@ -47,7 +47,7 @@ pub enum StoreError {
         hint: &'static str,
     },
     /// A built-in row, which no tenant may delete.
-    #[error("{0} is built in and cannot be deleted")]
+    #[error("{0} is built in and cannot be changed or deleted")]
     BuiltIn(String),
     /// The request's state change lost against another (the job moved on).
     #[error("job '{id}' is {status}; {detail}")]
@@ -394,6 +394,53 @@ pub async fn set_prepared(db: &SqlitePool, id: &str, p: &PreparedRow) -> Result<
     .execute(db)
     .await?;
     Ok(())
+}
+
+/// Sets (or with `None` removes) the alignment of a profile of `tenant`.
+pub async fn set_alignment(
+    db: &SqlitePool,
+    tenant: &str,
+    id: &str,
+    alignment: Option<&str>,
+) -> Result<(), StoreError> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let owner: Option<Option<String>> = sqlx::query_scalar(&format!(
+        "SELECT tenant FROM profiles WHERE id = ? AND {VISIBLE}"
+    ))
+    .bind(id)
+    .bind(tenant)
+    .fetch_optional(&mut *tx)
+    .await?;
+    match owner {
+        None => return Err(profile_not_found(id)),
+        Some(None) => return Err(StoreError::BuiltIn(format!("profile '{id}'"))),
+        Some(Some(_)) => {}
+    }
+    sqlx::query("UPDATE profiles SET alignment = ? WHERE id = ? AND tenant = ?")
+        .bind(alignment)
+        .bind(id)
+        .bind(tenant)
+        .execute(&mut *tx)
+        .await?;
+    tx.commit().await?;
+    Ok(())
+}
+
+/// A profile's alignment (JSON `[[chainage_m, lon, lat]]`), if it has one
+/// and `tenant` may read it.
+pub async fn get_alignment(
+    db: &SqlitePool,
+    tenant: &str,
+    id: &str,
+) -> Result<Option<String>, StoreError> {
+    let row: Option<Option<String>> = sqlx::query_scalar(&format!(
+        "SELECT alignment FROM profiles WHERE id = ? AND {VISIBLE}"
+    ))
+    .bind(id)
+    .bind(tenant)
+    .fetch_optional(db)
+    .await?;
+    row.ok_or_else(|| profile_not_found(id))
 }
 
 /// A profile's raw upload.

@@ -316,7 +316,42 @@ async fn a_survey_job_reports_segments_whose_intervals_match_their_patches() {
     let srv = start_with("survey", |c| c.workers = 2).await;
     let c = client();
     let base = &srv.base;
-    let body = json!({"inputs": {"profile": "captif-station-0", "elements": 300, "spacing_um": 10.0,
+    // The example as an upload of this tenant's, so that it may carry an
+    // alignment: 100 m to 102 m of chainage due east along 47 N.
+    let profile = upload_example(&c, base).await;
+    let r = c
+        .put(format!("{base}/profiles/captif-station-0/alignment"))
+        .header("content-type", "text/csv")
+        .body("0,8,47\n1000,9,47\n")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 403, "a built-in is not changed");
+    let r = c
+        .put(format!("{base}/profiles/{profile}/alignment"))
+        .header("content-type", "text/csv")
+        .body("chainage_m,longitude,latitude\n100,8.0,47\n100,8.1,47\n")
+        .send()
+        .await
+        .unwrap();
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(v["field"], "body", "{v}");
+    assert!(
+        v["detail"]
+            .as_str()
+            .unwrap()
+            .contains("line 3: chainage must increase"),
+        "{v}"
+    );
+    let r = c
+        .put(format!("{base}/profiles/{profile}/alignment"))
+        .header("content-type", "text/csv")
+        .body("chainage_m,longitude,latitude\n99,8.0,47\n103,8.004,47\n")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200, "{:?}", r.text().await);
+    let body = json!({"inputs": {"profile": profile, "elements": 300, "spacing_um": 10.0,
         "slide_mm": 0.5, "velocities_m_s": [1.0], "segment_m": 0.6, "patches": 3,
         "start_chainage_m": 100.0, "mu_threshold": 0.5}});
     let job = submit(&c, base, &body).await;
@@ -410,5 +445,95 @@ async fn a_survey_job_reports_segments_whose_intervals_match_their_patches() {
         .await
         .unwrap();
     assert_eq!(patches.lines().count(), 13, "{patches}");
+    // GeoJSON: a LineString per segment, its ends where the alignment puts
+    // the segment's chainages (1e-3 degrees of longitude per metre).
+    let r = c
+        .get(format!("{base}/jobs/{job}/results.geojson"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.headers()["content-type"], "application/geo+json");
+    let geo: Value = r.json().await.unwrap();
+    let features = geo["features"].as_array().unwrap();
+    assert_eq!(features.len(), segments.len());
+    for (f, g) in features.iter().zip(segments) {
+        let line = f["geometry"]["coordinates"].as_array().unwrap();
+        let lon = |p: &Value| p[0].as_f64().unwrap();
+        let start = g["start_chainage_m"].as_f64().unwrap();
+        let end = g["end_chainage_m"].as_f64().unwrap();
+        assert!(
+            (lon(&line[0]) - (8.0 + 1e-3 * (start - 99.0))).abs() < 1e-9,
+            "{f}"
+        );
+        assert!((lon(&line[line.len() - 1]) - (8.0 + 1e-3 * (end - 99.0))).abs() < 1e-9);
+        assert_eq!(
+            f["properties"]["results"][0]["mu"],
+            g["results"][0]["sampling"]["mu"]
+        );
+    }
+    srv.shutdown().await;
+}
+
+/// Issue 14: a 1 km survey line sampled every 0.5 mm (two million points,
+/// built here from a seed rather than shipped) uploads under the default
+/// body limit, is stored, and a survey job over it (10 segments of 100 m,
+/// one tiny patch each) runs to the end. The profile's metadata counts every
+/// sample; the storage quota counts its bytes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_kilometre_line_of_two_million_points_uploads_and_runs_by_segment() {
+    let srv = start_with("kilometre", |c| c.workers = 2).await;
+    let c = client();
+    let base = &srv.base;
+    let n = 2_000_001;
+    let h = wetgrip_core::SelfAffine {
+        n,
+        dx_m: 0.5e-3,
+        hurst: 0.8,
+        rolloff_wavelength_m: 5e-3,
+        rms_m: 0.4e-3,
+        seed: 14,
+    }
+    .generate();
+    let mut csv = String::with_capacity(n * 10);
+    for v in &h {
+        use std::fmt::Write as _;
+        let _ = writeln!(csv, "{:.4}", v * 1e3);
+    }
+    let bytes = csv.len();
+    assert!(bytes > 10_000_000, "{bytes} bytes");
+    let r = c
+        .post(format!(
+            "{base}/profiles?spacing_mm=0.5&unit=mm&name=kilometre"
+        ))
+        .header("content-type", "text/csv")
+        .body(csv)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201, "{:?}", r.text().await);
+    let p: Value = r.json().await.unwrap();
+    let id = p["id"].as_str().unwrap().to_string();
+    assert_eq!(p["metrics"]["samples"], n, "{}", p["metrics"]);
+    // A 10 mm contact: Persson needs 2 pi / (N dx) below the sampling's pi / 0.5 mm.
+    let body = json!({"inputs": {"profile": id, "elements": 1000, "spacing_um": 10.0, "slide_mm": 0.2,
+        "windows": 2, "velocities_m_s": [1.0], "segment_m": 100.0, "patches": 1, "thermal": false}});
+    let job = submit(&c, base, &body).await;
+    let st = wait_for(&c, base, &job, &["successful", "failed"]).await;
+    assert_eq!(st["status"], "successful", "{st}");
+    let doc: Value = c
+        .get(format!("{base}/jobs/{job}/results"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let segments = doc["segments"].as_array().unwrap();
+    assert_eq!(segments.len(), 10, "1 km in 100 m segments");
+    for g in segments {
+        assert!(g["error"].is_null(), "{g}");
+        assert!(g["mpd_mm"].as_f64().unwrap() > 0.0, "{g}");
+    }
+    eprintln!("a 1 km line of {n} points ({bytes} bytes of CSV) uploaded and run in 10 segments");
     srv.shutdown().await;
 }

@@ -673,5 +673,8 @@ pub fn patches_csv(doc: &ResultDocument) -> String {
     s
 }
 
+mod survey;
+pub use survey::{geojson, road, spread, Alignment, MAX_ALIGNMENT_POINTS};
+
 #[cfg(test)]
 mod tests;

@@ -133,3 +133,88 @@ fn profile_and_material_plots_hold_their_series() {
     }
     assert!(has_text(&svg, "tan delta") && has_text(&svg, "frequency (Hz)"));
 }
+
+fn small_survey() -> ResultDocument {
+    let raw = example::profile();
+    let p = JobProfile::new(
+        "example",
+        &raw,
+        Some(example::CROP_M.0),
+        Some(example::CROP_M.1),
+    )
+    .unwrap();
+    let inputs = JobInputs {
+        elements: 200,
+        spacing_um: 10.0,
+        slide_mm: 0.3,
+        windows: 4,
+        velocities_m_s: vec![1.0],
+        patches: Some(3),
+        segment_m: Some(0.6),
+        start_chainage_m: 1000.0,
+        mu_threshold: Some(0.5),
+        ..JobInputs::default()
+    };
+    run_job(&p, &Material::builtin(), &inputs, 2, &Default::default()).unwrap()
+}
+
+#[test]
+fn an_alignment_is_read_checked_and_interpolated() {
+    let a = Alignment::from_csv("chainage_m,longitude,latitude\n0,10,50\n100,11,52\n").unwrap();
+    // Linear between points: a quarter of the way, exactly.
+    assert_eq!(a.at(25.0), Some([10.25, 50.5]));
+    assert_eq!(a.at(100.0), Some([11.0, 52.0]));
+    assert_eq!(a.at(100.5), None, "beyond its end");
+    for (bad, says) in [
+        ("0,10,50\n0,11,52\n", "line 2: chainage must increase"),
+        ("0,10,50\n1,200,52\n", "longitude must be -180 to 180"),
+        ("0,10\n1,11\n", "expected 3 columns"),
+        ("0,10,50\n", "at least 2 points"),
+        ("0,10,50\nx,y,z\n", "line 2: expected three numbers"),
+    ] {
+        let e = Alignment::from_csv(bad).unwrap_err();
+        assert!(e.contains(says), "{bad:?}: {e}");
+    }
+}
+
+#[test]
+fn survey_outputs_hold_one_feature_bar_and_dot_per_segment_and_patch() {
+    let doc = small_survey();
+    let n = doc.segments.len();
+    assert!(n >= 3, "{n}");
+    // A straight alignment due north, 1e-5 degrees per metre.
+    let a = Alignment::from_csv("999,5,45\n1003,5,45.00004\n").unwrap();
+    let g: serde_json::Value = serde_json::from_str(&geojson(&doc, &a).unwrap()).unwrap();
+    assert_eq!(g["type"], "FeatureCollection");
+    let features = g["features"].as_array().unwrap();
+    assert_eq!(features.len(), n);
+    for (f, s) in features.iter().zip(&doc.segments) {
+        assert_eq!(f["geometry"]["type"], "LineString");
+        let c = f["geometry"]["coordinates"].as_array().unwrap();
+        let lat0 = c[0][1].as_f64().unwrap();
+        let lat1 = c[c.len() - 1][1].as_f64().unwrap();
+        assert!((lat0 - (45.0 + 1e-5 * (s.start_chainage_m - 999.0))).abs() < 1e-9);
+        assert!((lat1 - (45.0 + 1e-5 * (s.end_chainage_m - 999.0))).abs() < 1e-9);
+        assert_eq!(f["properties"]["start_chainage_m"], s.start_chainage_m);
+        assert_eq!(
+            f["properties"]["results"][0]["mu"]["mean"],
+            serde_json::json!(s.results[0].sampling.mu.as_ref().unwrap().mean)
+        );
+    }
+    // An alignment that stops short is refused, naming both ranges.
+    let short = Alignment::from_csv("999,5,45\n1001,5,45.00002\n").unwrap();
+    let e = geojson(&doc, &short).unwrap_err();
+    assert!(e.contains("covers chainage 999 to 1001 m"), "{e}");
+    // The road plot: a dot per segment, an MPD cross series, the threshold.
+    let svg = road(&doc, Some(0.5)).unwrap();
+    assert_eq!(count(&svg, "circle"), n, "one dot per segment");
+    assert!(has_text(&svg, "threshold 0.5") && has_text(&svg, "MPD (mm)"));
+    // The spread: a dot per patch plus the mean.
+    let patches: usize = doc
+        .segments
+        .iter()
+        .map(|s| s.results[0].sampling.patches.len())
+        .sum();
+    let svg = spread(&doc).unwrap();
+    assert_eq!(count(&svg, "circle"), patches + 1);
+}

@@ -143,23 +143,73 @@ async function jobPage(mine, id) {
     if (s.status === "successful" && !plots.childElementCount) {
       const doc = await api(`/jobs/${id}/results`);
       const v = doc.results.length ? doc.results[Math.floor(doc.results.length / 2)].velocity_m_s : 1;
+      const survey = (doc.segments || []).length > 0;
+      tables.replaceChildren(resultsTable(doc), ...(survey ? [segmentsTable(doc)] : []));
       plots.replaceChildren(
+        ...(survey ? [plot(`/jobs/${id}/plots/road.svg`, "grip along the road: mu per segment with its 95 % interval, MPD, the threshold")] : []),
+        plot(`/jobs/${id}/plots/spread.svg`, "patch spread per velocity: mu of every patch, mean and 95 % interval"),
         plot(`/jobs/${id}/plots/friction.svg`, "equilibrium mu against velocity, with Persson"),
-        plot(`/jobs/${id}/plots/convergence.svg`, "mu per report window"),
+        plot(`/jobs/${id}/plots/convergence.svg`, "mu per report window (patch 0)"),
         plot(`/jobs/${id}/plots/penetration.svg`, "penetration depth and mean separation"),
-        plot(`/jobs/${id}/plots/shape.svg?velocity=${v}`, `deformed rubber at ${v} m/s`));
+        plot(`/jobs/${id}/plots/shape.svg?velocity=${v}`, `deformed rubber at ${v} m/s (patch 0)`));
       downloads.replaceChildren("Downloads: ", el("a", { href: `/jobs/${id}/results` }, "result document (JSON)"), " · ",
-        el("a", { href: `/jobs/${id}/results.csv` }, "summary (CSV)"));
+        el("a", { href: `/jobs/${id}/results.csv` }, "results (CSV)"), " · ",
+        el("a", { href: `/jobs/${id}/patches.csv` }, "every patch (CSV)"), " · ",
+        el("a", { href: `/jobs/${id}/results.geojson` }, "GeoJSON (needs the profile's alignment)"));
       inputs.replaceChildren(el("h3", {}, "Inputs"), el("pre", {}, JSON.stringify(doc.settings, null, 1)));
     }
   };
+  const tables = el("section", { id: "results" });
   const inputs = el("section", { id: "inputs" });
   const dismiss = el("button", { class: "secondary", onclick: async () => {
     try { clearError(); await api(`/jobs/${id}`, { method: "DELETE" }); location.hash = "#/jobs"; } catch (e) { showError(e.message); }
   } }, TERMINAL.includes(info.status) ? "Delete job" : "Dismiss job");
-  show(mine, el("h2", {}, `Job ${id}`), status, el("p", {}, dismiss), downloads, plots, inputs);
+  show(mine, el("h2", {}, `Job ${id}`), status, el("p", {}, dismiss), tables, downloads, plots, inputs);
   await render(info);
   if (!TERMINAL.includes(info.status)) follow(mine, id, (s) => render(s).catch((e) => showError(e.message)));
+}
+
+// A number with `digits` decimals, or a dash when absent.
+function num(x, digits = 4) {
+  return x === null || x === undefined || Number.isNaN(x) ? "-" : Number(x).toFixed(digits);
+}
+
+// A statistic as "mean [low, high]" (the 95 % interval of MODEL.md 7.1).
+function withInterval(st, digits = 4) {
+  if (!st) return "-";
+  return st.ci95 ? `${num(st.mean, digits)} [${num(st.ci95[0], digits)}, ${num(st.ci95[1], digits)}]` : num(st.mean, digits);
+}
+
+function table(id, head, rows) {
+  return el("table", { id },
+    el("thead", {}, el("tr", {}, ...head.map((h) => el("th", {}, h)))),
+    el("tbody", {}, ...rows.map((r) => el("tr", {}, ...r.map((c) => el("td", {}, c))))));
+}
+
+// The job's figures per velocity: what a user reads first.
+function resultsTable(doc) {
+  return table("results-table",
+    ["v (m/s)", "patches", "mu [95 %]", "mu_work", "depth (mm)", "contact", "dT max (degC)", "Persson mu"],
+    doc.results.map((r) => {
+      const s = r.sampling || {};
+      return [num(r.velocity_m_s, 2), String(s.mu ? s.mu.n : 1), s.mu ? withInterval(s.mu) : num(r.friction.mu),
+        num(r.friction.mu_work), num(r.penetration.depth_mm), num(r.penetration.contact_ratio, 3),
+        num(r.friction.temperature_rise_max_c, 1), num(r.persson_mu)];
+    }));
+}
+
+// A survey's segments: chainage, MPD, mu per velocity, the flag.
+function segmentsTable(doc) {
+  const rows = [];
+  for (const g of doc.segments) {
+    if (g.error) { rows.push([String(g.index), `${num(g.start_chainage_m, 1)}-${num(g.end_chainage_m, 1)}`, "-", "-", `failed: ${g.error}`, ""]); continue; }
+    for (const r of g.results) {
+      const s = r.sampling;
+      const flag = s.flagged_certain ? "below (certain)" : s.flagged ? "below" : "";
+      rows.push([String(g.index), `${num(g.start_chainage_m, 1)}-${num(g.end_chainage_m, 1)}`, num(g.mpd_mm, 3), num(r.velocity_m_s, 2), withInterval(s.mu), flag]);
+    }
+  }
+  return table("segments-table", ["segment", "chainage (m)", "MPD (mm)", "v (m/s)", "mu [95 %]", "flag"], rows);
 }
 
 function field(label, input) {
@@ -169,7 +219,8 @@ function field(label, input) {
 // The inputs shown first; every other input of the process description is
 // under "All model settings". Titles, types and defaults come from the
 // server (GET /processes/wet-grip), derived from the job inputs themselves.
-const FIRST_INPUTS = ["velocities_m_s", "temperature_c", "pressure_mpa", "elements", "spacing_um", "slide_mm", "profile_offset_mm"];
+const FIRST_INPUTS = ["velocities_m_s", "temperature_c", "pressure_mpa", "elements", "spacing_um", "slide_mm",
+  "patches", "ci_target_rel", "segment_m", "start_chainage_m", "mu_threshold", "profile_offset_mm"];
 
 // An input element for one described input, named after it.
 function inputFor(name, schema) {

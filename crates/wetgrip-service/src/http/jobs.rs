@@ -33,6 +33,7 @@ pub fn router() -> Router<Arc<AppState>> {
         .route("/jobs/{id}/results", get(job_results))
         .route("/jobs/{id}/results.csv", get(job_results_csv))
         .route("/jobs/{id}/patches.csv", get(job_patches_csv))
+        .route("/jobs/{id}/results.geojson", get(job_results_geojson))
         .route("/jobs/{id}/events", get(job_events))
 }
 
@@ -294,6 +295,43 @@ async fn job_results(
         "application/json",
         result_text(&s, &tenant, &id, "results").await?,
     ))
+}
+
+/// `GET /jobs/{id}/results.geojson`: the result over its profile's
+/// alignment (RFC 7946), a LineString per segment with its figures.
+async fn job_results_geojson(
+    axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
+    Path(id): Path<String>,
+) -> Result<Response, AppError> {
+    let job = store::get_job(&s.db, &tenant, &id).await?;
+    let profile = job.profile_id.clone().ok_or_else(|| {
+        AppError::NotFound(format!(
+            "the profile of job '{id}' (it was deleted, and its alignment with it)"
+        ))
+    })?;
+    let text = store::get_alignment(&s.db, &tenant, &profile)
+        .await?
+        .ok_or_else(|| {
+            AppError::NotFound(format!(
+                "an alignment of profile '{profile}' (PUT /profiles/{profile}/alignment with chainage_m,longitude,latitude rows)"
+            ))
+        })?;
+    let doc = result_document(&s, &tenant, &id, "results.geojson").await?;
+    let geo = s
+        .cpu
+        .run(move || {
+            let points: Vec<(f64, f64, f64)> =
+                serde_json::from_str(&text).map_err(|e| e.to_string())?;
+            wetgrip_core::plots::geojson(&doc, &wetgrip_core::plots::Alignment { points })
+        })
+        .await
+        .map_err(|e| AppError::Internal(format!("writing the GeoJSON: {e}")))?
+        .map_err(|detail| AppError::Invalid {
+            field: "alignment".into(),
+            detail,
+        })?;
+    Ok(typed("application/geo+json", geo))
 }
 
 /// `GET /jobs/{id}/patches.csv`: every patch the result counts.

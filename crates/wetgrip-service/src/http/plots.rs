@@ -57,6 +57,8 @@ async fn job_plot(
         "friction.svg",
         "penetration.svg",
         "shape.svg",
+        "road.svg",
+        "spread.svg",
     ];
     if !known.contains(&plot.as_str()) {
         return Err(AppError::NotFound(format!(
@@ -65,7 +67,14 @@ async fn job_plot(
         )));
     }
     let doc = result_document(&s, &tenant, &id, "plots").await?;
+    if plot == "road.svg" && doc.segments.is_empty() {
+        return Err(AppError::NotFound(format!(
+            "plot 'road.svg' of job '{id}': it is drawn for survey jobs (with segment_m)"
+        )));
+    }
     draw(&s, move || match plot.as_str() {
+        "road.svg" => plots::road(&doc, doc.settings.mu_threshold),
+        "spread.svg" => plots::spread(&doc),
         "convergence.svg" => plots::convergence(&doc),
         "friction.svg" => plots::friction(&doc),
         "penetration.svg" => plots::penetration(&doc),

@@ -25,6 +25,12 @@ pub fn router() -> Router<Arc<AppState>> {
         .route("/profiles/{id}", get(profile).delete(delete_profile))
         .route("/profiles/{id}/data", get(profile_data))
         .route("/profiles/{id}/psd", get(profile_psd))
+        .route(
+            "/profiles/{id}/alignment",
+            get(get_alignment)
+                .put(put_alignment)
+                .delete(delete_alignment),
+        )
 }
 
 fn profile_doc(p: &ProfileRow) -> Value {
@@ -245,4 +251,71 @@ async fn profile_psd(
             detail: why,
         }),
     }
+}
+
+/// `PUT /profiles/{id}/alignment`: a survey line's alignment as
+/// `text/csv` rows `chainage_m,longitude,latitude` (WGS 84 degrees, the
+/// chainage of the job's `start_chainage_m` frame, increasing), for
+/// `GET /jobs/{id}/results.geojson`.
+async fn put_alignment(
+    axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
+    Path(id): Path<String>,
+    headers: axum::http::HeaderMap,
+    Body(body): Body,
+) -> Result<Response, AppError> {
+    let ct = content_type(&headers);
+    if !(ct.starts_with("text/csv") || ct.starts_with("text/plain")) {
+        return Err(AppError::UnsupportedMediaType(format!(
+            "an alignment is text/csv rows chainage_m,longitude,latitude, got '{ct}'"
+        )));
+    }
+    let parsed = s
+        .cpu
+        .run(move || {
+            let text = std::str::from_utf8(&body).map_err(|e| format!("not UTF-8 text: {e}"))?;
+            wetgrip_core::plots::Alignment::from_csv(text)
+        })
+        .await
+        .map_err(|e| AppError::Internal(format!("reading the alignment: {e}")))?
+        .map_err(|detail| AppError::Invalid {
+            field: "body".into(),
+            detail,
+        })?;
+    let json =
+        serde_json::to_string(&parsed.points).map_err(|e| AppError::Internal(e.to_string()))?;
+    store::set_alignment(&s.db, &tenant, &id, Some(&json)).await?;
+    let (first, last) = (parsed.points[0].0, parsed.points[parsed.points.len() - 1].0);
+    Ok(json_response(
+        StatusCode::OK,
+        json!({"profile": id, "points": parsed.points.len(), "chainage_m": [first, last]}),
+    ))
+}
+
+/// `GET /profiles/{id}/alignment`: the alignment as CSV.
+async fn get_alignment(
+    axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
+    Path(id): Path<String>,
+) -> Result<Response, AppError> {
+    let text = store::get_alignment(&s.db, &tenant, &id)
+        .await?
+        .ok_or_else(|| AppError::NotFound(format!("an alignment of profile '{id}'")))?;
+    let points: Vec<(f64, f64, f64)> = serde_json::from_str(&text)
+        .map_err(|e| AppError::Internal(format!("stored alignment of '{id}': {e}")))?;
+    let mut csv = String::from("chainage_m,longitude,latitude\n");
+    for (c, lon, lat) in points {
+        let _ = writeln!(csv, "{c},{lon},{lat}");
+    }
+    Ok(typed("text/csv", csv))
+}
+
+/// `DELETE /profiles/{id}/alignment`.
+async fn delete_alignment(
+    axum::extract::State(s): Shared,
+    Extension(Tenant(tenant)): Extension<Tenant>,
+    Path(id): Path<String>,
+) -> Result<Response, AppError> {
+    store::set_alignment(&s.db, &tenant, &id, None).await?;
+    Ok(StatusCode::NO_CONTENT.into_response())
 }
