@@ -248,3 +248,118 @@ fn keys_are_created_listed_and_revoked() {
     assert!(err.contains("tenant"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Issue 14 through the CLI: a synthetic survey line (`wetgrip synth`, 3 m
+/// seeded) in 1 m segments with 3 patches; the table lists every segment
+/// with its interval, `--csv` has a row per segment, `--patches-csv` one per
+/// patch, `--geojson` a LineString per segment over `--alignment`, `--plots`
+/// the road and spread SVGs among the rest; the JSON's segment means are
+/// those of its own patch values.
+#[test]
+fn simulate_samples_a_survey_line_by_segment_with_its_outputs() {
+    let dir = std::env::temp_dir().join(format!("wetgrip-cli-survey-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (code, line, err) = wetgrip(&["synth", "--length-m", "3", "--seed", "3"]);
+    assert_eq!(code, 0, "{err}");
+    let line_path = dir.join("line.csv");
+    std::fs::write(&line_path, line).unwrap();
+    let alignment = dir.join("alignment.csv");
+    std::fs::write(
+        &alignment,
+        "chainage_m,longitude,latitude\n9,1.0,50\n14,1.005,50\n",
+    )
+    .unwrap();
+    let (csv, patches, geo, plots) = (
+        dir.join("r.csv"),
+        dir.join("p.csv"),
+        dir.join("r.geojson"),
+        dir.join("plots"),
+    );
+    let p = |x: &std::path::Path| x.to_str().unwrap().to_string();
+    let common = [
+        "simulate",
+        "--profile",
+        &p(&line_path),
+        "--unit",
+        "mm",
+        "--segment-m",
+        "1",
+        "--start-chainage-m",
+        "10",
+        "--patches",
+        "3",
+        "--mu-threshold",
+        "0.3",
+        "--velocity",
+        "1",
+        "--elements",
+        "300",
+        "--spacing-um",
+        "10",
+        "--slide-mm",
+        "0.5",
+    ];
+    let mut args: Vec<String> = common.iter().map(|s| s.to_string()).collect();
+    for extra in [
+        ["--csv", &p(&csv)],
+        ["--patches-csv", &p(&patches)],
+        ["--alignment", &p(&alignment)],
+        ["--geojson", &p(&geo)],
+        ["--plots", &p(&plots)],
+    ] {
+        args.extend(extra.iter().map(|s| s.to_string()));
+    }
+    let argv: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (code, table, err) = wetgrip(&argv);
+    assert_eq!(code, 0, "{err}");
+    let segment_rows: Vec<&str> = table
+        .lines()
+        .filter(|l| l.trim_start().starts_with(|c: char| c.is_ascii_digit()) && l.contains('['))
+        .collect();
+    assert_eq!(
+        segment_rows.len(),
+        1 + 3,
+        "the job's row and 3 segments:\n{table}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(&csv).unwrap().lines().count(),
+        1 + 3
+    );
+    assert_eq!(
+        std::fs::read_to_string(&patches).unwrap().lines().count(),
+        1 + 9
+    );
+    let g: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&geo).unwrap()).unwrap();
+    assert_eq!(g["features"].as_array().unwrap().len(), 3);
+    // Segment 0 starts at chainage 10 m: 1 m after the alignment's first
+    // point, 1e-3 degrees of longitude per metre.
+    let lon0 = g["features"][0]["geometry"]["coordinates"][0][0]
+        .as_f64()
+        .unwrap();
+    assert!((lon0 - 1.001).abs() < 1e-9, "{lon0}");
+    for name in ["road.svg", "spread.svg", "friction.svg", "convergence.svg"] {
+        let svg = std::fs::read_to_string(plots.join(name)).unwrap();
+        assert!(svg.starts_with("<svg"), "{name}");
+    }
+    // The JSON's segment statistics are those of its own patches.
+    let mut json_args = argv.clone();
+    json_args.truncate(common.len());
+    json_args.push("--json");
+    let (code, out, err) = wetgrip(&json_args);
+    assert_eq!(code, 0, "{err}");
+    let doc: serde_json::Value = serde_json::from_str(&out).unwrap();
+    for s in doc["segments"].as_array().unwrap() {
+        let sample = &s["results"][0]["sampling"];
+        let mu: Vec<f64> = sample["patches"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p["mu"].as_f64().unwrap())
+            .collect();
+        let mean = mu.iter().sum::<f64>() / mu.len() as f64;
+        assert!((sample["mu"]["mean"].as_f64().unwrap() - mean).abs() < 1e-12);
+        assert_eq!(sample["flagged"], serde_json::json!(mean < 0.3));
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
