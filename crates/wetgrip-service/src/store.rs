@@ -396,14 +396,13 @@ pub async fn set_prepared(db: &SqlitePool, id: &str, p: &PreparedRow) -> Result<
     Ok(())
 }
 
-/// Sets (or with `None` removes) the alignment of a profile of `tenant`.
-pub async fn set_alignment(
-    db: &SqlitePool,
+/// Fails unless profile `id` is `tenant`'s own: not found when `tenant`
+/// may not read it, [`StoreError::BuiltIn`] for a built-in.
+async fn check_own_profile(
+    tx: &mut sqlx::SqliteConnection,
     tenant: &str,
     id: &str,
-    alignment: Option<&str>,
 ) -> Result<(), StoreError> {
-    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
     let owner: Option<Option<String>> = sqlx::query_scalar(&format!(
         "SELECT tenant FROM profiles WHERE id = ? AND {VISIBLE}"
     ))
@@ -412,10 +411,21 @@ pub async fn set_alignment(
     .fetch_optional(&mut *tx)
     .await?;
     match owner {
-        None => return Err(profile_not_found(id)),
-        Some(None) => return Err(StoreError::BuiltIn(format!("profile '{id}'"))),
-        Some(Some(_)) => {}
+        None => Err(profile_not_found(id)),
+        Some(None) => Err(StoreError::BuiltIn(format!("profile '{id}'"))),
+        Some(Some(_)) => Ok(()),
     }
+}
+
+/// Sets (or with `None` removes) the alignment of a profile of `tenant`.
+pub async fn set_alignment(
+    db: &SqlitePool,
+    tenant: &str,
+    id: &str,
+    alignment: Option<&str>,
+) -> Result<(), StoreError> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    check_own_profile(&mut tx, tenant, id).await?;
     sqlx::query("UPDATE profiles SET alignment = ? WHERE id = ? AND tenant = ?")
         .bind(alignment)
         .bind(id)
@@ -476,18 +486,7 @@ pub async fn list_profiles(
 /// locked" under concurrent writers instead of waiting out the busy timeout.
 pub async fn delete_profile(db: &SqlitePool, tenant: &str, id: &str) -> Result<(), StoreError> {
     let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
-    let owner: Option<Option<String>> = sqlx::query_scalar(&format!(
-        "SELECT tenant FROM profiles WHERE id = ? AND {VISIBLE}"
-    ))
-    .bind(id)
-    .bind(tenant)
-    .fetch_optional(&mut *tx)
-    .await?;
-    match owner {
-        None => return Err(profile_not_found(id)),
-        Some(None) => return Err(StoreError::BuiltIn(format!("profile '{id}'"))),
-        Some(Some(_)) => {}
-    }
+    check_own_profile(&mut tx, tenant, id).await?;
     let busy: i64 = sqlx::query_scalar(
         "SELECT COUNT(*) FROM jobs WHERE profile_id = ? AND status IN ('accepted', 'running')",
     )

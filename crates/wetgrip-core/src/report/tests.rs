@@ -3,15 +3,20 @@ use crate::job::{run_job, JobInputs, JobProfile};
 use crate::material::Material;
 use crate::texture::example;
 
-fn small_result() -> ResultDocument {
+/// The built-in example, cropped as the service's is.
+fn example_profile() -> JobProfile {
     let raw = example::profile();
-    let p = JobProfile::new(
+    JobProfile::new(
         "example",
         &raw,
         Some(example::CROP_M.0),
         Some(example::CROP_M.1),
     )
-    .unwrap();
+    .unwrap()
+}
+
+fn small_result() -> ResultDocument {
+    let p = example_profile();
     let inputs = JobInputs {
         elements: 200,
         spacing_um: 10.0,
@@ -104,14 +109,7 @@ fn job_plots_hold_their_series() {
 
 #[test]
 fn profile_and_material_plots_hold_their_series() {
-    let raw = example::profile();
-    let p = JobProfile::new(
-        "example",
-        &raw,
-        Some(example::CROP_M.0),
-        Some(example::CROP_M.1),
-    )
-    .unwrap();
+    let p = example_profile();
     let x: Vec<f64> = p.prepared.x_m.iter().map(|v| v * 1e3).collect();
     let h: Vec<f64> = p.prepared.h_m.iter().map(|v| v * 1e3).collect();
     let svg = profile(&x, &h, "example").unwrap();
@@ -135,14 +133,7 @@ fn profile_and_material_plots_hold_their_series() {
 }
 
 fn small_survey() -> ResultDocument {
-    let raw = example::profile();
-    let p = JobProfile::new(
-        "example",
-        &raw,
-        Some(example::CROP_M.0),
-        Some(example::CROP_M.1),
-    )
-    .unwrap();
+    let p = example_profile();
     let inputs = JobInputs {
         elements: 200,
         spacing_um: 10.0,
