@@ -821,10 +821,9 @@ fn run_units<'p>(
 ) -> Vec<Result<UnitResult, JobError>> {
     use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
     let n = batch.len();
-    let s = inputs.chain_settings();
     let cost: Vec<f64> = batch
         .iter()
-        .map(|&i| chain::run::work(material, &s, &[plan.velocities_m_s[units[i].velocity]]))
+        .map(|&i| plan.unit_work(material, inputs, units[i].velocity))
         .collect();
     let mut order: Vec<usize> = (0..n).collect();
     order.sort_by(|&a, &b| cost[b].total_cmp(&cost[a]));
@@ -913,7 +912,7 @@ fn run_units<'p>(
                     results.lock().unwrap_or_else(|e| e.into_inner())[slot] = Some(r);
                 }
                 // Out of units: lend this core to the ones still running.
-                cores.release_one();
+                cores.release();
             });
         }
     });

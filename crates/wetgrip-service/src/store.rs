@@ -807,6 +807,7 @@ pub async fn fail_job(
 /// Fails a queued or running job outside any claim (one that cannot even
 /// be planned at start).
 pub async fn fail_unplanned(db: &SqlitePool, id: &str, message: &str) -> Result<(), StoreError> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
     let t = now();
     sqlx::query(
         "UPDATE jobs SET status = 'failed', message = ?, finished = ?, updated = ?, lease_until = NULL
@@ -816,7 +817,22 @@ pub async fn fail_unplanned(db: &SqlitePool, id: &str, message: &str) -> Result<
     .bind(&t)
     .bind(&t)
     .bind(id)
-    .execute(db)
+    .execute(&mut *tx)
+    .await?;
+    void_units(&mut tx, id).await?;
+    tx.commit().await?;
+    Ok(())
+}
+
+/// Marks a stopped job's unfinished units dismissed: their heartbeats and
+/// results become no-ops, and no worker claims them.
+async fn void_units(tx: &mut sqlx::SqliteConnection, id: &str) -> Result<(), StoreError> {
+    sqlx::query(
+        "UPDATE units SET status = 'dismissed', lease_until = NULL
+         WHERE job_id = ? AND status IN ('held', 'queued', 'running')",
+    )
+    .bind(id)
+    .execute(&mut *tx)
     .await?;
     Ok(())
 }
@@ -851,14 +867,7 @@ pub async fn dismiss(db: &SqlitePool, tenant: &str, id: &str) -> Result<JobStatu
         .bind(id)
         .execute(&mut *tx)
         .await?;
-        // Its running units' heartbeats and results become no-ops now.
-        sqlx::query(
-            "UPDATE units SET status = 'dismissed', lease_until = NULL
-             WHERE job_id = ? AND status IN ('held', 'queued', 'running')",
-        )
-        .bind(id)
-        .execute(&mut *tx)
-        .await?;
+        void_units(&mut tx, id).await?;
     }
     tx.commit().await?;
     Ok(before)

@@ -276,22 +276,24 @@ async fn assemble_job(state: &Arc<AppState>, id: &str, claim: i64, ctx: Arc<JobC
             return;
         }
     };
-    let mut outcomes: Vec<Option<Result<UnitResult, JobError>>> = vec![None; ctx.units.len()];
-    for r in rows {
-        let Some(slot) = outcomes.get_mut(r.idx as usize) else {
-            continue;
-        };
-        *slot = Some(match (r.status.as_str(), r.result) {
-            ("done", Some(doc)) => serde_json::from_str(&doc)
-                .map_err(|e| JobError::Unit(format!("its stored result could not be read: {e}"))),
-            _ => Err(JobError::Unit(
-                r.error.unwrap_or_else(|| "failed without a reason".into()),
-            )),
-        });
-    }
     let c = ctx.clone();
+    // Thousands of unit documents are parsed off the async runtime.
     let built = tokio::task::spawn_blocking(move || {
         std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            let mut outcomes: Vec<Option<Result<UnitResult, JobError>>> = vec![None; c.units.len()];
+            for r in rows {
+                let Some(slot) = outcomes.get_mut(r.idx as usize) else {
+                    continue;
+                };
+                *slot = Some(match (r.status.as_str(), r.result) {
+                    ("done", Some(doc)) => serde_json::from_str(&doc).map_err(|e| {
+                        JobError::Unit(format!("its stored result could not be read: {e}"))
+                    }),
+                    _ => Err(JobError::Unit(
+                        r.error.unwrap_or_else(|| "failed without a reason".into()),
+                    )),
+                });
+            }
             assemble(&c.profile, &c.material, &c.inputs, &c.plan, &outcomes)
                 .map(|doc| serde_json::to_string(&doc).map_err(|e| e.to_string()))
         }))

@@ -471,13 +471,9 @@ impl Cores {
             .map(|_| CoreLease(self))
     }
 
-    fn release(&self) {
-        self.free.fetch_add(1, Ordering::AcqRel);
-    }
-
     /// Gives one core to the pool (a thread out of work lends its own).
-    pub fn release_one(&self) {
-        self.release();
+    pub fn release(&self) {
+        self.free.fetch_add(1, Ordering::AcqRel);
     }
 }
 

@@ -86,12 +86,14 @@ impl Alignment {
     /// The line from chainage `a` to `b`: its ends and the points between.
     fn line(&self, a: f64, b: f64) -> Option<Vec<[f64; 2]>> {
         let mut out = vec![self.at(a)?];
-        out.extend(
-            self.points
-                .iter()
-                .filter(|q| q.0 > a && q.0 < b)
-                .map(|q| [q.1, q.2]),
+        // The points strictly inside, found by bisection: a long alignment
+        // and many segments stay O(segments log points + points).
+        let p = &self.points;
+        let (from, to) = (
+            p.partition_point(|q| q.0 <= a),
+            p.partition_point(|q| q.0 < b),
         );
+        out.extend(p[from..to.max(from)].iter().map(|q| [q.1, q.2]));
         out.push(self.at(b)?);
         Some(out)
     }

@@ -64,23 +64,6 @@ pub struct UnitOutcome {
     pub error: Option<String>,
 }
 
-/// Counts of a job's units by status, for its status document.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
-pub struct UnitCounts {
-    /// Waiting for the precision target.
-    pub held: i64,
-    /// Waiting for a worker.
-    pub queued: i64,
-    /// Running.
-    pub running: i64,
-    /// Finished with a result.
-    pub done: i64,
-    /// Finished without one.
-    pub failed: i64,
-    /// Not needed (the precision target was reached) or dismissed.
-    pub skipped: i64,
-}
-
 /// Inserts a job's units, in the caller's transaction.
 pub(super) async fn insert_units(
     tx: &mut sqlx::SqliteConnection,
@@ -389,37 +372,6 @@ pub async fn unit_outcomes(db: &SqlitePool, job_id: &str) -> Result<Vec<UnitOutc
     .bind(job_id)
     .fetch_all(db)
     .await?)
-}
-
-/// A job's units by status.
-pub async fn unit_counts(db: &SqlitePool, job_id: &str) -> Result<UnitCounts, StoreError> {
-    let rows: Vec<(String, i64)> =
-        sqlx::query_as("SELECT status, COUNT(*) FROM units WHERE job_id = ? GROUP BY status")
-            .bind(job_id)
-            .fetch_all(db)
-            .await?;
-    let mut c = UnitCounts::default();
-    for (s, n) in rows {
-        match s.as_str() {
-            "held" => c.held = n,
-            "queued" => c.queued = n,
-            "running" => c.running = n,
-            "done" => c.done = n,
-            "failed" => c.failed = n,
-            _ => c.skipped += n,
-        }
-    }
-    Ok(c)
-}
-
-/// Attempts each unit of a job took (the resume test counts recomputed units).
-pub async fn unit_attempts(db: &SqlitePool, job_id: &str) -> Result<Vec<i64>, StoreError> {
-    Ok(
-        sqlx::query_scalar("SELECT attempts FROM units WHERE job_id = ? ORDER BY idx")
-            .bind(job_id)
-            .fetch_all(db)
-            .await?,
-    )
 }
 
 /// The SET clause returning running units to the queue, or failing those
