@@ -7,7 +7,7 @@ use anyhow::Context as _;
 use clap::Args;
 use std::fmt::Write as _;
 use std::path::PathBuf;
-use wetgrip_core::analyze;
+use wetgrip_core::JobProfile;
 
 /// The arguments.
 #[derive(Args)]
@@ -24,7 +24,9 @@ pub struct TextureArgs {
 
 pub fn run(a: TextureArgs, o: &mut String) -> anyhow::Result<()> {
     let (p, s, label) = a.profile.load(a.file.as_deref())?;
-    let m = analyze(&p, &s).with_context(|| label.clone())?;
+    // The one-pass analysis the service's upload uses: a long line is
+    // cropped and prepared in its own buffers.
+    let (_, m) = JobProfile::analyzed(&label, p, &s).with_context(|| label.clone())?;
     let r = m.report(&s);
     if a.json {
         out!(o, "{}", to_json(&r)?);

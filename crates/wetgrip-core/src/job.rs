@@ -5,7 +5,9 @@
 use crate::chain::{self, ChainError, ChainSettings, Control, Progress, RimControl};
 use crate::material::{Material, MaterialError, KELVIN_OFFSET};
 use crate::persson::PerssonError;
-use crate::texture::{self, PreparedProfile, Profile, TextureError, TextureSettings};
+use crate::texture::{
+    self, PreparedProfile, Profile, TextureError, TextureMetrics, TextureSettings,
+};
 use serde::{Deserialize, Serialize};
 
 mod assemble;
@@ -358,10 +360,36 @@ impl JobProfile {
         raw: &Profile,
         settings: &TextureSettings,
     ) -> Result<JobProfile, JobError> {
+        Ok(JobProfile::prepare(name, raw.clone(), settings)?.0)
+    }
+
+    /// [`JobProfile::with_settings`] and the profile's [`TextureMetrics`]
+    /// (as [`texture::analyze`] gives them) in one pass over the raw
+    /// profile, which it takes: an upload of a long survey line is cropped,
+    /// prepared and analysed in its own buffers, not copied for each.
+    pub fn analyzed(
+        name: &str,
+        raw: Profile,
+        settings: &TextureSettings,
+    ) -> Result<(JobProfile, TextureMetrics), TextureError> {
+        let (profile, mpd) = JobProfile::prepare(name, raw, settings)?;
+        let metrics = TextureMetrics::of_prepared(&profile.prepared, mpd, settings)?;
+        Ok((profile, metrics))
+    }
+
+    fn prepare(
+        name: &str,
+        raw: Profile,
+        settings: &TextureSettings,
+    ) -> Result<(JobProfile, texture::MpdResult), TextureError> {
         let (crop_start_m, crop_end_m) = (settings.crop_start_m, settings.crop_end_m);
-        let cropped = raw.crop(crop_start_m, crop_end_m)?;
-        let prepared = PreparedProfile::new(&cropped, settings.max_dropout_fraction)?;
-        let msd = texture::mean_profile_depth(&cropped, &settings.mpd)?
+        let origin_m = crop_start_m.unwrap_or(raw.x_m[0]);
+        let cropped = raw.into_cropped(crop_start_m, crop_end_m)?;
+        // The dropout limit is refused before the MPD is worked out, as
+        // preparing first would.
+        cropped.check_dropouts(settings.max_dropout_fraction)?;
+        let mpd = texture::mean_profile_depth(&cropped, &settings.mpd)?;
+        let msd = mpd
             .segments
             .iter()
             .map(|g| (g.start_m, g.valid.then_some(g.msd_m)))
@@ -371,22 +399,27 @@ impl JobProfile {
             hash.update(x.to_le_bytes());
             hash.update(h.to_le_bytes());
         }
-        Ok(JobProfile {
-            name: name.to_string(),
-            prepared,
-            crop_start_m,
-            crop_end_m,
-            sha256: hex(&hash.finalize()),
-            origin_m: crop_start_m.unwrap_or(raw.x_m[0]),
-            dropout_at: cropped
-                .h_m
-                .iter()
-                .enumerate()
-                .filter(|(_, h)| !h.is_finite())
-                .map(|(i, _)| i)
-                .collect(),
-            msd,
-        })
+        let dropout_at = cropped
+            .h_m
+            .iter()
+            .enumerate()
+            .filter(|(_, h)| !h.is_finite())
+            .map(|(i, _)| i)
+            .collect();
+        let prepared = PreparedProfile::from_cropped(cropped, settings.max_dropout_fraction)?;
+        Ok((
+            JobProfile {
+                name: name.to_string(),
+                prepared,
+                crop_start_m,
+                crop_end_m,
+                sha256: hex(&hash.finalize()),
+                origin_m,
+                dropout_at,
+                msd,
+            },
+            mpd,
+        ))
     }
 }
 

@@ -9,21 +9,16 @@ use serde_json::json;
 use sqlx::types::Json;
 use sqlx::SqlitePool;
 use wetgrip_core::{
-    analyze, binned_spectrum, check_limits, check_text, detect_format, estimate, example,
-    fit_hurst, material_sha256, read_profile, sha256_hex, validate, BinnedSpectrum, Format,
-    HurstFit, JobEstimate, JobInputs, JobLimits, JobPlan, JobProfile, Material, MaterialDoc,
-    PreparedProfile, ReadOptions, TextureError, TextureSettings, Unit, MAX_NAME_CHARS,
+    check_limits, check_text, detect_format, estimate, example, material_sha256, read_profile,
+    sha256_hex, validate, BinnedSpectrum, Format, HurstFit, JobEstimate, JobInputs, JobLimits,
+    JobPlan, JobProfile, Material, MaterialDoc, PreparedProfile, ReadOptions, TextureError,
+    TextureMetrics, TextureSettings, Unit, MAX_NAME_CHARS,
 };
 
 /// The id of the built-in material, always present.
 pub const BUILTIN_MATERIAL: &str = "tread-default";
 /// The id of the example profile preloaded at start.
 pub const EXAMPLE_PROFILE: &str = "captif-station-0";
-
-/// Wavelength band of the Hurst fit reported with a profile's spectrum, m.
-const HURST_BAND_M: (f64, f64) = (0.5e-3, 50e-3);
-/// Spectrum bins per decade of a profile's PSD document (MODEL.md 1.2).
-const PSD_BINS_PER_DECADE: usize = 10;
 
 /// The catalog's one error type.
 #[derive(Debug, thiserror::Error)]
@@ -118,7 +113,16 @@ pub fn ingest_profile(
     if let Some(a) = o.spike_alpha {
         settings.mpd.spike_alpha = a;
     }
-    let metrics = analyze(&profile, &settings).map_err(|e| {
+    let name = o.name.clone().unwrap_or_else(|| "profile".into());
+    check_text("name", &name, 1, MAX_NAME_CHARS, false).map_err(|e| match e {
+        wetgrip_core::MaterialError::Invalid { field, message } => invalid(&field, message),
+        other => invalid("name", other),
+    })?;
+    let samples = profile.len();
+    // One pass: the profile is cropped, prepared and analysed in its own
+    // buffers, and the stored spectrum is the metrics' (a long line's FFT
+    // is its largest transient).
+    let (job_profile, metrics) = JobProfile::analyzed(&name, profile, &settings).map_err(|e| {
         let field = match &e {
             TextureError::Invalid { field, .. } => field.clone(),
             _ => "body".into(),
@@ -126,13 +130,6 @@ pub fn ingest_profile(
         invalid(&field, e)
     })?;
     let report = metrics.report(&settings);
-    let name = o.name.clone().unwrap_or_else(|| "profile".into());
-    check_text("name", &name, 1, MAX_NAME_CHARS, false).map_err(|e| match e {
-        wetgrip_core::MaterialError::Invalid { field, message } => invalid(&field, message),
-        other => invalid("name", other),
-    })?;
-    let job_profile =
-        JobProfile::with_settings(&name, &profile, &settings).map_err(|e| invalid("body", e))?;
     let row = ProfileRow {
         id,
         name,
@@ -151,25 +148,20 @@ pub fn ingest_profile(
     };
     Ok(Ingested {
         row,
-        prepared: prepared_row(&job_profile),
-        samples: profile.len(),
+        prepared: prepared_row(&job_profile, &metrics),
+        samples,
     })
 }
 
-fn prepared_row(p: &JobProfile) -> PreparedRow {
+fn prepared_row(p: &JobProfile, metrics: &TextureMetrics) -> PreparedRow {
     let mut samples = Vec::with_capacity(p.prepared.x_m.len() * 16);
     for (x, h) in p.prepared.x_m.iter().zip(&p.prepared.h_m) {
         samples.extend_from_slice(&x.to_le_bytes());
         samples.extend_from_slice(&h.to_le_bytes());
     }
-    let (spectrum, spectrum_error) = match binned_spectrum(&p.prepared, PSD_BINS_PER_DECADE) {
-        Ok(b) => {
-            let fit = fit_hurst(&b, HURST_BAND_M.0, HURST_BAND_M.1).ok();
-            let doc = json!({"q_per_m": b.q_per_m, "c1d_m3": b.c1d_m3, "counts": b.counts, "hurst": fit.as_ref().map(|f| f.hurst), "hurst_fit": fit});
-            (Some(doc.to_string()), None)
-        }
-        Err(e) => (None, Some(e.to_string())),
-    };
+    let b = &metrics.spectrum;
+    let fit = metrics.hurst.as_ref();
+    let spectrum = json!({"q_per_m": b.q_per_m, "c1d_m3": b.c1d_m3, "counts": b.counts, "hurst": fit.map(|f| f.hurst), "hurst_fit": fit});
     let mut dropout_index = Vec::with_capacity(p.dropout_at.len() * 4);
     for &i in &p.dropout_at {
         dropout_index.extend_from_slice(&(i as u32).to_le_bytes());
@@ -178,8 +170,8 @@ fn prepared_row(p: &JobProfile) -> PreparedRow {
         samples,
         dropouts: p.prepared.dropouts as i64,
         cropped_sha256: p.sha256.clone(),
-        spectrum,
-        spectrum_error,
+        spectrum: Some(spectrum.to_string()),
+        spectrum_error: None,
         origin_mm: p.origin_m * 1e3,
         dropout_index,
         msd: serde_json::to_string(&p.msd).unwrap_or_else(|_| "[]".into()),
@@ -302,14 +294,13 @@ pub async fn backfill(db: &SqlitePool) -> Result<usize, CatalogError> {
         };
         let bad = |e: &dyn std::fmt::Display| corrupt(id, &e.to_string());
         let p = read_profile(&raw, &opts).map_err(|e| bad(&e))?;
-        let jp = JobProfile::new(
-            &row.name,
-            &p,
-            row.crop_start_mm.map(|v| v / 1e3),
-            row.crop_end_mm.map(|v| v / 1e3),
-        )
-        .map_err(|e| bad(&e))?;
-        store::set_prepared(db, id, &prepared_row(&jp)).await?;
+        let settings = TextureSettings {
+            crop_start_m: row.crop_start_mm.map(|v| v / 1e3),
+            crop_end_m: row.crop_end_mm.map(|v| v / 1e3),
+            ..TextureSettings::default()
+        };
+        let (jp, metrics) = JobProfile::analyzed(&row.name, p, &settings).map_err(|e| bad(&e))?;
+        store::set_prepared(db, id, &prepared_row(&jp, &metrics)).await?;
     }
     Ok(ids.len())
 }

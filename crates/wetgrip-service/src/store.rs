@@ -10,6 +10,8 @@ use sqlx::SqlitePool;
 use std::str::FromStr;
 use std::time::Duration;
 
+#[cfg(test)]
+mod tests;
 mod units;
 pub use units::*;
 
@@ -244,10 +246,10 @@ pub async fn insert_profile(
         }
     }
     sqlx::query(
-        "INSERT INTO profiles (id, name, format, unit, spacing_mm, crop_start_mm, crop_end_mm, raw, sha256, metrics, created,
-                               samples, dropouts, cropped_sha256, spectrum, spectrum_error, tenant, bytes,
+        "INSERT INTO profiles (id, name, format, unit, spacing_mm, crop_start_mm, crop_end_mm, sha256, metrics, created,
+                               samples_bytes, dropouts, cropped_sha256, spectrum, spectrum_error, tenant, bytes,
                                origin_mm, dropout_index, msd)
-         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
     )
     .bind(&p.id)
     .bind(&p.name)
@@ -256,11 +258,10 @@ pub async fn insert_profile(
     .bind(p.spacing_mm)
     .bind(p.crop_start_mm)
     .bind(p.crop_end_mm)
-    .bind(raw)
     .bind(&p.sha256)
     .bind(&p.metrics)
     .bind(&p.created)
-    .bind(&prepared.samples)
+    .bind(prepared.samples.len() as i64)
     .bind(prepared.dropouts)
     .bind(&prepared.cropped_sha256)
     .bind(&prepared.spectrum)
@@ -272,8 +273,79 @@ pub async fn insert_profile(
     .bind(&prepared.msd)
     .execute(&mut *tx)
     .await?;
+    insert_chunks(&mut tx, &p.id, ChunkKind::Raw, raw).await?;
+    insert_chunks(&mut tx, &p.id, ChunkKind::Samples, &prepared.samples).await?;
     tx.commit().await?;
     Ok(())
+}
+
+/// Bytes per row of `profile_chunks` (migration 0005: SQLite holds about
+/// two copies of a statement's blob while it stores it).
+const CHUNK_BYTES: usize = 1 << 20;
+
+/// What a profile's chunks hold.
+#[derive(Debug, Clone, Copy)]
+enum ChunkKind {
+    /// The upload as sent.
+    Raw,
+    /// The prepared samples (see [`PreparedRow::samples`]).
+    Samples,
+}
+
+impl ChunkKind {
+    fn as_str(self) -> &'static str {
+        match self {
+            ChunkKind::Raw => "raw",
+            ChunkKind::Samples => "samples",
+        }
+    }
+}
+
+async fn insert_chunks(
+    tx: &mut sqlx::SqliteConnection,
+    id: &str,
+    kind: ChunkKind,
+    bytes: &[u8],
+) -> Result<(), StoreError> {
+    sqlx::query("DELETE FROM profile_chunks WHERE profile_id = ? AND kind = ?")
+        .bind(id)
+        .bind(kind.as_str())
+        .execute(&mut *tx)
+        .await?;
+    for (seq, chunk) in bytes.chunks(CHUNK_BYTES).enumerate() {
+        sqlx::query("INSERT INTO profile_chunks (profile_id, kind, seq, data) VALUES (?, ?, ?, ?)")
+            .bind(id)
+            .bind(kind.as_str())
+            .bind(seq as i64)
+            .bind(chunk)
+            .execute(&mut *tx)
+            .await?;
+    }
+    Ok(())
+}
+
+/// A profile's chunks of `kind` concatenated, streamed a chunk at a time
+/// into one buffer of their total size.
+async fn read_chunks(db: &SqlitePool, id: &str, kind: ChunkKind) -> Result<Vec<u8>, StoreError> {
+    use futures_util::TryStreamExt;
+    let total: i64 = sqlx::query_scalar(
+        "SELECT COALESCE(SUM(length(data)), 0) FROM profile_chunks WHERE profile_id = ? AND kind = ?",
+    )
+    .bind(id)
+    .bind(kind.as_str())
+    .fetch_one(db)
+    .await?;
+    let mut out = Vec::with_capacity(total.max(0) as usize);
+    let mut rows = sqlx::query_scalar::<_, Vec<u8>>(
+        "SELECT data FROM profile_chunks WHERE profile_id = ? AND kind = ? ORDER BY seq",
+    )
+    .bind(id)
+    .bind(kind.as_str())
+    .fetch(db);
+    while let Some(chunk) = rows.try_next().await? {
+        out.extend_from_slice(&chunk);
+    }
+    Ok(out)
 }
 
 fn profile_not_found(id: &str) -> StoreError {
@@ -311,7 +383,7 @@ pub async fn get_profile_any(db: &SqlitePool, id: &str) -> Result<ProfileRow, St
 /// before they were kept (see [`profiles_without_samples`]).
 pub async fn get_prepared(db: &SqlitePool, id: &str) -> Result<Option<PreparedRow>, StoreError> {
     type Row = (
-        Option<Vec<u8>>,
+        Option<i64>,
         i64,
         String,
         Option<String>,
@@ -321,18 +393,18 @@ pub async fn get_prepared(db: &SqlitePool, id: &str) -> Result<Option<PreparedRo
         Option<String>,
     );
     let row: Option<Row> = sqlx::query_as(
-        "SELECT samples, dropouts, cropped_sha256, spectrum, spectrum_error, origin_mm, dropout_index, msd
+        "SELECT samples_bytes, dropouts, cropped_sha256, spectrum, spectrum_error, origin_mm, dropout_index, msd
          FROM profiles WHERE id = ?",
     )
     .bind(id)
     .fetch_optional(db)
     .await?;
-    let (samples, dropouts, cropped_sha256, spectrum, spectrum_error, origin, index, msd) =
+    let (prepared, dropouts, cropped_sha256, spectrum, spectrum_error, origin, index, msd) =
         row.ok_or_else(|| profile_not_found(id))?;
     // A row without its survey columns is prepared again at start.
-    Ok(match (samples, origin, index, msd) {
-        (Some(samples), Some(origin_mm), Some(dropout_index), Some(msd)) => Some(PreparedRow {
-            samples,
+    Ok(match (prepared, origin, index, msd) {
+        (Some(_), Some(origin_mm), Some(dropout_index), Some(msd)) => Some(PreparedRow {
+            samples: read_chunks(db, id, ChunkKind::Samples).await?,
             dropouts,
             cropped_sha256,
             spectrum,
@@ -354,7 +426,7 @@ pub async fn get_spectrum(
     id: &str,
 ) -> Result<Option<(Option<String>, Option<String>)>, StoreError> {
     let row: Option<(bool, Option<String>, Option<String>)> = sqlx::query_as(&format!(
-        "SELECT samples IS NOT NULL, spectrum, spectrum_error FROM profiles WHERE id = ? AND {VISIBLE}"
+        "SELECT samples_bytes IS NOT NULL, spectrum, spectrum_error FROM profiles WHERE id = ? AND {VISIBLE}"
     ))
     .bind(id)
     .bind(tenant)
@@ -368,7 +440,7 @@ pub async fn get_spectrum(
 pub async fn profiles_without_samples(db: &SqlitePool) -> Result<Vec<String>, StoreError> {
     Ok(
         sqlx::query_scalar(
-            "SELECT id FROM profiles WHERE samples IS NULL OR msd IS NULL OR dropout_index IS NULL OR origin_mm IS NULL ORDER BY id",
+            "SELECT id FROM profiles WHERE samples_bytes IS NULL OR msd IS NULL OR dropout_index IS NULL OR origin_mm IS NULL ORDER BY id",
         )
             .fetch_all(db)
             .await?,
@@ -377,11 +449,16 @@ pub async fn profiles_without_samples(db: &SqlitePool) -> Result<Vec<String>, St
 
 /// Fills in an older row's prepared samples and spectrum.
 pub async fn set_prepared(db: &SqlitePool, id: &str, p: &PreparedRow) -> Result<(), StoreError> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    insert_chunks(&mut tx, id, ChunkKind::Samples, &p.samples).await?;
     sqlx::query(
-        "UPDATE profiles SET samples = ?, dropouts = ?, cropped_sha256 = ?, spectrum = ?, spectrum_error = ?,
-                             origin_mm = ?, dropout_index = ?, msd = ?, bytes = length(raw) + ? WHERE id = ?",
+        "UPDATE profiles SET samples_bytes = ?, dropouts = ?, cropped_sha256 = ?, spectrum = ?, spectrum_error = ?,
+                             origin_mm = ?, dropout_index = ?, msd = ?,
+                             bytes = (SELECT COALESCE(SUM(length(data)), 0) FROM profile_chunks
+                                      WHERE profile_id = profiles.id)
+         WHERE id = ?",
     )
-    .bind(&p.samples)
+    .bind(p.samples.len() as i64)
     .bind(p.dropouts)
     .bind(&p.cropped_sha256)
     .bind(&p.spectrum)
@@ -389,10 +466,10 @@ pub async fn set_prepared(db: &SqlitePool, id: &str, p: &PreparedRow) -> Result<
     .bind(p.origin_mm)
     .bind(&p.dropout_index)
     .bind(&p.msd)
-    .bind(p.samples.len() as i64)
     .bind(id)
-    .execute(db)
+    .execute(&mut *tx)
     .await?;
+    tx.commit().await?;
     Ok(())
 }
 
@@ -455,11 +532,14 @@ pub async fn get_alignment(
 
 /// A profile's raw upload.
 pub async fn get_profile_raw(db: &SqlitePool, id: &str) -> Result<Vec<u8>, StoreError> {
-    sqlx::query_scalar("SELECT raw FROM profiles WHERE id = ?")
+    let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM profiles WHERE id = ?")
         .bind(id)
         .fetch_optional(db)
-        .await?
-        .ok_or_else(|| profile_not_found(id))
+        .await?;
+    if exists.is_none() {
+        return Err(profile_not_found(id));
+    }
+    read_chunks(db, id, ChunkKind::Raw).await
 }
 
 /// The profiles `tenant` may read, newest first: `limit` from `offset`.

@@ -80,8 +80,7 @@ pub fn binned_spectrum(
     bins_per_decade: usize,
 ) -> Result<BinnedSpectrum, TextureError> {
     let dx = p.mean_spacing_m();
-    let h = p.uniform(dx);
-    let psd = spectrum::psd_1d(&h, dx)?;
+    let psd = spectrum::psd_1d(p.uniform(dx), dx)?;
     Ok(spectrum::bin_spectrum(&psd, bins_per_decade))
 }
 
@@ -116,38 +115,52 @@ pub fn analyze(raw: &Profile, s: &TextureSettings) -> Result<TextureMetrics, Tex
     let cropped = raw.crop(s.crop_start_m, s.crop_end_m)?;
     let prepared = PreparedProfile::new(&cropped, s.max_dropout_fraction)?;
     let mpd = mean_profile_depth(&cropped, &s.mpd)?;
-    let spectrum = binned_spectrum(&prepared, s.bins_per_decade)?;
-    let mut warnings = Vec::new();
-    let hurst = match spectrum::fit_hurst(&spectrum, s.hurst_band_m.0, s.hurst_band_m.1) {
-        Ok(f) => {
-            if f.clamped {
-                warnings.push(format!(
-                    "Hurst exponent {:.3} is outside (0.05, 0.95); clamped to {:.2}",
-                    f.hurst_unclamped, f.hurst
-                ));
+    TextureMetrics::of_prepared(&prepared, mpd, s)
+}
+
+impl TextureMetrics {
+    /// The metrics of a prepared profile whose MPD (of the cropped
+    /// profile, before preparation) is known: [`analyze`] without its crop
+    /// and preparation, for a caller that keeps both (one pass over a long
+    /// line instead of two).
+    pub fn of_prepared(
+        prepared: &PreparedProfile,
+        mpd: MpdResult,
+        s: &TextureSettings,
+    ) -> Result<TextureMetrics, TextureError> {
+        let spectrum = binned_spectrum(prepared, s.bins_per_decade)?;
+        let mut warnings = Vec::new();
+        let hurst = match spectrum::fit_hurst(&spectrum, s.hurst_band_m.0, s.hurst_band_m.1) {
+            Ok(f) => {
+                if f.clamped {
+                    warnings.push(format!(
+                        "Hurst exponent {:.3} is outside (0.05, 0.95); clamped to {:.2}",
+                        f.hurst_unclamped, f.hurst
+                    ));
+                }
+                Some(f)
             }
-            Some(f)
+            Err(e) => {
+                warnings.push(format!("no Hurst exponent: {e}"));
+                None
+            }
+        };
+        if !mpd.valid {
+            warnings.push(format!("MPD invalid: {}", mpd.reasons.join("; ")));
         }
-        Err(e) => {
-            warnings.push(format!("no Hurst exponent: {e}"));
-            None
-        }
-    };
-    if !mpd.valid {
-        warnings.push(format!("MPD invalid: {}", mpd.reasons.join("; ")));
+        Ok(TextureMetrics {
+            samples: prepared.x_m.len(),
+            length_m: prepared.length_m(),
+            mean_spacing_m: prepared.mean_spacing_m(),
+            dropouts: prepared.dropouts,
+            rms_height_m: prepared.rms_height_m(),
+            rms_slope: prepared.rms_slope(),
+            mpd,
+            spectrum,
+            hurst,
+            warnings,
+        })
     }
-    Ok(TextureMetrics {
-        samples: cropped.len(),
-        length_m: prepared.length_m(),
-        mean_spacing_m: prepared.mean_spacing_m(),
-        dropouts: prepared.dropouts,
-        rms_height_m: prepared.rms_height_m(),
-        rms_slope: prepared.rms_slope(),
-        mpd,
-        spectrum,
-        hurst,
-        warnings,
-    })
 }
 
 /// The texture summary document (API units: mm), as the CLI's `--json` and

@@ -1,7 +1,7 @@
 //! Mean Profile Depth and Estimated Texture Depth (ISO 13473-1, as captif-slp
 //! computes it; MODEL.md 1.1).
 
-use super::profile::{fill_gaps, fit_line, Profile};
+use super::profile::{fill_gaps, fill_gaps_in_place, fit_line, Profile};
 use super::TextureError;
 
 /// Settings of the MPD procedure. Lengths in m.
@@ -205,7 +205,7 @@ pub fn mean_profile_depth(p: &Profile, s: &MpdSettings) -> Result<MpdResult, Tex
         if spikes == rh.len() {
             return Ok(summarise(Vec::new(), 0, 0, spikes));
         }
-        rh = fill_gaps(&rx, &rh);
+        fill_gaps_in_place(&rx, &mut rh);
     }
 
     // 4. Filters (the ISO coefficients are defined for the resampling interval).

@@ -62,11 +62,37 @@ pub struct Profile {
     pub h_m: Vec<f64>,
 }
 
-/// A sample tagged with where it came from, for error messages on sorting.
-pub(crate) struct SourcedSample {
-    pub x_m: f64,
-    pub h_m: f64,
-    pub line: usize,
+/// Samples as read, each tagged with its line for error messages on
+/// sorting. Columns rather than (x, h, line) records: a reader reserves
+/// them once from the file's line count and the profile takes the x and h
+/// columns as they are, so a two-million-point line is not copied.
+pub(crate) struct SampleColumns {
+    pub x_m: Vec<f64>,
+    pub h_m: Vec<f64>,
+    pub line: Vec<u32>,
+}
+
+impl SampleColumns {
+    /// Room for `capacity` samples (capped at [`MAX_SAMPLES`] + 1, so a
+    /// hostile line count cannot reserve more than a refused upload).
+    pub fn with_capacity(capacity: usize) -> SampleColumns {
+        let c = capacity.min(MAX_SAMPLES + 1);
+        SampleColumns {
+            x_m: Vec::with_capacity(c),
+            h_m: Vec::with_capacity(c),
+            line: Vec::with_capacity(c),
+        }
+    }
+
+    pub fn push(&mut self, x_m: f64, h_m: f64, line: usize) {
+        self.x_m.push(x_m);
+        self.h_m.push(h_m);
+        self.line.push(u32::try_from(line).unwrap_or(u32::MAX));
+    }
+
+    pub fn len(&self) -> usize {
+        self.x_m.len()
+    }
 }
 
 impl Profile {
@@ -92,41 +118,41 @@ impl Profile {
                 h_m.len()
             )));
         }
-        let samples = x_m
-            .into_iter()
-            .zip(h_m)
-            .enumerate()
-            .map(|(i, (x, h))| SourcedSample {
-                x_m: x,
-                h_m: h,
-                line: i + 1,
-            })
+        let line = (1..=x_m.len())
+            .map(|i| u32::try_from(i).unwrap_or(u32::MAX))
             .collect();
-        Profile::from_samples(samples)
+        Profile::from_samples(SampleColumns { x_m, h_m, line })
     }
 
-    pub(crate) fn from_samples(mut s: Vec<SourcedSample>) -> Result<Profile, TextureError> {
-        if s.iter().any(|p| !p.x_m.is_finite()) {
-            let p = s.iter().find(|p| !p.x_m.is_finite()).unwrap();
+    pub(crate) fn from_samples(s: SampleColumns) -> Result<Profile, TextureError> {
+        let SampleColumns {
+            mut x_m,
+            mut h_m,
+            line,
+        } = s;
+        if let Some(i) = x_m.iter().position(|x| !x.is_finite()) {
             return Err(TextureError::Parse {
-                line: p.line,
+                line: line[i] as usize,
                 column: 1,
                 message: "distance must be a finite number".into(),
             });
         }
-        if !s.windows(2).all(|w| w[0].x_m < w[1].x_m) {
-            s.sort_by(|a, b| a.x_m.total_cmp(&b.x_m).then(a.line.cmp(&b.line)));
+        let mut line = line;
+        if !x_m.windows(2).all(|w| w[0] < w[1]) {
+            let mut order: Vec<usize> = (0..x_m.len()).collect();
+            order.sort_by(|&a, &b| x_m[a].total_cmp(&x_m[b]).then(line[a].cmp(&line[b])));
+            x_m = order.iter().map(|&i| x_m[i]).collect();
+            h_m = order.iter().map(|&i| h_m[i]).collect();
+            line = order.iter().map(|&i| line[i]).collect();
         }
-        for w in s.windows(2) {
-            if w[0].x_m == w[1].x_m {
-                return Err(TextureError::DuplicateDistance {
-                    x_mm: w[0].x_m * 1e3,
-                    first_line: w[0].line,
-                    second_line: w[1].line,
-                });
-            }
+        if let Some(i) = x_m.windows(2).position(|w| w[0] == w[1]) {
+            return Err(TextureError::DuplicateDistance {
+                x_mm: x_m[i] * 1e3,
+                first_line: line[i] as usize,
+                second_line: line[i + 1] as usize,
+            });
         }
-        let (x_m, h_m) = s.into_iter().map(|p| (p.x_m, p.h_m)).unzip();
+        drop(line);
         Profile::from_parts(x_m, h_m)
     }
 
@@ -169,6 +195,51 @@ impl Profile {
     /// distances relative to `start` (MODEL.md 1: crop comes first). `None`
     /// keeps that end.
     pub fn crop(&self, start_m: Option<f64>, end_m: Option<f64>) -> Result<Profile, TextureError> {
+        let (start, end) = self.crop_range(start_m, end_m)?;
+        let (x_m, h_m): (Vec<f64>, Vec<f64>) = self
+            .x_m
+            .iter()
+            .zip(&self.h_m)
+            .filter(|(x, _)| **x >= start && **x < end)
+            .map(|(x, h)| (x - start, *h))
+            .unzip();
+        check_crop(x_m.len(), start, end, self.span_m())?;
+        Profile::from_parts(x_m, h_m)
+    }
+
+    /// [`Profile::crop`] in place: the same samples, bitwise, in this
+    /// profile's buffers (a long line is not copied to be cropped).
+    pub fn into_cropped(
+        mut self,
+        start_m: Option<f64>,
+        end_m: Option<f64>,
+    ) -> Result<Profile, TextureError> {
+        let (start, end) = self.crop_range(start_m, end_m)?;
+        let span = self.span_m();
+        let mut kept = 0;
+        for i in 0..self.len() {
+            let x = self.x_m[i];
+            if x >= start && x < end {
+                self.x_m[kept] = x - start;
+                self.h_m[kept] = self.h_m[i];
+                kept += 1;
+            }
+        }
+        check_crop(kept, start, end, span)?;
+        self.x_m.truncate(kept);
+        self.h_m.truncate(kept);
+        if self.x_m.capacity() > 2 * kept {
+            self.x_m.shrink_to_fit();
+            self.h_m.shrink_to_fit();
+        }
+        Profile::from_parts(self.x_m, self.h_m)
+    }
+
+    fn crop_range(
+        &self,
+        start_m: Option<f64>,
+        end_m: Option<f64>,
+    ) -> Result<(f64, f64), TextureError> {
         let start = start_m.unwrap_or(self.x_m[0]);
         let end = end_m.unwrap_or(f64::INFINITY);
         if !start.is_finite() {
@@ -187,27 +258,12 @@ impl Profile {
                 ),
             ));
         }
-        let (x_m, h_m): (Vec<f64>, Vec<f64>) = self
-            .x_m
-            .iter()
-            .zip(&self.h_m)
-            .filter(|(x, _)| **x >= start && **x < end)
-            .map(|(x, h)| (x - start, *h))
-            .unzip();
-        if x_m.len() < 2 {
-            return Err(TextureError::invalid(
-                "crop",
-                format!(
-                    "the range {} mm to {} mm holds {} sample(s) of a profile spanning {} mm to {} mm",
-                    start * 1e3,
-                    end * 1e3,
-                    x_m.len(),
-                    self.x_m[0] * 1e3,
-                    self.x_m[self.len() - 1] * 1e3
-                ),
-            ));
-        }
-        Profile::from_parts(x_m, h_m)
+        Ok((start, end))
+    }
+
+    /// The first and last distance, m.
+    fn span_m(&self) -> (f64, f64) {
+        (self.x_m[0], self.x_m[self.len() - 1])
     }
 
     /// Mean sampling interval, m.
@@ -242,30 +298,53 @@ impl Profile {
     }
 }
 
+fn check_crop(kept: usize, start: f64, end: f64, span: (f64, f64)) -> Result<(), TextureError> {
+    if kept < 2 {
+        return Err(TextureError::invalid(
+            "crop",
+            format!(
+                "the range {} mm to {} mm holds {} sample(s) of a profile spanning {} mm to {} mm",
+                start * 1e3,
+                end * 1e3,
+                kept,
+                span.0 * 1e3,
+                span.1 * 1e3
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Linear interpolation of non-finite values of `y` over `x`; ends held.
 /// Needs at least one finite value (else returns `y` unchanged).
 pub(crate) fn fill_gaps(x: &[f64], y: &[f64]) -> Vec<f64> {
     let mut out = y.to_vec();
-    let valid: Vec<usize> = (0..y.len()).filter(|&i| y[i].is_finite()).collect();
-    let (Some(&first), Some(&last)) = (valid.first(), valid.last()) else {
-        return out;
+    fill_gaps_in_place(x, &mut out);
+    out
+}
+
+/// [`fill_gaps`] in `y`'s own buffer.
+pub(crate) fn fill_gaps_in_place(x: &[f64], y: &mut [f64]) {
+    let Some(first) = y.iter().position(|v| v.is_finite()) else {
+        return;
     };
-    for v in out.iter_mut().take(first) {
-        *v = y[first];
-    }
-    for v in out.iter_mut().skip(last + 1) {
-        *v = y[last];
-    }
-    for w in valid.windows(2) {
-        let (a, b) = (w[0], w[1]);
+    let last = y.iter().rposition(|v| v.is_finite()).unwrap_or(first);
+    let (head, tail) = (y[first], y[last]);
+    y[..first].fill(head);
+    y[last + 1..].fill(tail);
+    let mut a = first;
+    for b in first + 1..=last {
+        if !y[b].is_finite() {
+            continue;
+        }
         if b > a + 1 {
             let (xa, xb, ya, yb) = (x[a], x[b], y[a], y[b]);
             for i in a + 1..b {
-                out[i] = ya + (yb - ya) * (x[i] - xa) / (xb - xa);
+                y[i] = ya + (yb - ya) * (x[i] - xa) / (xb - xa);
             }
         }
+        a = b;
     }
-    out
 }
 
 /// Least-squares line `a + b x` through the points; returns `(a, b)`.
@@ -284,17 +363,37 @@ pub fn fit_line(x: &[f64], y: &[f64]) -> (f64, f64) {
 
 /// Removes the mean and the least-squares line (MODEL.md 1: before any physics).
 pub fn detrend(x: &[f64], y: &[f64]) -> Vec<f64> {
+    let mut out = y.to_vec();
+    detrend_in_place(x, &mut out);
+    out
+}
+
+/// [`detrend`] in `y`'s own buffer.
+pub fn detrend_in_place(x: &[f64], y: &mut [f64]) {
     let (a, b) = fit_line(x, y);
-    x.iter().zip(y).map(|(xi, yi)| yi - a - b * xi).collect()
+    for (yi, xi) in y.iter_mut().zip(x) {
+        *yi = *yi - a - b * xi;
+    }
 }
 
 /// Linear interpolation of `(x, y)` (x increasing) at the points `at`;
 /// outside the data the end values are held.
 pub fn resample_linear(x: &[f64], y: &[f64], at: &[f64]) -> Vec<f64> {
-    let mut out = Vec::with_capacity(at.len());
+    resample_linear_at(x, y, at.iter().copied(), at.len())
+}
+
+/// [`resample_linear`] at `count` points from an iterator (no buffer of
+/// the points themselves).
+fn resample_linear_at(
+    x: &[f64],
+    y: &[f64],
+    at: impl Iterator<Item = f64>,
+    count: usize,
+) -> Vec<f64> {
+    let mut out = Vec::with_capacity(count);
     let mut k = 0usize;
     let n = x.len();
-    for &t in at {
+    for t in at {
         if t <= x[0] {
             out.push(y[0]);
             continue;
@@ -332,13 +431,16 @@ impl PreparedProfile {
     /// Prepares an already-cropped profile; errors on more than
     /// `max_dropout_fraction` dropouts (MODEL.md: 0.1).
     pub fn new(cropped: &Profile, max_dropout_fraction: f64) -> Result<Self, TextureError> {
+        PreparedProfile::from_cropped(cropped.clone(), max_dropout_fraction)
+    }
+
+    /// [`PreparedProfile::new`] in the cropped profile's own buffers.
+    pub fn from_cropped(cropped: Profile, max_dropout_fraction: f64) -> Result<Self, TextureError> {
         let dropouts = cropped.check_dropouts(max_dropout_fraction)?;
-        let filled = cropped.interpolated_heights();
-        Ok(PreparedProfile {
-            h_m: detrend(&cropped.x_m, &filled),
-            x_m: cropped.x_m.clone(),
-            dropouts,
-        })
+        let Profile { x_m, mut h_m } = cropped;
+        fill_gaps_in_place(&x_m, &mut h_m);
+        detrend_in_place(&x_m, &mut h_m);
+        Ok(PreparedProfile { x_m, h_m, dropouts })
     }
 
     /// Length from first to last sample, m.
@@ -376,8 +478,7 @@ impl PreparedProfile {
     /// The profile resampled at uniform spacing `dx_m` from 0 over its length.
     pub fn uniform(&self, dx_m: f64) -> Vec<f64> {
         let n = (self.length_m() / dx_m + 1e-9).floor() as usize + 1;
-        let at: Vec<f64> = (0..n).map(|i| i as f64 * dx_m).collect();
-        self.heights_at(&at)
+        resample_linear_at(&self.x_m, &self.h_m, (0..n).map(|i| i as f64 * dx_m), n)
     }
 }
 

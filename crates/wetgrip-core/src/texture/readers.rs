@@ -4,8 +4,9 @@
 //! Every reader takes bytes (no I/O) and returns a sorted [`Profile`] in
 //! metres or a [`TextureError`] that says what was wrong and where.
 
-use super::profile::{Profile, SourcedSample, Unit, MAX_SAMPLES};
+use super::profile::{Profile, SampleColumns, Unit, MAX_SAMPLES};
 use super::TextureError;
+use std::borrow::Cow;
 
 /// A profile file format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -95,8 +96,12 @@ fn parse_height(cell: &str, line: usize, column: usize) -> Result<f64, TextureEr
 
 fn parse_number(cell: &str, line: usize, column: usize, what: &str) -> Result<f64, TextureError> {
     let c = cell.trim();
-    let lower = c.to_ascii_lowercase();
-    if lower.contains("inf") || lower.contains("nan") {
+    let has = |word: &[u8]| {
+        c.as_bytes()
+            .windows(3)
+            .any(|w| w.eq_ignore_ascii_case(word))
+    };
+    if has(b"inf") || has(b"nan") {
         return Err(TextureError::Parse {
             line,
             column,
@@ -131,13 +136,22 @@ enum Sep {
     Whitespace,
 }
 
-fn split_cells(line: &str, sep: Sep) -> Vec<String> {
+/// Splits `line` into `cells` (cleared first; kept across lines so that a
+/// long file does not allocate per line).
+fn split_cells<'a>(line: &'a str, sep: Sep, cells: &mut Vec<Cow<'a, str>>) {
+    cells.clear();
     match sep {
-        Sep::Comma => line.split(',').map(str::to_string).collect(),
+        Sep::Comma => cells.extend(line.split(',').map(Cow::Borrowed)),
         // Semicolon files come from locales that write decimal commas.
-        Sep::Semicolon => line.split(';').map(|c| c.replace(',', ".")).collect(),
-        Sep::Tab => line.split('\t').map(str::to_string).collect(),
-        Sep::Whitespace => line.split_whitespace().map(str::to_string).collect(),
+        Sep::Semicolon => cells.extend(line.split(';').map(|c| {
+            if c.contains(',') {
+                Cow::Owned(c.replace(',', "."))
+            } else {
+                Cow::Borrowed(c)
+            }
+        })),
+        Sep::Tab => cells.extend(line.split('\t').map(Cow::Borrowed)),
+        Sep::Whitespace => cells.extend(line.split_whitespace().map(Cow::Borrowed)),
     }
 }
 
@@ -146,8 +160,12 @@ fn read_csv(text: &str, opts: &ReadOptions) -> Result<Profile, TextureError> {
     let mut sep = None;
     let mut columns = 0usize;
     let mut header_seen = false;
-    let mut samples: Vec<SourcedSample> = Vec::new();
+    // Reserved once from the line count: a growing vector of a long line
+    // would hold up to twice its size while it doubles.
+    let lines = text.bytes().filter(|&b| b == b'\n').count() + 1;
+    let mut samples = SampleColumns::with_capacity(0);
     let mut heights: Vec<f64> = Vec::new();
+    let mut cells: Vec<Cow<str>> = Vec::with_capacity(4);
     for (i, raw) in text.lines().enumerate() {
         let line_no = i + 1;
         let line = raw.trim_end_matches('\r');
@@ -165,7 +183,7 @@ fn read_csv(text: &str, opts: &ReadOptions) -> Result<Profile, TextureError> {
                 Sep::Whitespace
             }
         });
-        let cells = split_cells(line, s);
+        split_cells(line, s, &mut cells);
         if columns == 0 {
             let numeric = cells.iter().all(|c| {
                 let t = c.trim();
@@ -206,6 +224,11 @@ fn read_csv(text: &str, opts: &ReadOptions) -> Result<Profile, TextureError> {
                     "a one-column CSV holds heights only: give the sample spacing",
                 ));
             }
+            if columns == 1 {
+                heights.reserve_exact(lines.min(MAX_SAMPLES + 1));
+            } else {
+                samples = SampleColumns::with_capacity(lines);
+            }
         }
         if cells.len() != columns {
             return Err(TextureError::Parse {
@@ -223,11 +246,7 @@ fn read_csv(text: &str, opts: &ReadOptions) -> Result<Profile, TextureError> {
         } else {
             let x = parse_number(&cells[0], line_no, 1, "distance")?;
             let h = parse_height(&cells[1], line_no, 2)?;
-            samples.push(SourcedSample {
-                x_m: x * unit,
-                h_m: h * unit,
-                line: line_no,
-            });
+            samples.push(x * unit, h * unit, line_no);
             check_size(samples.len())?;
         }
     }
@@ -348,7 +367,7 @@ fn read_captif(text: &str, opts: &ReadOptions) -> Result<Profile, TextureError> 
         .or(opts.unit)
         .unwrap_or(Unit::Mm)
         .to_m();
-    let mut samples = Vec::new();
+    let mut samples = SampleColumns::with_capacity(0);
     for (i, l) in lines {
         let line_no = i + 1;
         let l = l.trim_end_matches('\r');
@@ -368,11 +387,7 @@ fn read_captif(text: &str, opts: &ReadOptions) -> Result<Profile, TextureError> 
         }
         let x = parse_number(cells[1], line_no, 2, "distance")?;
         let h = parse_height(cells[2], line_no, 3)?;
-        samples.push(SourcedSample {
-            x_m: x * xu,
-            h_m: h * hu,
-            line: line_no,
-        });
+        samples.push(x * xu, h * hu, line_no);
         check_size(samples.len())?;
     }
     Profile::from_samples(samples)

@@ -31,34 +31,33 @@ pub struct Psd1d {
     pub windowed_variance_m2: f64,
 }
 
-/// Hann window of length n (symmetric form is not used: the periodic one
-/// leaks less for spectral estimates).
-fn hann(n: usize) -> Vec<f64> {
-    (0..n)
-        .map(|k| {
-            let s = (std::f64::consts::PI * k as f64 / n as f64).sin();
-            s * s
-        })
-        .collect()
-}
-
 /// One-sided 1D PSD with a Hann window (MODEL.md 1.2):
 /// `C1D(q_m) = dx |sum_k w_k h_k e^(-i q_m k dx)|^2 / (pi sum_k w_k^2)`.
-/// `h` are heights (m) at uniform spacing `dx_m`.
-pub fn psd_1d(h: &[f64], dx_m: f64) -> Result<Psd1d, TextureError> {
+/// `h` are heights (m) at uniform spacing `dx_m`, taken: they are windowed
+/// in their own buffer, which the FFT then uses as scratch (one copy of a
+/// long line fewer).
+pub fn psd_1d(mut h: Vec<f64>, dx_m: f64) -> Result<Psd1d, TextureError> {
     let n = h.len();
     if n < 8 {
         return Err(TextureError::TooFewSamples { got: n, need: 8 });
     }
-    let w = hann(n);
-    let sw2: f64 = w.iter().map(|v| v * v).sum();
-    let mut input: Vec<f64> = h.iter().zip(&w).map(|(a, b)| a * b).collect();
+    // The periodic Hann window (the symmetric one leaks more for spectral
+    // estimates), applied as it is computed.
+    let mut sw2 = 0.0;
+    for (k, v) in h.iter_mut().enumerate() {
+        let s = (std::f64::consts::PI * k as f64 / n as f64).sin();
+        let w = s * s;
+        sw2 += w * w;
+        *v *= w;
+    }
+    let mut input = h;
     let windowed_variance_m2 = input.iter().map(|v| v * v).sum::<f64>() / sw2;
     let mut planner = RealFftPlanner::<f64>::new();
     let fft = planner.plan_fft_forward(n);
     let mut spectrum = fft.make_output_vec();
     fft.process(&mut input, &mut spectrum)
         .map_err(|e| TextureError::Format(format!("FFT failed: {e}")))?;
+    drop(input);
     let dq = 2.0 * std::f64::consts::PI / (n as f64 * dx_m);
     let m_max = n.div_ceil(2); // m < n/2
     let q_per_m = (1..m_max).map(|m| m as f64 * dq).collect();

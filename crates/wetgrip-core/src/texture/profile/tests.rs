@@ -64,3 +64,95 @@ fn resample_linear_interpolates_and_holds() {
         vec![0.0, 5.0, 5.0, 0.0]
     );
 }
+
+/// A line with dropouts, sloped, at uneven spacing: what the in-place
+/// paths must reproduce bitwise.
+fn uneven_line() -> Profile {
+    let x: Vec<f64> = (0..400)
+        .map(|i| 0.37 + i as f64 * 1.1e-4 + ((i * 7919) % 13) as f64 * 3e-6)
+        .collect();
+    let h: Vec<f64> = x
+        .iter()
+        .enumerate()
+        .map(|(i, x)| {
+            if i % 17 == 3 || (40..44).contains(&i) {
+                f64::NAN
+            } else {
+                1e-3 * (x * 900.0).sin() + 0.02 * x
+            }
+        })
+        .collect();
+    Profile::from_pairs(x, h).unwrap()
+}
+
+#[test]
+fn cropping_in_place_keeps_the_same_samples_bitwise() {
+    let p = uneven_line();
+    for (start, end) in [(None, None), (Some(0.38), None), (Some(0.381), Some(0.39))] {
+        let copied = p.crop(start, end).unwrap();
+        let in_place = p.clone().into_cropped(start, end).unwrap();
+        assert_eq!(copied.x_m.len(), in_place.x_m.len());
+        assert!(copied
+            .x_m
+            .iter()
+            .zip(&in_place.x_m)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert!(copied
+            .h_m
+            .iter()
+            .zip(&in_place.h_m)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+    // The refusal names the profile's span as read, not as overwritten.
+    let e = p
+        .clone()
+        .into_cropped(Some(0.4), Some(0.40001))
+        .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        p.crop(Some(0.4), Some(0.40001)).unwrap_err().to_string()
+    );
+    assert!(e.to_string().contains("spanning 370 mm"), "{e}");
+}
+
+#[test]
+fn preparing_in_place_matches_the_written_out_steps() {
+    // MODEL.md 1: dropouts interpolated (ends held), then mean and line
+    // removed; here each step by the copying helpers, against the in-place
+    // preparation.
+    let p = uneven_line().crop(Some(0.37), None).unwrap();
+    let filled = fill_gaps(&p.x_m, &p.h_m);
+    let expect = detrend(&p.x_m, &filled);
+    let prepared = PreparedProfile::from_cropped(p.clone(), 0.2).unwrap();
+    assert_eq!(
+        prepared.dropouts,
+        p.h_m.iter().filter(|h| h.is_nan()).count()
+    );
+    assert!(expect
+        .iter()
+        .zip(&prepared.h_m)
+        .all(|(a, b)| a.to_bits() == b.to_bits()));
+    // The filled values lie on the lines between their valid neighbours.
+    let (a, b) = (39, 44);
+    for (i, f) in filled.iter().enumerate().take(b).skip(a + 1) {
+        let t = (p.x_m[i] - p.x_m[a]) / (p.x_m[b] - p.x_m[a]);
+        let line = p.h_m[a] + t * (p.h_m[b] - p.h_m[a]);
+        assert!((f - line).abs() < 1e-15, "{i}");
+    }
+}
+
+#[test]
+fn unsorted_samples_sort_by_distance_and_name_their_lines() {
+    let p = Profile::from_pairs(vec![3.0, 1.0, 2.0, 0.5], vec![30.0, 10.0, 20.0, 5.0]).unwrap();
+    assert_eq!(p.x_m, vec![0.5, 1.0, 2.0, 3.0]);
+    assert_eq!(p.h_m, vec![5.0, 10.0, 20.0, 30.0]);
+    let e = Profile::from_pairs(vec![3.0, 1.0, 2.0, 1.0], vec![0.0; 4]).unwrap_err();
+    assert!(matches!(
+        e,
+        TextureError::DuplicateDistance {
+            first_line: 2,
+            second_line: 4,
+            ..
+        }
+    ));
+}

@@ -1,5 +1,12 @@
 use super::*;
 
+/// The periodic Hann window, written out as MODEL.md 1.2 states it.
+fn hann(n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|k| (std::f64::consts::PI * k as f64 / n as f64).sin().powi(2))
+        .collect()
+}
+
 #[test]
 fn psd_parseval() {
     // Sum C1D dq equals the windowed variance less the DC and Nyquist
@@ -14,7 +21,7 @@ fn psd_parseval() {
                 + 3e-4 * (2.0 * std::f64::consts::PI * x / 0.0013 + 0.3).cos()
         })
         .collect();
-    let p = psd_1d(&h, dx).unwrap();
+    let p = psd_1d(h.clone(), dx).unwrap();
     let total: f64 = p.c1d_m3.iter().sum::<f64>() * p.dq_per_m;
     let w = hann(n);
     let sw2: f64 = w.iter().map(|v| v * v).sum();
