@@ -1,6 +1,7 @@
 //! `cargo bench --bench solver`: the structured step's cost per ERE, arm and
 //! step, the faer full-system step at the same size and the ratio, and the
-//! wall time of the paper-default job. Pass `--quick` to skip the job.
+//! wall times of a small job, the same with 8 patches, and the paper-default
+//! single-patch job with its peak RSS. Pass `--quick` to skip the paper-default job.
 
 use std::time::Instant;
 use wetgrip_core::example;
@@ -24,6 +25,18 @@ fn machine() -> String {
         .unwrap_or_else(|| "unknown CPU".into());
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     format!("{cpu}, {cores} cores")
+}
+
+/// The process's peak resident set (VmHWM), as Linux reports it.
+fn peak_rss() -> String {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .map(|l| l["VmHWM:".len()..].trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown".into())
 }
 
 fn main() {
@@ -121,6 +134,69 @@ fn main() {
         iterations as f64 / steps as f64
     );
 
+    // Jobs through the production path (`run_job`: units of work on
+    // `threads` threads), each the best of a few runs where it is short.
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let small = JobInputs {
+        elements: 1000,
+        spacing_um: 10.0,
+        slide_mm: 3.0,
+        substeps: 8,
+        velocities_m_s: vec![0.1, 1.0, 10.0],
+        inertia: false,
+        thermal: false,
+        strain: false,
+        patches: Some(1),
+        ..JobInputs::default()
+    };
+    let best = |inputs: &JobInputs, runs: usize| {
+        (0..runs)
+            .map(|_| {
+                let t = Instant::now();
+                run_job(&profile, &material, inputs, threads, &Control::default()).unwrap();
+                t.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    println!(
+        "small job (N = 1,000, dx = 10 um, 3 mm sliding, 8 substeps, 3 velocities, quasi-static, thermal and strain off, 1 patch): {:.3} s wall on {threads} threads (best of 5)",
+        best(&small, 5)
+    );
+    let patches = JobInputs {
+        patches: Some(8),
+        ..small.clone()
+    };
+    println!(
+        "the same with 8 patches (24 units): {:.3} s wall on {threads} threads (best of 3)",
+        best(&patches, 3)
+    );
+
+    if !quick {
+        let inputs = JobInputs {
+            patches: Some(1),
+            ..JobInputs::default()
+        };
+        let t = Instant::now();
+        let doc = run_job(&profile, &material, &inputs, threads, &Control::default()).unwrap();
+        println!(
+            "paper-default job (N = {}, dx = {} um, {} arms, {} mm sliding, {} velocities, thermal and strain on, 1 patch) on {}: {:.1} s wall on {threads} threads; peak RSS so far {}",
+            inputs.elements,
+            inputs.spacing_um,
+            arms,
+            inputs.slide_mm,
+            inputs.velocities_m_s.len(),
+            example::NAME,
+            t.elapsed().as_secs_f64(),
+            peak_rss()
+        );
+        for r in &doc.results {
+            println!(
+                "  v {:>5} m/s: depth {:.3} mm, mu {:.4}, mu_work {:.4}",
+                r.velocity_m_s, r.penetration.depth_mm, r.friction.mu, r.friction.mu_work
+            );
+        }
+    }
+
     // The general method at the same size: one assembled sparse system per step.
     let t = Instant::now();
     let mut full = FullSystem::new(n, arms).unwrap();
@@ -152,28 +228,4 @@ fn main() {
         full_step * 1e3,
         full_step / per_step
     );
-
-    if quick {
-        return;
-    }
-    let inputs = JobInputs::default();
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let t = Instant::now();
-    let doc = run_job(&profile, &material, &inputs, threads, &Control::default()).unwrap();
-    println!(
-        "paper-default job (N = {}, dx = {} um, {} arms, {} mm sliding, {} velocities, thermal and strain on) on {}: {:.1} s wall on {threads} threads",
-        inputs.elements,
-        inputs.spacing_um,
-        arms,
-        inputs.slide_mm,
-        inputs.velocities_m_s.len(),
-        example::NAME,
-        t.elapsed().as_secs_f64()
-    );
-    for r in &doc.results {
-        println!(
-            "  v {:>5} m/s: depth {:.3} mm, mu {:.4}, mu_work {:.4}",
-            r.velocity_m_s, r.penetration.depth_mm, r.friction.mu, r.friction.mu_work
-        );
-    }
 }

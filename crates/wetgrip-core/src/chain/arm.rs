@@ -227,61 +227,124 @@ impl ArmPass {
         s: f64,
         inv_s: f64,
     ) -> (f64, f64) {
+        // SAFETY: passed on from the caller.
+        let (d, h, _) = unsafe { self.ramp_kernel::<SIMD, false>(f, ds, s, inv_s, 1.0, &[]) };
+        (d, h)
+    }
+
+    /// [`ArmPass::kernel`] on forces that a Kraus ramp scaled by `r` at
+    /// fixed displacements since they were stored (`RAMP`): each stored
+    /// force f is used as r f, the scaling the ramp would otherwise make in
+    /// a pass of its own over the arm state, and the third value returned
+    /// is `sum_i f_i^2 inv_c_i` of the stored forces (N^2 m/N = J x 2: the
+    /// energy of the springs the ramp scaled, for its softening work).
+    /// `inv_c` is 1 / c_i per arm, [`ArmPass::span`] long with zeros past
+    /// the block. Without `RAMP`, `r` and `inv_c` are not read and the
+    /// numbers are [`ArmPass::kernel`]'s.
+    ///
+    /// # Safety
+    /// With `SIMD` the CPU must have AVX and FMA.
+    #[inline(always)]
+    pub(crate) unsafe fn ramp_kernel<const SIMD: bool, const RAMP: bool>(
+        &self,
+        f: &mut [f64],
+        ds: f64,
+        s: f64,
+        inv_s: f64,
+        r: f64,
+        inv_c: &[f64],
+    ) -> (f64, f64, f64) {
         let sds = s * ds;
         if self.chunks.is_empty() {
-            return (sds * ds * self.ca_sum, 0.0);
+            return (sds * ds * self.ca_sum, 0.0, 0.0);
         }
         let f = &mut f[..LANES * self.chunks.len()];
-        let tail = self.arms % LANES;
-        #[cfg(target_arch = "x86_64")]
-        let [vd, vh] = if SIMD {
-            // SAFETY: the caller guarantees AVX and FMA.
-            unsafe { chunks_avx(f, &self.chunks, tail, sds, ds, inv_s) }
+        let inv_c = if RAMP {
+            &inv_c[..LANES * self.chunks.len()]
         } else {
-            chunks_portable(f, &self.chunks, tail, sds, ds, inv_s)
+            &[]
+        };
+        let tail = self.arms % LANES;
+        let args = Lanes {
+            tail,
+            sds,
+            ds,
+            inv_s,
+            r,
+        };
+        #[cfg(target_arch = "x86_64")]
+        let [vd, vh, ve] = if SIMD {
+            // SAFETY: the caller guarantees AVX and FMA.
+            unsafe { chunks_avx::<RAMP>(f, &self.chunks, inv_c, args) }
+        } else {
+            chunks_portable::<RAMP>(f, &self.chunks, inv_c, args)
         };
         #[cfg(not(target_arch = "x86_64"))]
-        let [vd, vh] = chunks_portable(f, &self.chunks, tail, sds, ds, inv_s);
+        let [vd, vh, ve] = chunks_portable::<RAMP>(f, &self.chunks, inv_c, args);
         let sum = |v: [f64; 4]| (v[0] + v[1]) + (v[2] + v[3]);
-        (sds * ds * self.ca_sum + sum(vd), sum(vh))
+        (sds * ds * self.ca_sum + sum(vd), sum(vh), sum(ve))
     }
+}
+
+/// The scalars of one block's update in [`chunks_portable`] and
+/// [`chunks_avx`].
+#[derive(Clone, Copy)]
+struct Lanes {
+    /// How many lanes of the last chunk belong to the block (0: all four).
+    tail: usize,
+    /// s ds, m.
+    sds: f64,
+    /// ds, m.
+    ds: f64,
+    /// 1 / s.
+    inv_s: f64,
+    /// The pending ramp's ratio (`RAMP` only).
+    r: f64,
 }
 
 /// Lanes per chunk of arms.
 pub const LANES: usize = 4;
 
-/// The lane sums of [`ArmPass::kernel`]: `ds db f + inv_s (dc/c) f^2` and
-/// `a f'` per lane. `tail` (0 to 3) is how many lanes of the last chunk
-/// belong to the block (0: all four).
+/// The lane sums of [`ArmPass::ramp_kernel`]: `ds db f + inv_s (dc/c) f^2`,
+/// `a f'` and (`RAMP`) the stored forces' `f^2 inv_c` per lane.
 #[inline(always)]
-fn chunks_portable(
+fn chunks_portable<const RAMP: bool>(
     f: &mut [f64],
     co: &[[[f64; LANES]; 4]],
-    tail: usize,
-    sds: f64,
-    ds: f64,
-    inv_s: f64,
-) -> [[f64; LANES]; 2] {
-    let (mut s_db, mut s_dc, mut s_h) = ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
+    inv_c: &[f64],
+    x: Lanes,
+) -> [[f64; LANES]; 3] {
+    let (mut s_db, mut s_dc, mut s_h, mut s_e) =
+        ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
     let (fc, _) = f.as_chunks_mut::<LANES>();
     let last = co.len() - 1;
     for (k, (fk, [a, cg, db, dc])) in fc.iter_mut().zip(co).enumerate() {
         let mut new = [0.0f64; LANES];
         for l in 0..LANES {
-            let fo = fk[l];
+            let fo = if RAMP {
+                let stored = fk[l];
+                s_e[l] = (stored * inv_c[k * LANES + l]).mul_add(stored, s_e[l]);
+                x.r * stored
+            } else {
+                fk[l]
+            };
             s_db[l] = db[l].mul_add(fo, s_db[l]);
             s_dc[l] = (dc[l] * fo).mul_add(fo, s_dc[l]);
-            new[l] = a[l].mul_add(fo, cg[l] * sds);
+            new[l] = a[l].mul_add(fo, cg[l] * x.sds);
             s_h[l] = a[l].mul_add(new[l], s_h[l]);
         }
-        let keep = if k == last && tail > 0 { tail } else { LANES };
+        let keep = if k == last && x.tail > 0 {
+            x.tail
+        } else {
+            LANES
+        };
         fk[..keep].copy_from_slice(&new[..keep]);
     }
     let mut d = [0.0f64; LANES];
     for l in 0..LANES {
-        d[l] = ds * s_db[l] + inv_s * s_dc[l];
+        d[l] = x.ds * s_db[l] + x.inv_s * s_dc[l];
     }
-    [d, s_h]
+    [d, s_h, s_e]
 }
 
 /// [`chunks_portable`] in AVX registers.
@@ -290,28 +353,36 @@ fn chunks_portable(
 /// The CPU must have AVX and FMA.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn chunks_avx(
+unsafe fn chunks_avx<const RAMP: bool>(
     f: &mut [f64],
     co: &[[[f64; LANES]; 4]],
-    tail: usize,
-    sds: f64,
-    ds: f64,
-    inv_s: f64,
-) -> [[f64; LANES]; 2] {
+    inv_c: &[f64],
+    x: Lanes,
+) -> [[f64; LANES]; 3] {
     use std::arch::x86_64::*;
     let (fc, _) = f.as_chunks_mut::<LANES>();
     let last = co.len() - 1;
+    let tail = x.tail;
     // SAFETY: AVX and FMA are present (the caller's contract); every pointer is to a
     // whole [f64; 4] in bounds, and the loads and stores are unaligned ones.
     unsafe {
-        let vs = _mm256_set1_pd(sds);
-        let (mut s_db, mut s_dc, mut s_h) = (
+        let vs = _mm256_set1_pd(x.sds);
+        let vr = _mm256_set1_pd(x.r);
+        let (mut s_db, mut s_dc, mut s_h, mut s_e) = (
+            _mm256_setzero_pd(),
             _mm256_setzero_pd(),
             _mm256_setzero_pd(),
             _mm256_setzero_pd(),
         );
         for (k, (fk, [a, cg, db, dc])) in fc.iter_mut().zip(co).enumerate() {
-            let fo = _mm256_loadu_pd(fk.as_ptr());
+            let fo = if RAMP {
+                let stored = _mm256_loadu_pd(fk.as_ptr());
+                let ic = _mm256_loadu_pd(inv_c.as_ptr().add(k * LANES));
+                s_e = _mm256_fmadd_pd(_mm256_mul_pd(stored, ic), stored, s_e);
+                _mm256_mul_pd(vr, stored)
+            } else {
+                _mm256_loadu_pd(fk.as_ptr())
+            };
             let a = _mm256_loadu_pd(a.as_ptr());
             let cg = _mm256_loadu_pd(cg.as_ptr());
             let db = _mm256_loadu_pd(db.as_ptr());
@@ -337,12 +408,13 @@ unsafe fn chunks_avx(
             }
         }
         let d = _mm256_add_pd(
-            _mm256_mul_pd(_mm256_set1_pd(ds), s_db),
-            _mm256_mul_pd(_mm256_set1_pd(inv_s), s_dc),
+            _mm256_mul_pd(_mm256_set1_pd(x.ds), s_db),
+            _mm256_mul_pd(_mm256_set1_pd(x.inv_s), s_dc),
         );
-        let mut out = [[0.0f64; LANES]; 2];
+        let mut out = [[0.0f64; LANES]; 3];
         _mm256_storeu_pd(out[0].as_mut_ptr(), d);
         _mm256_storeu_pd(out[1].as_mut_ptr(), s_h);
+        _mm256_storeu_pd(out[2].as_mut_ptr(), s_e);
         out
     }
 }

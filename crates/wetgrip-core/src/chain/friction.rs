@@ -154,6 +154,7 @@ pub(super) fn run(
         let out = v
             .step(&mut chain, &table, w, drive, dt)
             .map_err(|e| fail(c.velocity_m_s, Stage::Friction, step as f64 * dt, e))?;
+        book.softening += out.softening;
         max_it = max_it.max(out.iterations);
         it_sum += out.iterations;
         v.thermal

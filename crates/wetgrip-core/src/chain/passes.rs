@@ -26,35 +26,63 @@ pub(super) struct ColumnPass<'a> {
     pub(super) diss: &'a mut [f64],
     pub(super) stiffness: &'a [f64],
     pub(super) history: &'a mut [f64],
+    /// Each column's total force after the update, N.
+    pub(super) totals: &'a mut [f64],
+    /// A pending ramp's ratios and softening weights per column.
+    pub(super) ramp: Option<(&'a [f64], &'a [f64])>,
+    /// 1 / c_i per arm lane (the ramp's energy weights).
+    pub(super) inv_c: &'a [f64],
+}
+
+/// What the column pass sums over the columns, in order.
+pub(super) struct ColumnSums {
+    /// Dissipation, J.
+    pub(super) dissipation: f64,
+    /// The rim reaction, N.
+    pub(super) rim_force: f64,
+    /// The arm springs' softening work of a pending ramp, J.
+    pub(super) softening: f64,
 }
 
 impl ColumnPass<'_> {
-    /// Returns (dissipation, rim reaction): sums over the columns in order.
-    pub(super) fn run(self) -> (f64, f64) {
+    pub(super) fn run(self) -> ColumnSums {
         #[cfg(target_arch = "x86_64")]
         if arm::simd_available() {
             // SAFETY: AVX and FMA are present.
             return unsafe { self.run_avx() };
         }
         // SAFETY: the portable kernel has no requirement.
-        unsafe { self.run_with::<false>() }
+        unsafe {
+            if self.ramp.is_some() {
+                self.run_with::<false, true>()
+            } else {
+                self.run_with::<false, false>()
+            }
+        }
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx,fma")]
-    unsafe fn run_avx(self) -> (f64, f64) {
+    unsafe fn run_avx(self) -> ColumnSums {
         // SAFETY: this function's features are the kernel's requirement.
-        unsafe { self.run_with::<true>() }
+        unsafe {
+            if self.ramp.is_some() {
+                self.run_with::<true, true>()
+            } else {
+                self.run_with::<true, false>()
+            }
+        }
     }
 
     /// # Safety
     /// With `SIMD` the CPU must have AVX and FMA.
     #[inline(always)]
-    unsafe fn run_with<const SIMD: bool>(mut self) -> (f64, f64) {
+    unsafe fn run_with<const SIMD: bool, const RAMP: bool>(mut self) -> ColumnSums {
         let l0 = self.model.l0_m;
         let (na, span) = (self.stride, self.span);
         let f = &mut *self.f;
-        let (mut diss, mut force) = (0.0, 0.0);
+        let (ratios, weights) = self.ramp.unwrap_or((&[], &[]));
+        let (mut diss, mut force, mut soft) = (0.0, 0.0, 0.0);
         for j in 0..self.u.len() {
             let u_new = self.y_new[j] - self.rim + l0;
             let du = u_new - self.u[j];
@@ -62,10 +90,20 @@ impl ColumnPass<'_> {
             let s = self.scale[j];
             // SAFETY: passed on from the caller.
             let inv_s = self.inv_scale[j];
-            let (d, h) = unsafe {
-                row.column
-                    .kernel::<SIMD>(&mut f[j * na..j * na + span], du, s, inv_s)
+            let r = if RAMP { ratios[j] } else { 1.0 };
+            let (d, h, e) = unsafe {
+                row.column.ramp_kernel::<SIMD, RAMP>(
+                    &mut f[j * na..j * na + span],
+                    du,
+                    s,
+                    inv_s,
+                    r,
+                    self.inv_c,
+                )
             };
+            if RAMP {
+                soft += weights[j] * e;
+            }
             // The fast arms: old forces c_i tau_i W, new ones c_i tau_i W'.
             let (lump, w_old) = (&row.column_fast, self.w[j]);
             let d = d + (du * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
@@ -80,10 +118,16 @@ impl ColumnPass<'_> {
                 hi[j] = hi[j].max(u_new);
             }
             // The new forces sum to kc u' + hc with this step's kc and hc.
-            force += self.stiffness[j] * u_new + self.history[j];
+            let total = self.stiffness[j] * u_new + self.history[j];
+            self.totals[j] = total;
+            force += total;
             self.history[j] = h - s * row.column_stiffness * u_new;
         }
-        (diss, force)
+        ColumnSums {
+            dissipation: diss,
+            rim_force: force,
+            softening: soft,
+        }
     }
 }
 
@@ -102,13 +146,18 @@ pub(super) struct LinkPass<'a> {
     pub(super) w: &'a mut [f64],
     pub(super) diss: &'a mut [f64],
     pub(super) history: &'a mut [f64],
+    /// A pending ramp's ratios and softening weights per link.
+    pub(super) ramp: Option<(&'a [f64], &'a [f64])>,
+    /// 1 / c_i per arm lane of the column springs (the ramp's energy weights).
+    pub(super) inv_c: &'a [f64],
 }
 
 impl LinkPass<'_> {
-    /// Returns the dissipation summed over the links in order.
-    pub(super) fn run(self) -> f64 {
+    /// Returns (dissipation, the arm springs' softening work of a pending
+    /// ramp), J, summed over the links in order.
+    pub(super) fn run(self) -> (f64, f64) {
         if !self.model.has_links() {
-            return 0.0;
+            return (0.0, 0.0);
         }
         #[cfg(target_arch = "x86_64")]
         if arm::simd_available() {
@@ -116,24 +165,37 @@ impl LinkPass<'_> {
             return unsafe { self.run_avx() };
         }
         // SAFETY: the portable kernel has no requirement.
-        unsafe { self.run_with::<false>() }
+        unsafe {
+            if self.ramp.is_some() {
+                self.run_with::<false, true>()
+            } else {
+                self.run_with::<false, false>()
+            }
+        }
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx,fma")]
-    unsafe fn run_avx(self) -> f64 {
+    unsafe fn run_avx(self) -> (f64, f64) {
         // SAFETY: this function's features are the kernel's requirement.
-        unsafe { self.run_with::<true>() }
+        unsafe {
+            if self.ramp.is_some() {
+                self.run_with::<true, true>()
+            } else {
+                self.run_with::<true, false>()
+            }
+        }
     }
 
     /// # Safety
     /// With `SIMD` the CPU must have AVX and FMA.
     #[inline(always)]
-    unsafe fn run_with<const SIMD: bool>(self) -> f64 {
+    unsafe fn run_with<const SIMD: bool, const RAMP: bool>(self) -> (f64, f64) {
         let (na, span) = (self.stride, self.span);
         let (ratio, inv_ratio) = (self.model.link_ratio, 1.0 / self.model.link_ratio);
         let f = &mut *self.f;
-        let mut diss = 0.0;
+        let (ratios, weights) = self.ramp.unwrap_or((&[], &[]));
+        let (mut diss, mut soft) = (0.0, 0.0);
         for j in 0..self.history.len() {
             let d_old = self.y[j + 1] - self.y[j];
             let d_new = self.y_new[j + 1] - self.y_new[j];
@@ -143,14 +205,20 @@ impl LinkPass<'_> {
             let (dd, inv_s) = (d_new - d_old, self.inv_scale[j]);
             // The column coefficients with the link springs' ratio folded
             // into the scale: c_ki g s = c_i g (ratio s).
-            let (d, h) = unsafe {
-                row.column.kernel::<SIMD>(
+            let r = if RAMP { ratios[j] } else { 1.0 };
+            let (d, h, e) = unsafe {
+                row.column.ramp_kernel::<SIMD, RAMP>(
                     &mut f[j * na..j * na + span],
                     dd,
                     s * ratio,
                     inv_s * inv_ratio,
+                    r,
+                    self.inv_c,
                 )
             };
+            if RAMP {
+                soft += weights[j] * e;
+            }
             let (lump, w_old) = (&row.link_fast, self.w[j]);
             let d = d + (dd * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
             let w_new = row.fast_rate * (s * dd);
@@ -160,6 +228,6 @@ impl LinkPass<'_> {
             diss += d;
             self.history[j] = h - s * row.link_stiffness * d_new;
         }
-        diss
+        (diss, soft)
     }
 }

@@ -386,9 +386,12 @@ impl Velocity<'_> {
     ) -> Result<StepOutcome, StepFailure> {
         let lease = self.cores.take();
         #[cfg(test)]
-        let before = STEP_HOOK
-            .with(|h| h.get())
-            .map(|hook| (hook, chain.clone()));
+        let before = STEP_HOOK.with(|h| h.get()).map(|hook| {
+            // The state the step starts from: a pending ramp applied.
+            let mut before = chain.clone();
+            before.settle_ramp();
+            (hook, before)
+        });
         let out = chain.step(
             &StepParams {
                 model: &self.model,

@@ -84,6 +84,32 @@ pub struct Chain {
     pub(super) kl: Vec<f64>,
     /// The step's scratch and what it keeps between steps.
     pub(super) ws: Workspace,
+    /// 1 / c_i of the column arms after the fast ones, 1/(N/m), `span` long
+    /// with zeros past them: the ramp kernel's energy weights.
+    pub(super) inv_c: Vec<f64>,
+    /// Each column's total force after the last step (or rescale), N:
+    /// what a ramp scales the rim force from without reading the arms.
+    pub(super) col_total: Vec<f64>,
+    /// Whether `col_total` holds the current forces.
+    pub(super) col_total_valid: bool,
+    /// A Kraus ramp's scaling that the next step's arm passes apply (see
+    /// [`Chain::ramp_rescale`]): per column and per link the ratio r and
+    /// the softening weight (1 - r) / (2 s_old) (a link's also over
+    /// `ChainModel::link_ratio`) of its arms' energy sum f^2 / c.
+    pub(super) ramp: PendingRamp,
+}
+
+/// The arm-force scaling of a Kraus ramp step, applied by the next step's
+/// arm passes as they load the forces (no pass of its own over the arm
+/// state). Ratio 1 and weight 0 where nothing scales.
+#[derive(Debug, Clone, Default)]
+pub(super) struct PendingRamp {
+    /// Whether the arm forces still wait for these ratios.
+    pub(super) pending: bool,
+    pub(super) r_col: Vec<f64>,
+    pub(super) k_col: Vec<f64>,
+    pub(super) r_link: Vec<f64>,
+    pub(super) k_link: Vec<f64>,
 }
 
 /// The step's workspace: the system's rows and their factorisation kept
@@ -193,6 +219,16 @@ impl Chain {
                 windows: Vec::with_capacity(n),
                 has_previous: false,
             },
+            inv_c: padded_inv_c(model, 0, span),
+            col_total: vec![0.0; n],
+            col_total_valid: false,
+            ramp: PendingRamp {
+                pending: false,
+                r_col: vec![1.0; n],
+                k_col: vec![0.0; n],
+                r_link: vec![1.0; nl],
+                k_link: vec![0.0; nl],
+            },
         }
     }
 
@@ -241,6 +277,7 @@ impl Chain {
     /// start being lumped only while the chain is relaxed (no arm force),
     /// since a lump holds forces of one fixed shape.
     pub fn relayout(&mut self, model: &ChainModel, fast: usize) {
+        debug_assert!(!self.ramp.pending, "a ramp is settled by a step first");
         if fast == self.fast {
             return;
         }
@@ -270,6 +307,8 @@ impl Chain {
         self.stride = stride;
         self.span = span;
         self.fast_sums = model.fast_sums(fast);
+        self.inv_c = padded_inv_c(model, fast, span);
+        self.col_total_valid = false;
     }
 
     /// Link stretch d_j = y_(j+1) - y_j, m.
@@ -287,6 +326,7 @@ impl Chain {
     /// Recomputes every history term and algorithmic stiffness for `table`
     /// (after a change of step size, scales or many bins).
     pub fn refresh_history(&mut self, model: &ChainModel, table: &ArmTable) {
+        debug_assert!(!self.ramp.pending, "a ramp is settled by a step first");
         for j in 0..self.n {
             self.refresh_column(model, table, j);
         }
@@ -421,6 +461,7 @@ impl Chain {
         new_scale: &[f64],
         refresh: Option<&ArmTable>,
     ) -> f64 {
+        debug_assert!(!self.ramp.pending, "a ramp is settled by a step first");
         let mut prev_old = 0.0;
         let mut rf = 0.0;
         let mut soft = 0.0;
@@ -439,13 +480,16 @@ impl Chain {
                     self.refresh_link(model, table, l);
                 }
             }
-            rf += self.column_force(model, j);
+            let total = self.column_force(model, j);
+            self.col_total[j] = total;
+            rf += total;
             if let Some(table) = refresh {
                 self.refresh_column(model, table, j);
             }
             prev_old = old;
         }
         self.rim_force = rf;
+        self.col_total_valid = true;
         if model.mass_kg > 0.0 {
             self.update_internal_forces(model);
         }
@@ -508,8 +552,8 @@ impl Chain {
         (r, soft)
     }
 
-    /// [`Chain::rescale`] followed by [`Chain::refresh_history`], for the
-    /// friction module's ramp, whose every step rescales: one pass over each
+    /// [`Chain::rescale`] followed by [`Chain::refresh_history`] in one
+    /// pass over each
     /// arm block (scaling, the energy of the scaled springs and the column's
     /// force summed together), the history terms and stiffnesses scaled with
     /// it instead of recomputed: a block's history h - s k u is linear in its
@@ -518,7 +562,8 @@ impl Chain {
     /// bitwise those of [`Chain::rescale`]; history, stiffness and rim force
     /// agree with a refresh from scratch to rounding
     /// (`ramp_rescale_equals_rescale_and_refresh`).
-    pub fn ramp_rescale(&mut self, model: &ChainModel, new_scale: &[f64]) -> f64 {
+    pub fn ramp_rescale_eager(&mut self, model: &ChainModel, new_scale: &[f64]) -> f64 {
+        debug_assert!(!self.ramp.pending, "a ramp is settled by a step first");
         let lanes = self.stride;
         let mut prev_old = 0.0;
         let mut rf = 0.0;
@@ -546,14 +591,132 @@ impl Chain {
                     self.kl[l] *= r;
                 }
             }
-            rf +=
+            let total =
                 self.scale[j] * model.c0 * self.u[j] + (forces + self.w_col[j] * self.fast_sums[0]);
+            self.col_total[j] = total;
+            rf += total;
             prev_old = old;
         }
         self.rim_force = rf;
+        self.col_total_valid = true;
         if model.mass_kg > 0.0 {
             self.update_internal_forces(model);
         }
+        soft
+    }
+
+    /// The friction module's ramp step (MODEL.md 2.3: [`Chain::rescale`]
+    /// followed by [`Chain::refresh_history`], every step of a ramped
+    /// window), in O(1) per column and link: scales, stiffnesses, history
+    /// terms, lumped factors and the rim force are scaled now (as in
+    /// [`Chain::ramp_rescale_eager`]), the arm forces by the next step's arm
+    /// passes as they load them, which also sum the energy of the scaled
+    /// arm springs for the softening work. Returns the softening work of
+    /// the equilibrium springs and lumped arms, J; the step's
+    /// [`StepOutcome::softening`](super::step::StepOutcome) adds the arms'.
+    /// With inertia (its internal forces need the scaled forces now) this
+    /// is [`Chain::ramp_rescale_eager`]. [`Chain::settle_ramp`] applies a
+    /// pending scaling without a step.
+    pub fn ramp_rescale(&mut self, model: &ChainModel, new_scale: &[f64]) -> f64 {
+        debug_assert!(!self.ramp.pending, "a ramp is settled by a step first");
+        if model.mass_kg > 0.0 {
+            return self.ramp_rescale_eager(model, new_scale);
+        }
+        if !self.col_total_valid {
+            for j in 0..self.n {
+                self.col_total[j] = self.column_force(model, j);
+            }
+            self.col_total_valid = true;
+        }
+        let mut prev_old = 0.0;
+        let mut rf = 0.0;
+        let mut soft = 0.0;
+        let half_inv_ratio = 0.5 / model.link_ratio;
+        for j in 0..self.n {
+            let old = self.scale[j];
+            let r = new_scale[j] / old;
+            if r != 1.0 {
+                let (u, w) = (self.u[j], self.w_col[j]);
+                let e = 0.5 * old * model.c0 * u * u + 0.5 * (w * w * self.fast_sums[1]) / old;
+                soft += (1.0 - r) * e;
+                self.ramp.r_col[j] = r;
+                self.ramp.k_col[j] = (1.0 - r) * 0.5 / old;
+                self.w_col[j] *= r;
+                self.hc[j] *= r;
+                self.kc[j] *= r;
+                self.col_total[j] *= r;
+            } else {
+                self.ramp.r_col[j] = 1.0;
+                self.ramp.k_col[j] = 0.0;
+            }
+            self.scale[j] = new_scale[j];
+            self.inv_scale[j] = 1.0 / self.scale[j];
+            if j > 0 {
+                let l = j - 1;
+                let old_link = 0.5 * (prev_old + old);
+                self.link_s[l] = self.link_scale(l);
+                self.inv_link_s[l] = 1.0 / self.link_s[l];
+                let r = self.link_s[l] / old_link;
+                if r != 1.0 {
+                    if model.has_links() {
+                        let (d, w) = (self.stretch(l), self.w_link[l]);
+                        let e = 0.5 * old_link * model.ck0 * d * d
+                            + 0.5 * (w * w * self.fast_sums[3]) / old_link;
+                        soft += (1.0 - r) * e;
+                        self.ramp.k_link[l] = (1.0 - r) * half_inv_ratio / old_link;
+                    } else {
+                        self.ramp.k_link[l] = 0.0;
+                    }
+                    self.ramp.r_link[l] = r;
+                    self.w_link[l] *= r;
+                    self.hl[l] *= r;
+                    self.kl[l] *= r;
+                } else {
+                    self.ramp.r_link[l] = 1.0;
+                    self.ramp.k_link[l] = 0.0;
+                }
+            }
+            rf += self.col_total[j];
+            prev_old = old;
+        }
+        self.rim_force = rf;
+        self.ramp.pending = true;
+        soft
+    }
+
+    /// Applies a pending ramp's scaling to the arm forces now, as the next
+    /// step's arm passes would; returns the arm springs' softening work, J
+    /// (the part [`Chain::ramp_rescale`] left to the step). 0 and no change
+    /// without a pending ramp.
+    pub fn settle_ramp(&mut self) -> f64 {
+        if !self.ramp.pending {
+            return 0.0;
+        }
+        let lanes = self.stride;
+        let inv_c = &self.inv_c[..lanes];
+        let mut soft = 0.0;
+        for j in 0..self.n {
+            let (r, k) = (self.ramp.r_col[j], self.ramp.k_col[j]);
+            let mut e = 0.0;
+            for (f, ic) in self.f_col[j * lanes..(j + 1) * lanes].iter_mut().zip(inv_c) {
+                e += *f * *f * ic;
+                *f *= r;
+            }
+            soft += k * e;
+        }
+        for l in 0..self.n.saturating_sub(1) {
+            let (r, k) = (self.ramp.r_link[l], self.ramp.k_link[l]);
+            let mut e = 0.0;
+            for (g, ic) in self.f_link[l * lanes..(l + 1) * lanes]
+                .iter_mut()
+                .zip(inv_c)
+            {
+                e += *g * *g * ic;
+                *g *= r;
+            }
+            soft += k * e;
+        }
+        self.ramp.pending = false;
         soft
     }
 
@@ -566,6 +729,14 @@ impl Chain {
     pub fn rescale(&mut self, model: &ChainModel, new_scale: &[f64]) -> f64 {
         self.rescale_pass(model, new_scale, None)
     }
+}
+
+/// 1 / c_i of the column arms after the first `fast`, `span` long with
+/// zeros past them.
+fn padded_inv_c(model: &ChainModel, fast: usize, span: usize) -> Vec<f64> {
+    let mut v = model.inv_c_arm[fast..].to_vec();
+    v.resize(span, 0.0);
+    v
 }
 
 #[cfg(test)]

@@ -50,6 +50,9 @@ pub struct StepOutcome {
     pub load_work: f64,
     /// Active-set iterations the step needed.
     pub iterations: usize,
+    /// The arm springs' softening work of the Kraus ramp step this step's
+    /// arm passes applied ([`Chain::ramp_rescale`]), J; 0 without one.
+    pub softening: f64,
 }
 
 /// The step failed; the caller adds the velocity.
@@ -288,6 +291,12 @@ impl Chain {
             diss: &mut self.diss_col,
             stiffness: &self.kc,
             history: &mut self.hc,
+            totals: &mut self.col_total,
+            ramp: self
+                .ramp
+                .pending
+                .then_some((&self.ramp.r_col[..], &self.ramp.k_col[..])),
+            inv_c: &self.inv_c,
         };
         let links = LinkPass {
             model,
@@ -303,8 +312,13 @@ impl Chain {
             w: &mut self.w_link,
             diss: &mut self.diss_link,
             history: &mut self.hl,
+            ramp: self
+                .ramp
+                .pending
+                .then_some((&self.ramp.r_link[..], &self.ramp.k_link[..])),
+            inv_c: &self.inv_c,
         };
-        let ((diss_col, rim_force), diss_link) = if two_threads {
+        let (col, (diss_link, soft_link)) = if two_threads {
             std::thread::scope(|sc| {
                 let l = sc.spawn(move || links.run());
                 let c = columns.run();
@@ -313,7 +327,10 @@ impl Chain {
         } else {
             (columns.run(), links.run())
         };
-        let dissipation = diss_col + diss_link;
+        self.ramp.pending = false;
+        self.col_total_valid = true;
+        let (dissipation, rim_force) = (col.dissipation + diss_link, col.rim_force);
+        let softening = col.softening + soft_link;
 
         // Contact forces and the road's work (trapezoid in the road's rise).
         std::mem::swap(&mut self.ws.w_prev, &mut self.w);
@@ -349,6 +366,7 @@ impl Chain {
             road_work,
             load_work,
             iterations,
+            softening,
         })
     }
 }

@@ -119,6 +119,64 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
     }
 }
 
+/// The ramp kernel on stored forces f with ratio r is the plain kernel on
+/// r f bitwise (r f is what the ramp's own pass stored before), and its
+/// energy sum is sum f^2 / c of the stored forces; AVX and portable agree
+/// bitwise.
+#[test]
+fn the_ramp_kernel_is_the_kernel_on_the_scaled_forces() {
+    let material = crate::material::Material::builtin();
+    let model =
+        crate::chain::model::ChainModel::new(&material, &crate::chain::ChainSettings::default());
+    let mut rng = crate::texture::synth::SplitMix64::new(11);
+    for (dt, t_k, fast) in [(1.65e-6, 293.15, 0), (5.5e-8, 310.0, 3), (5e-4, 280.0, 5)] {
+        let row = model.arm_row(t_k, dt, fast);
+        let pass = &row.column;
+        let mut inv_c = model.inv_c_arm[fast..].to_vec();
+        inv_c.resize(pass.span(), 0.0);
+        for _ in 0..300 {
+            let f: Vec<f64> = (0..pass.span() + 2)
+                .map(|_| (rng.next_f64() - 0.5) * 10f64.powf(4.0 * rng.next_f64()))
+                .collect();
+            let ds = (rng.next_f64() - 0.5) * 1e-6;
+            let s = 0.5 + rng.next_f64();
+            let r = 0.7 + 0.6 * rng.next_f64();
+            let mut scaled = f.clone();
+            for x in &mut scaled[..pass.arms()] {
+                *x *= r;
+            }
+            let mut plain = scaled.clone();
+            // SAFETY: the portable kernel has no requirement.
+            let (d0, h0) = unsafe { pass.kernel::<false>(&mut plain, ds, s, 1.0 / s) };
+            let mut ramped = f.clone();
+            // SAFETY: as above.
+            let (d1, h1, e1) =
+                unsafe { pass.ramp_kernel::<false, true>(&mut ramped, ds, s, 1.0 / s, r, &inv_c) };
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&ramped[..pass.arms()]), bits(&plain[..pass.arms()]));
+            assert_eq!(bits(&ramped[pass.arms()..]), bits(&f[pass.arms()..]));
+            assert_eq!([d1.to_bits(), h1.to_bits()], [d0.to_bits(), h0.to_bits()]);
+            let e: f64 = f[..pass.arms()]
+                .iter()
+                .zip(&model.inv_c_arm[fast..])
+                .map(|(f, ic)| f * f * ic)
+                .sum();
+            assert!((e1 - e).abs() <= 1e-13 * e, "{e1} vs {e}");
+            if simd_available() {
+                let mut avx = f.clone();
+                // SAFETY: AVX and FMA were detected.
+                let a =
+                    unsafe { pass.ramp_kernel::<true, true>(&mut avx, ds, s, 1.0 / s, r, &inv_c) };
+                assert_eq!(bits(&avx), bits(&ramped));
+                assert_eq!(
+                    [a.0.to_bits(), a.1.to_bits(), a.2.to_bits()],
+                    [d1.to_bits(), h1.to_bits(), e1.to_bits()]
+                );
+            }
+        }
+    }
+}
+
 #[test]
 fn dissipation_is_never_negative() {
     // Deterministic sweep over tau/dt from 1e-16 to 1e17, forces and

@@ -101,9 +101,11 @@ fn fused_rescale_and_refresh_equals_the_two_passes() {
     }
 }
 
-/// The ramp's rescale gives the forces, scales and softening work of
-/// [`Chain::rescale`] bitwise, and history terms, stiffnesses and the rim
-/// force of a refresh from scratch ([`Chain::refresh_history`]) to 1e-12.
+/// The ramp's rescale, settled ([`Chain::settle_ramp`], what the next
+/// step's passes do), gives the forces and scales of [`Chain::rescale`]
+/// bitwise, its softening work to 1e-12, and history terms, stiffnesses
+/// and the rim force of a refresh from scratch ([`Chain::refresh_history`])
+/// to 1e-12; so does the eager ramp, with the softening bitwise.
 #[test]
 fn ramp_rescale_equals_rescale_and_refresh() {
     let (model, table, mut chain, mut rng) = random_chain(5);
@@ -131,7 +133,13 @@ fn ramp_rescale_equals_rescale_and_refresh() {
         let mut two = chain.clone();
         let soft_two = two.rescale(&model, &scales);
         two.refresh_history(&model, &table);
+        let mut eager = chain.clone();
+        let soft_eager = eager.ramp_rescale_eager(&model, &scales);
+        assert_eq!(soft_eager.to_bits(), soft_two.to_bits(), "round {round}");
         let soft = chain.ramp_rescale(&model, &scales);
+        assert!(chain.ramp.pending);
+        let soft = soft + chain.settle_ramp();
+        close(&[soft], &[soft_two], "softening");
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for (a, b) in [
             (&chain.f_col, &two.f_col),
@@ -143,11 +151,14 @@ fn ramp_rescale_equals_rescale_and_refresh() {
         ] {
             assert_eq!(bits(a), bits(b), "round {round}");
         }
-        assert_eq!(
-            soft.to_bits(),
-            soft_two.to_bits(),
-            "softening, round {round}"
-        );
+        for (a, b) in [
+            (&eager.f_col, &two.f_col),
+            (&eager.f_link, &two.f_link),
+            (&eager.w_col, &two.w_col),
+            (&eager.w_link, &two.w_link),
+        ] {
+            assert_eq!(bits(a), bits(b), "eager, round {round}");
+        }
         assert!(soft != 0.0);
         close(&chain.hc, &two.hc, "hc");
         close(&chain.kc, &two.kc, "kc");
@@ -155,4 +166,81 @@ fn ramp_rescale_equals_rescale_and_refresh() {
         close(&chain.kl, &two.kl, "kl");
         close(&[chain.rim_force], &[two.rim_force], "rim force");
     }
+}
+
+/// A ramp left to the next step (the friction module's path) and a ramp
+/// made before it give the same step: forces, heights, history terms,
+/// rim force and dissipation to 1e-11, and the softening work (the ramp's
+/// part plus the step's) to 1e-12; on one thread and two alike, bitwise.
+#[test]
+fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it() {
+    use crate::chain::integrator::GenAlpha;
+    use crate::chain::step::{RimDrive, StepParams};
+    let (model, table, mut chain, mut rng) = random_chain(9);
+    let n = model.n;
+    chain.refresh_history(&model, &table);
+    let close = |a: &[f64], b: &[f64], tol: f64, what: &str| {
+        let scale = b.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            assert!((x - y).abs() <= tol * scale, "{what} {i}: {x} vs {y}");
+        }
+    };
+    let scales: Vec<f64> = (0..n)
+        .map(|j| {
+            if j % 4 == 0 {
+                1.0
+            } else {
+                0.6 + 0.8 * rng.next_f64()
+            }
+        })
+        .collect();
+    // The road far below: no contact, the rim held where it is.
+    let w = vec![-1.0; n];
+    let drive = RimDrive::Position(chain.rim);
+    let run = |mut c: Chain, lazy: bool, two_threads: bool| {
+        let soft = if lazy {
+            c.ramp_rescale(&model, &scales)
+        } else {
+            c.ramp_rescale_eager(&model, &scales)
+        };
+        let params = StepParams {
+            model: &model,
+            table: &table,
+            dt_s: 2e-6,
+            integrator: GenAlpha::new(0.8),
+            max_iterations: 50,
+            two_threads,
+        };
+        let out = c.step(&params, &w, drive).unwrap();
+        assert!(!c.ramp.pending);
+        (c, soft + out.softening, out)
+    };
+    let (eager, soft_e, out_e) = run(chain.clone(), false, false);
+    let (lazy, soft_l, out_l) = run(chain.clone(), true, false);
+    let (lazy2, soft_l2, out_l2) = run(chain.clone(), true, true);
+    assert_eq!(out_e.softening, 0.0);
+    assert!(out_l.softening != 0.0);
+    close(&[soft_l], &[soft_e], 1e-12, "softening");
+    close(
+        &[out_l.dissipation],
+        &[out_e.dissipation],
+        1e-11,
+        "dissipation",
+    );
+    close(&[lazy.rim_force], &[eager.rim_force], 1e-11, "rim force");
+    for (a, b, what) in [
+        (&lazy.f_col, &eager.f_col, "column forces"),
+        (&lazy.f_link, &eager.f_link, "link forces"),
+        (&lazy.y, &eager.y, "heights"),
+        (&lazy.hc, &eager.hc, "hc"),
+        (&lazy.hl, &eager.hl, "hl"),
+        (&lazy.kc, &eager.kc, "kc"),
+    ] {
+        close(a, b, 1e-11, what);
+    }
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&lazy2.f_col), bits(&lazy.f_col));
+    assert_eq!(bits(&lazy2.f_link), bits(&lazy.f_link));
+    assert_eq!(soft_l2.to_bits(), soft_l.to_bits());
+    assert_eq!(out_l2.dissipation.to_bits(), out_l.dissipation.to_bits());
 }
