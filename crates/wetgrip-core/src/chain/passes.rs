@@ -80,17 +80,42 @@ impl ColumnPass<'_> {
     unsafe fn run_with<const SIMD: bool, const RAMP: bool>(mut self) -> ColumnSums {
         let l0 = self.model.l0_m;
         let (na, span) = (self.stride, self.span);
+        let n = self.u.len();
         let f = &mut *self.f;
+        // Every per-column array sliced to n up front (no index check per
+        // column and array), and the arm row looked up again only when the
+        // bin changes from the last column's: this loop's fixed cost per
+        // column is of the order of its arm kernel's.
+        let (y_new, bins) = (&self.y_new[..n], &self.bins[..n]);
+        let (scale, inv_scale) = (&self.scale[..n], &self.inv_scale[..n]);
+        let (u, w) = (&mut self.u[..n], &mut self.w[..n]);
+        let (diss_out, totals) = (&mut self.diss[..n], &mut self.totals[..n]);
+        let (stiffness, history) = (&self.stiffness[..n], &mut self.history[..n]);
         let (ratios, weights) = self.ramp.unwrap_or((&[], &[]));
+        let (ratios, weights) = if RAMP {
+            (&ratios[..n], &weights[..n])
+        } else {
+            (ratios, weights)
+        };
+        let mut range = self
+            .range
+            .take()
+            .map(|(lo, hi)| (&mut lo[..n], &mut hi[..n]));
+        let rim = self.rim;
         let (mut diss, mut force, mut soft) = (0.0, 0.0, 0.0);
-        for j in 0..self.u.len() {
-            let u_new = self.y_new[j] - self.rim + l0;
-            let du = u_new - self.u[j];
-            let row = self.table.row(self.bins[j]);
-            let s = self.scale[j];
-            // SAFETY: passed on from the caller.
-            let inv_s = self.inv_scale[j];
+        let mut bin = bins.first().copied().unwrap_or(0);
+        let mut row = self.table.row(bin);
+        for j in 0..n {
+            if bins[j] != bin {
+                bin = bins[j];
+                row = self.table.row(bin);
+            }
+            let u_new = y_new[j] - rim + l0;
+            let du = u_new - u[j];
+            let s = scale[j];
+            let inv_s = inv_scale[j];
             let r = if RAMP { ratios[j] } else { 1.0 };
+            // SAFETY: passed on from the caller.
             let (d, h, e) = unsafe {
                 row.column.ramp_kernel::<SIMD, RAMP>(
                     &mut f[j * na..j * na + span],
@@ -105,23 +130,23 @@ impl ColumnPass<'_> {
                 soft += weights[j] * e;
             }
             // The fast arms: old forces c_i tau_i W, new ones c_i tau_i W'.
-            let (lump, w_old) = (&row.column_fast, self.w[j]);
+            let (lump, w_old) = (&row.column_fast, w[j]);
             let d = d + (du * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
             let w_new = row.fast_rate * (s * du);
-            self.w[j] = w_new;
+            w[j] = w_new;
             let h = h + w_new * lump.q_a;
-            self.diss[j] = d;
+            diss_out[j] = d;
             diss += d;
-            self.u[j] = u_new;
-            if let Some((lo, hi)) = &mut self.range {
+            u[j] = u_new;
+            if let Some((lo, hi)) = &mut range {
                 lo[j] = lo[j].min(u_new);
                 hi[j] = hi[j].max(u_new);
             }
             // The new forces sum to kc u' + hc with this step's kc and hc.
-            let total = self.stiffness[j] * u_new + self.history[j];
-            self.totals[j] = total;
+            let total = stiffness[j] * u_new + history[j];
+            totals[j] = total;
             force += total;
-            self.history[j] = h - s * row.column_stiffness * u_new;
+            history[j] = h - s * row.column_stiffness * u_new;
         }
         ColumnSums {
             dissipation: diss,
@@ -194,18 +219,37 @@ impl LinkPass<'_> {
         let (na, span) = (self.stride, self.span);
         let (ratio, inv_ratio) = (self.model.link_ratio, 1.0 / self.model.link_ratio);
         let f = &mut *self.f;
+        let nl = self.history.len();
+        // Sliced up front and the row cached by bin, as in the column pass.
+        let (y, y_new) = (&self.y[..nl + 1], &self.y_new[..nl + 1]);
+        let (bins, scale, inv_scale) = (&self.bins[..nl], &self.scale[..nl], &self.inv_scale[..nl]);
+        let (w, diss_out, history) = (
+            &mut self.w[..nl],
+            &mut self.diss[..nl],
+            &mut self.history[..nl],
+        );
         let (ratios, weights) = self.ramp.unwrap_or((&[], &[]));
+        let (ratios, weights) = if RAMP {
+            (&ratios[..nl], &weights[..nl])
+        } else {
+            (ratios, weights)
+        };
         let (mut diss, mut soft) = (0.0, 0.0);
-        for j in 0..self.history.len() {
-            let d_old = self.y[j + 1] - self.y[j];
-            let d_new = self.y_new[j + 1] - self.y_new[j];
-            let row = self.table.row(self.bins[j]);
-            let s = self.scale[j];
-            // SAFETY: passed on from the caller.
-            let (dd, inv_s) = (d_new - d_old, self.inv_scale[j]);
+        let mut bin = bins.first().copied().unwrap_or(0);
+        let mut row = self.table.row(bin);
+        for j in 0..nl {
+            if bins[j] != bin {
+                bin = bins[j];
+                row = self.table.row(bin);
+            }
+            let d_old = y[j + 1] - y[j];
+            let d_new = y_new[j + 1] - y_new[j];
+            let s = scale[j];
+            let (dd, inv_s) = (d_new - d_old, inv_scale[j]);
             // The column coefficients with the link springs' ratio folded
             // into the scale: c_ki g s = c_i g (ratio s).
             let r = if RAMP { ratios[j] } else { 1.0 };
+            // SAFETY: passed on from the caller.
             let (d, h, e) = unsafe {
                 row.column.ramp_kernel::<SIMD, RAMP>(
                     &mut f[j * na..j * na + span],
@@ -219,14 +263,14 @@ impl LinkPass<'_> {
             if RAMP {
                 soft += weights[j] * e;
             }
-            let (lump, w_old) = (&row.link_fast, self.w[j]);
+            let (lump, w_old) = (&row.link_fast, w[j]);
             let d = d + (dd * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
             let w_new = row.fast_rate * (s * dd);
-            self.w[j] = w_new;
+            w[j] = w_new;
             let h = h + w_new * lump.q_a;
-            self.diss[j] = d;
+            diss_out[j] = d;
             diss += d;
-            self.history[j] = h - s * row.link_stiffness * d_new;
+            history[j] = h - s * row.link_stiffness * d_new;
         }
         (diss, soft)
     }

@@ -628,55 +628,73 @@ impl Chain {
             }
             self.col_total_valid = true;
         }
+        // Every array sliced to its length up front: the loop is O(1) per
+        // ERE and its index checks would be a good part of it.
+        let (n, nl) = (self.n, self.n.saturating_sub(1));
+        let (c0, ck0) = (model.c0, model.ck0);
+        let (fs1, fs3) = (self.fast_sums[1], self.fast_sums[3]);
+        let (links, half_inv_ratio) = (model.has_links(), 0.5 / model.link_ratio);
+        let new_scale = &new_scale[..n];
+        let (u, y) = (&self.u[..n], &self.y[..n]);
+        let (scale, inv_scale) = (&mut self.scale[..n], &mut self.inv_scale[..n]);
+        let (link_s, inv_link_s) = (&mut self.link_s[..nl], &mut self.inv_link_s[..nl]);
+        let (w_col, hc, kc) = (&mut self.w_col[..n], &mut self.hc[..n], &mut self.kc[..n]);
+        let total = &mut self.col_total[..n];
+        let (w_link, hl, kl) = (
+            &mut self.w_link[..nl],
+            &mut self.hl[..nl],
+            &mut self.kl[..nl],
+        );
+        let p = &mut self.ramp;
+        let (r_col, k_col) = (&mut p.r_col[..n], &mut p.k_col[..n]);
+        let (r_link, k_link) = (&mut p.r_link[..nl], &mut p.k_link[..nl]);
         let mut prev_old = 0.0;
         let mut rf = 0.0;
         let mut soft = 0.0;
-        let half_inv_ratio = 0.5 / model.link_ratio;
-        for j in 0..self.n {
-            let old = self.scale[j];
+        for j in 0..n {
+            let old = scale[j];
             let r = new_scale[j] / old;
             if r != 1.0 {
-                let (u, w) = (self.u[j], self.w_col[j]);
-                let e = 0.5 * old * model.c0 * u * u + 0.5 * (w * w * self.fast_sums[1]) / old;
+                let (uj, w) = (u[j], w_col[j]);
+                let e = 0.5 * old * c0 * uj * uj + 0.5 * (w * w * fs1) / old;
                 soft += (1.0 - r) * e;
-                self.ramp.r_col[j] = r;
-                self.ramp.k_col[j] = (1.0 - r) * 0.5 / old;
-                self.w_col[j] *= r;
-                self.hc[j] *= r;
-                self.kc[j] *= r;
-                self.col_total[j] *= r;
+                r_col[j] = r;
+                k_col[j] = (1.0 - r) * 0.5 / old;
+                w_col[j] *= r;
+                hc[j] *= r;
+                kc[j] *= r;
+                total[j] *= r;
             } else {
-                self.ramp.r_col[j] = 1.0;
-                self.ramp.k_col[j] = 0.0;
+                r_col[j] = 1.0;
+                k_col[j] = 0.0;
             }
-            self.scale[j] = new_scale[j];
-            self.inv_scale[j] = 1.0 / self.scale[j];
+            scale[j] = new_scale[j];
+            inv_scale[j] = 1.0 / scale[j];
             if j > 0 {
                 let l = j - 1;
                 let old_link = 0.5 * (prev_old + old);
-                self.link_s[l] = self.link_scale(l);
-                self.inv_link_s[l] = 1.0 / self.link_s[l];
-                let r = self.link_s[l] / old_link;
+                link_s[l] = 0.5 * (scale[l] + scale[j]);
+                inv_link_s[l] = 1.0 / link_s[l];
+                let r = link_s[l] / old_link;
                 if r != 1.0 {
-                    if model.has_links() {
-                        let (d, w) = (self.stretch(l), self.w_link[l]);
-                        let e = 0.5 * old_link * model.ck0 * d * d
-                            + 0.5 * (w * w * self.fast_sums[3]) / old_link;
+                    if links {
+                        let (d, w) = (y[j] - y[l], w_link[l]);
+                        let e = 0.5 * old_link * ck0 * d * d + 0.5 * (w * w * fs3) / old_link;
                         soft += (1.0 - r) * e;
-                        self.ramp.k_link[l] = (1.0 - r) * half_inv_ratio / old_link;
+                        k_link[l] = (1.0 - r) * half_inv_ratio / old_link;
                     } else {
-                        self.ramp.k_link[l] = 0.0;
+                        k_link[l] = 0.0;
                     }
-                    self.ramp.r_link[l] = r;
-                    self.w_link[l] *= r;
-                    self.hl[l] *= r;
-                    self.kl[l] *= r;
+                    r_link[l] = r;
+                    w_link[l] *= r;
+                    hl[l] *= r;
+                    kl[l] *= r;
                 } else {
-                    self.ramp.r_link[l] = 1.0;
-                    self.ramp.k_link[l] = 0.0;
+                    r_link[l] = 1.0;
+                    k_link[l] = 0.0;
                 }
             }
-            rf += self.col_total[j];
+            rf += total[j];
             prev_old = old;
         }
         self.rim_force = rf;
