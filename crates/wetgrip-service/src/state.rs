@@ -155,6 +155,11 @@ pub struct AppState {
     pub keys_seen: Mutex<Option<(std::time::Instant, bool)>>,
     /// The Host values requests may carry.
     pub hosts: std::collections::HashSet<String>,
+    /// Cores that idle workers lend to the units running here: a running
+    /// unit's step borrows one to update its links on a second thread, so
+    /// the last unit of a job does not run on one core while the others
+    /// wait (the numbers do not depend on it).
+    pub cores: Arc<wetgrip_core::Cores>,
     solver_ms: AtomicU64,
 }
 
@@ -175,6 +180,7 @@ impl AppState {
             keys_seen: Mutex::new(None),
             hosts: crate::http::guard::allowed_hosts(config.bind, &config.allowed_hosts),
             config,
+            cores: Arc::new(wetgrip_core::Cores::new(0)),
             solver_ms: AtomicU64::new(0),
         }
     }

@@ -13,8 +13,8 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 use wetgrip_core::{
-    assemble, next_round, run_unit, Control, Cores, JobError, JobInputs, JobPlan, JobProfile,
-    Material, PreparedProfile, Stage, UnitResult, WorkUnit,
+    assemble, next_round, run_unit, Control, JobError, JobInputs, JobPlan, JobProfile, Material,
+    PreparedProfile, Stage, UnitResult, WorkUnit,
 };
 
 /// How many jobs' contexts a process keeps (each holds its profile).
@@ -103,6 +103,9 @@ fn forget(state: &AppState, job_id: &str) {
 pub async fn worker(state: Arc<AppState>, index: usize) {
     state.workers_alive.fetch_add(1, Ordering::SeqCst);
     tracing::info!(worker = index, "worker started");
+    // Whether this worker's core is lent to the units running here (while
+    // it has nothing to claim).
+    let mut lent = false;
     while !state.shutting_down.load(Ordering::SeqCst) {
         // A job whose units are finished but whose assembly no one holds
         // (its worker stopped, or its lease expired) comes first.
@@ -120,11 +123,19 @@ pub async fn worker(state: Arc<AppState>, index: usize) {
         }
         match store::claim_unit(&state.db, state.config.lease_s).await {
             Ok(Some(unit)) => {
+                if lent {
+                    take_back_core(&state).await;
+                    lent = false;
+                }
                 tracing::debug!(job = %unit.job_id, unit = unit.idx, attempt = unit.attempts, claim = unit.claim, "unit running");
                 state.events.changed(&unit.job_id);
                 run_one(&state, unit).await;
             }
             Ok(None) => {
+                if !lent {
+                    state.cores.release();
+                    lent = true;
+                }
                 tokio::select! {
                     _ = state.wake.notified() => {}
                     _ = tokio::time::sleep(Duration::from_millis(500)) => {}
@@ -136,8 +147,19 @@ pub async fn worker(state: Arc<AppState>, index: usize) {
             }
         }
     }
+    if lent {
+        take_back_core(&state).await;
+    }
     state.workers_alive.fetch_sub(1, Ordering::SeqCst);
     tracing::info!(worker = index, "worker stopped");
+}
+
+/// Takes back the core this worker lent, waiting for the step that
+/// borrowed it (if any) to end: a step holds a lent core for one step only.
+async fn take_back_core(state: &AppState) {
+    while !state.cores.withdraw() {
+        tokio::time::sleep(Duration::from_millis(1)).await;
+    }
 }
 
 /// The lease sweep: every third of a lease, units whose lease expired go
@@ -443,6 +465,7 @@ async fn run_one(state: &Arc<AppState>, unit: ClaimedUnit) {
     let started = Instant::now();
     let handle = {
         let (cancel, progress, ctx) = (cancel.clone(), progress.clone(), ctx.clone());
+        let cores = state.cores.clone();
         tokio::task::spawn_blocking(move || {
             crate::state::background_priority();
             let control = Control {
@@ -465,7 +488,7 @@ async fn run_one(state: &Arc<AppState>, unit: ClaimedUnit) {
                     work_unit,
                     &control,
                     &mut on_step,
-                    &Cores::new(0),
+                    &cores,
                 )
             })) {
                 Ok(Ok(r)) => Outcome::Done(Box::new(r)),

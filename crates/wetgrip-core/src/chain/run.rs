@@ -478,6 +478,15 @@ impl Cores {
     pub fn release(&self) {
         self.free.fetch_add(1, Ordering::AcqRel);
     }
+
+    /// Takes back a core lent with [`Cores::release`] if none of the pool's
+    /// cores is borrowed at the moment; false while every lent core is in a
+    /// step (a step returns its core when it ends).
+    pub fn withdraw(&self) -> bool {
+        self.free
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |f| f.checked_sub(1))
+            .is_ok()
+    }
 }
 
 /// Runs the penetration and then the friction module at one velocity, on

@@ -749,3 +749,18 @@ fn results_do_not_depend_on_the_thread_count() {
     assert!(one.iter().all(|r| r.friction.temperature_rise_max_k > 0.1));
     assert_eq!(one, three);
 }
+
+/// A lent core is borrowed a step at a time and can be taken back only
+/// while no step holds it.
+#[test]
+fn a_lent_core_is_taken_back_only_between_steps() {
+    let cores = super::run::Cores::new(0);
+    assert!(cores.take().is_none() && !cores.withdraw(), "nothing lent");
+    cores.release();
+    let lease = cores.take().expect("the lent core");
+    assert!(cores.take().is_none(), "one core, one borrower");
+    assert!(!cores.withdraw(), "a step holds it");
+    drop(lease);
+    assert!(cores.withdraw(), "back between steps");
+    assert!(cores.take().is_none() && !cores.withdraw(), "nothing left");
+}
