@@ -111,6 +111,11 @@ pub async fn worker(state: Arc<AppState>, index: usize) {
         // (its worker stopped, or its lease expired) comes first.
         match store::unsettled_job(&state.db).await {
             Ok(Some(id)) => {
+                // Assembling is CPU work too: the core comes back first.
+                if lent {
+                    take_back_core(&state).await;
+                    lent = false;
+                }
                 settle(&state, &id).await;
                 continue;
             }
