@@ -70,7 +70,7 @@ pub use sampling::{
 };
 
 // MODEL.md 7: a job.
-pub use chain::run::Cores;
+pub use chain::run::{CoreLease, Cores, WantBack};
 pub use job::{
     assemble, check_limits, estimate, job_inputs_schema, material_sha256, next_round, run_job,
     run_unit, sha256_hex, validate, BalanceDocument, DepthPoint, FrictionDocument, JobError,

@@ -148,20 +148,27 @@ pub fn ingest_profile(
     };
     Ok(Ingested {
         row,
-        prepared: prepared_row(&job_profile, &metrics),
+        prepared: prepared_row(&job_profile, Ok(&metrics)),
         samples,
     })
 }
 
-fn prepared_row(p: &JobProfile, metrics: &TextureMetrics) -> PreparedRow {
+/// The stored form of a prepared profile; `metrics` gives the spectrum
+/// document, or why there is none.
+fn prepared_row(p: &JobProfile, metrics: Result<&TextureMetrics, String>) -> PreparedRow {
     let mut samples = Vec::with_capacity(p.prepared.x_m.len() * 16);
     for (x, h) in p.prepared.x_m.iter().zip(&p.prepared.h_m) {
         samples.extend_from_slice(&x.to_le_bytes());
         samples.extend_from_slice(&h.to_le_bytes());
     }
-    let b = &metrics.spectrum;
-    let fit = metrics.hurst.as_ref();
-    let spectrum = json!({"q_per_m": b.q_per_m, "c1d_m3": b.c1d_m3, "counts": b.counts, "hurst": fit.map(|f| f.hurst), "hurst_fit": fit});
+    let (spectrum, spectrum_error) = match metrics {
+        Ok(m) => {
+            let (b, fit) = (&m.spectrum, m.hurst.as_ref());
+            let doc = json!({"q_per_m": b.q_per_m, "c1d_m3": b.c1d_m3, "counts": b.counts, "hurst": fit.map(|f| f.hurst), "hurst_fit": fit});
+            (Some(doc.to_string()), None)
+        }
+        Err(e) => (None, Some(e)),
+    };
     let mut dropout_index = Vec::with_capacity(p.dropout_at.len() * 4);
     for &i in &p.dropout_at {
         dropout_index.extend_from_slice(&(i as u32).to_le_bytes());
@@ -170,8 +177,8 @@ fn prepared_row(p: &JobProfile, metrics: &TextureMetrics) -> PreparedRow {
         samples,
         dropouts: p.prepared.dropouts as i64,
         cropped_sha256: p.sha256.clone(),
-        spectrum: Some(spectrum.to_string()),
-        spectrum_error: None,
+        spectrum,
+        spectrum_error,
         origin_mm: p.origin_m * 1e3,
         dropout_index,
         msd: serde_json::to_string(&p.msd).unwrap_or_else(|_| "[]".into()),
@@ -299,8 +306,17 @@ pub async fn backfill(db: &SqlitePool) -> Result<usize, CatalogError> {
             crop_end_m: row.crop_end_mm.map(|v| v / 1e3),
             ..TextureSettings::default()
         };
-        let (jp, metrics) = JobProfile::analyzed(&row.name, p, &settings).map_err(|e| bad(&e))?;
-        store::set_prepared(db, id, &prepared_row(&jp, &metrics)).await?;
+        // A row stored before may have no spectrum (its reason is kept, as
+        // it was then); only a profile that cannot be prepared is damaged.
+        let prepared = match JobProfile::analyzed(&row.name, p.clone(), &settings) {
+            Ok((jp, metrics)) => prepared_row(&jp, Ok(&metrics)),
+            Err(spectrum_error) => {
+                let jp =
+                    JobProfile::with_settings(&row.name, &p, &settings).map_err(|e| bad(&e))?;
+                prepared_row(&jp, Err(spectrum_error.to_string()))
+            }
+        };
+        store::set_prepared(db, id, &prepared).await?;
     }
     Ok(ids.len())
 }

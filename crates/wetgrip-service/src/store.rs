@@ -61,6 +61,10 @@ pub enum StoreError {
         /// What could not be done.
         detail: String,
     },
+    /// Stored bytes do not add up to what their row says (a damaged
+    /// database).
+    #[error("stored data is damaged: {0}")]
+    Damaged(String),
     /// The database failed.
     #[error("database: {0}")]
     Database(#[from] sqlx::Error),
@@ -325,15 +329,20 @@ async fn insert_chunks(
 }
 
 /// A profile's chunks of `kind` concatenated, streamed a chunk at a time
-/// into one buffer of their total size.
-async fn read_chunks(db: &SqlitePool, id: &str, kind: ChunkKind) -> Result<Vec<u8>, StoreError> {
+/// into one buffer of their total size, inside the caller's transaction
+/// (the row that names the chunks and the chunks are one snapshot).
+async fn read_chunks(
+    tx: &mut sqlx::SqliteConnection,
+    id: &str,
+    kind: ChunkKind,
+) -> Result<Vec<u8>, StoreError> {
     use futures_util::TryStreamExt;
     let total: i64 = sqlx::query_scalar(
         "SELECT COALESCE(SUM(length(data)), 0) FROM profile_chunks WHERE profile_id = ? AND kind = ?",
     )
     .bind(id)
     .bind(kind.as_str())
-    .fetch_one(db)
+    .fetch_one(&mut *tx)
     .await?;
     let mut out = Vec::with_capacity(total.max(0) as usize);
     let mut rows = sqlx::query_scalar::<_, Vec<u8>>(
@@ -341,7 +350,7 @@ async fn read_chunks(db: &SqlitePool, id: &str, kind: ChunkKind) -> Result<Vec<u
     )
     .bind(id)
     .bind(kind.as_str())
-    .fetch(db);
+    .fetch(&mut *tx);
     while let Some(chunk) = rows.try_next().await? {
         out.extend_from_slice(&chunk);
     }
@@ -392,19 +401,31 @@ pub async fn get_prepared(db: &SqlitePool, id: &str) -> Result<Option<PreparedRo
         Option<Vec<u8>>,
         Option<String>,
     );
+    // One read transaction: a profile deleted between the row and its
+    // chunks reads as not found, never as empty samples.
+    let mut tx = db.begin().await?;
     let row: Option<Row> = sqlx::query_as(
         "SELECT samples_bytes, dropouts, cropped_sha256, spectrum, spectrum_error, origin_mm, dropout_index, msd
          FROM profiles WHERE id = ?",
     )
     .bind(id)
-    .fetch_optional(db)
+    .fetch_optional(&mut *tx)
     .await?;
     let (prepared, dropouts, cropped_sha256, spectrum, spectrum_error, origin, index, msd) =
         row.ok_or_else(|| profile_not_found(id))?;
     // A row without its survey columns is prepared again at start.
     Ok(match (prepared, origin, index, msd) {
-        (Some(_), Some(origin_mm), Some(dropout_index), Some(msd)) => Some(PreparedRow {
-            samples: read_chunks(db, id, ChunkKind::Samples).await?,
+        (Some(bytes), Some(origin_mm), Some(dropout_index), Some(msd)) => Some(PreparedRow {
+            samples: {
+                let samples = read_chunks(&mut tx, id, ChunkKind::Samples).await?;
+                if samples.len() as i64 != bytes {
+                    return Err(StoreError::Damaged(format!(
+                        "profile '{id}' holds {} bytes of prepared samples, its row says {bytes}",
+                        samples.len()
+                    )));
+                }
+                samples
+            },
             dropouts,
             cropped_sha256,
             spectrum,
@@ -532,14 +553,15 @@ pub async fn get_alignment(
 
 /// A profile's raw upload.
 pub async fn get_profile_raw(db: &SqlitePool, id: &str) -> Result<Vec<u8>, StoreError> {
+    let mut tx = db.begin().await?;
     let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM profiles WHERE id = ?")
         .bind(id)
-        .fetch_optional(db)
+        .fetch_optional(&mut *tx)
         .await?;
     if exists.is_none() {
         return Err(profile_not_found(id));
     }
-    read_chunks(db, id, ChunkKind::Raw).await
+    read_chunks(&mut tx, id, ChunkKind::Raw).await
 }
 
 /// The profiles `tenant` may read, newest first: `limit` from `offset`.

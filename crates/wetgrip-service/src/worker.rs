@@ -162,6 +162,7 @@ pub async fn worker(state: Arc<AppState>, index: usize) {
 /// Takes back the core this worker lent, waiting for the step that
 /// borrowed it (if any) to end: a step holds a lent core for one step only.
 async fn take_back_core(state: &AppState) {
+    let _waiting = state.cores.want_back();
     while !state.cores.withdraw() {
         tokio::time::sleep(Duration::from_millis(1)).await;
     }

@@ -447,6 +447,10 @@ pub(super) fn strain_scales(model: &ChainModel, chain: &Chain, out: &mut [f64]) 
 #[derive(Debug, Default)]
 pub struct Cores {
     free: AtomicUsize,
+    /// Lenders waiting to take a core back: while any waits, no step
+    /// borrows (a core returned at a step's end goes to the lender, not to
+    /// the next step).
+    wanted: AtomicUsize,
 }
 
 /// A borrowed core, returned when dropped.
@@ -458,16 +462,31 @@ impl Drop for CoreLease<'_> {
     }
 }
 
+/// A lender's claim on getting its core back (see [`Cores::want_back`]),
+/// given up when dropped.
+pub struct WantBack<'a>(&'a Cores);
+
+impl Drop for WantBack<'_> {
+    fn drop(&mut self) {
+        self.0.wanted.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
 impl Cores {
     /// A pool of `free` idle cores.
     pub fn new(free: usize) -> Cores {
         Cores {
             free: AtomicUsize::new(free),
+            wanted: AtomicUsize::new(0),
         }
     }
 
-    /// Borrows an idle core if there is one.
+    /// Borrows an idle core if there is one and no lender is waiting for
+    /// its own back.
     pub fn take(&self) -> Option<CoreLease<'_>> {
+        if self.wanted.load(Ordering::Acquire) > 0 {
+            return None;
+        }
         self.free
             .fetch_update(Ordering::AcqRel, Ordering::Acquire, |f| f.checked_sub(1))
             .ok()
@@ -479,9 +498,17 @@ impl Cores {
         self.free.fetch_add(1, Ordering::AcqRel);
     }
 
-    /// Takes back a core lent with [`Cores::release`] if none of the pool's
-    /// cores is borrowed at the moment; false while every lent core is in a
-    /// step (a step returns its core when it ends).
+    /// Announces that a lender wants its core back: until the guard is
+    /// dropped no step borrows, so [`Cores::withdraw`] succeeds at the
+    /// latest when the steps holding lent cores end.
+    pub fn want_back(&self) -> WantBack<'_> {
+        self.wanted.fetch_add(1, Ordering::AcqRel);
+        WantBack(self)
+    }
+
+    /// Takes back a core lent with [`Cores::release`] when one is free at
+    /// the moment; false while every free core is in a step (a step returns
+    /// its core when it ends).
     pub fn withdraw(&self) -> bool {
         self.free
             .fetch_update(Ordering::AcqRel, Ordering::Acquire, |f| f.checked_sub(1))

@@ -763,4 +763,15 @@ fn a_lent_core_is_taken_back_only_between_steps() {
     drop(lease);
     assert!(cores.withdraw(), "back between steps");
     assert!(cores.take().is_none() && !cores.withdraw(), "nothing left");
+    // A lender waiting for its core comes before the next step.
+    cores.release();
+    let waiting = cores.want_back();
+    assert!(
+        cores.take().is_none(),
+        "no step borrows while a lender waits"
+    );
+    assert!(cores.withdraw());
+    drop(waiting);
+    cores.release();
+    assert!(cores.take().is_some(), "lendable again");
 }

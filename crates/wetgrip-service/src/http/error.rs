@@ -91,7 +91,9 @@ impl From<StoreError> for AppError {
             StoreError::QueueFull(n) => AppError::QueueFull(n),
             e @ StoreError::QuotaExceeded { .. } => AppError::Quota(e.to_string()),
             e @ StoreError::BuiltIn(_) => AppError::Forbidden(e.to_string()),
-            e @ StoreError::Database(_) => AppError::Internal(e.to_string()),
+            e @ (StoreError::Database(_) | StoreError::Damaged(_)) => {
+                AppError::Internal(e.to_string())
+            }
         }
     }
 }

@@ -111,6 +111,18 @@ async fn a_large_profile_is_stored_in_chunks_and_reads_back_bytewise() {
         .await
         .unwrap();
     assert_eq!(bytes as usize, raw.len() + again.len());
+    // A missing chunk is damage, not shorter samples.
+    sqlx::query("DELETE FROM profile_chunks WHERE profile_id = 'p1' AND kind = 'samples'")
+        .execute(&db)
+        .await
+        .unwrap();
+    assert!(matches!(
+        get_prepared(&db, "p1").await,
+        Err(StoreError::Damaged(_))
+    ));
+    set_prepared(&db, "p1", &prepared_row(again.clone()))
+        .await
+        .unwrap();
     // Deleting the profile deletes its chunks.
     delete_profile(&db, "t", "p1").await.unwrap();
     let left: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM profile_chunks")
