@@ -469,13 +469,13 @@ impl Chain {
             let old = self.scale[j];
             let r = new_scale[j] / old;
             if r != 1.0 {
-                soft += self.scale_column(model, j, old, r).0;
+                soft += self.scale_column(model, j, old, r);
             }
             self.scale[j] = new_scale[j];
             self.inv_scale[j] = 1.0 / self.scale[j];
             if j > 0 {
                 let l = j - 1;
-                soft += self.scale_link(model, l, 0.5 * (prev_old + old)).1;
+                soft += self.scale_link(model, l, 0.5 * (prev_old + old));
                 if let Some(table) = refresh {
                     self.refresh_link(model, table, l);
                 }
@@ -499,35 +499,33 @@ impl Chain {
     /// Scales column j's arm forces and lumped factor by `r` at fixed
     /// displacements (its scale was `old`); returns the softening work
     /// (1 - r) E_s of its springs, J (E_s: equilibrium spring, arms and
-    /// lumped arms, the energy that becomes r E_s), and the sum of its new
-    /// arm forces, N.
+    /// lumped arms, the energy that becomes r E_s).
     #[inline]
-    fn scale_column(&mut self, model: &ChainModel, j: usize, old: f64, r: f64) -> (f64, f64) {
+    fn scale_column(&mut self, model: &ChainModel, j: usize, old: f64, r: f64) -> f64 {
         let lanes = self.stride;
         let inv_c = &model.inv_c_arm[self.fast..];
-        let (mut arms, mut forces) = (0.0, 0.0);
+        let mut arms = 0.0;
         for (f, ic) in self.f_col[j * lanes..(j + 1) * lanes].iter_mut().zip(inv_c) {
             arms += *f * *f * ic;
             *f *= r;
-            forces += *f;
         }
         let w = self.w_col[j];
         let e = 0.5 * old * model.c0 * self.u[j] * self.u[j]
             + 0.5 * (arms + w * w * self.fast_sums[1]) / old;
         self.w_col[j] *= r;
-        ((1.0 - r) * e, forces)
+        (1.0 - r) * e
     }
 
     /// Moves link l to the mean scale of its two EREs (its scale was
-    /// `old_link`), scaling its forces at fixed stretch; returns the ratio r
-    /// and the softening work (1 - r) E_s of its springs, J.
+    /// `old_link`), scaling its forces at fixed stretch by the ratio r of
+    /// the scales; returns the softening work (1 - r) E_s of its springs, J.
     #[inline]
-    fn scale_link(&mut self, model: &ChainModel, l: usize, old_link: f64) -> (f64, f64) {
+    fn scale_link(&mut self, model: &ChainModel, l: usize, old_link: f64) -> f64 {
         self.link_s[l] = self.link_scale(l);
         self.inv_link_s[l] = 1.0 / self.link_s[l];
         let r = self.link_s[l] / old_link;
         if r == 1.0 {
-            return (r, 0.0);
+            return 0.0;
         }
         let lanes = self.stride;
         let inv_c = &model.inv_c_arm[self.fast..];
@@ -549,79 +547,24 @@ impl Chain {
             0.0
         };
         self.w_link[l] *= r;
-        (r, soft)
-    }
-
-    /// [`Chain::rescale`] followed by [`Chain::refresh_history`] in one
-    /// pass over each
-    /// arm block (scaling, the energy of the scaled springs and the column's
-    /// force summed together), the history terms and stiffnesses scaled with
-    /// it instead of recomputed: a block's history h - s k u is linear in its
-    /// forces and scale, so it becomes r times itself, as its stiffness
-    /// s (c0 + k) does. Forces, scales and the softening work (J) are
-    /// bitwise those of [`Chain::rescale`]; history, stiffness and rim force
-    /// agree with a refresh from scratch to rounding
-    /// (`ramp_rescale_equals_rescale_and_refresh`).
-    pub fn ramp_rescale_eager(&mut self, model: &ChainModel, new_scale: &[f64]) -> f64 {
-        debug_assert!(!self.ramp.pending, "a ramp is settled by a step first");
-        let lanes = self.stride;
-        let mut prev_old = 0.0;
-        let mut rf = 0.0;
-        let mut soft = 0.0;
-        for j in 0..self.n {
-            let old = self.scale[j];
-            let r = new_scale[j] / old;
-            let forces = if r != 1.0 {
-                let (w, forces) = self.scale_column(model, j, old, r);
-                soft += w;
-                self.hc[j] *= r;
-                self.kc[j] *= r;
-                forces
-            } else {
-                self.f_col[j * lanes..(j + 1) * lanes].iter().sum::<f64>()
-            };
-            self.scale[j] = new_scale[j];
-            self.inv_scale[j] = 1.0 / self.scale[j];
-            if j > 0 {
-                let l = j - 1;
-                let (r, w) = self.scale_link(model, l, 0.5 * (prev_old + old));
-                soft += w;
-                if r != 1.0 {
-                    self.hl[l] *= r;
-                    self.kl[l] *= r;
-                }
-            }
-            let total =
-                self.scale[j] * model.c0 * self.u[j] + (forces + self.w_col[j] * self.fast_sums[0]);
-            self.col_total[j] = total;
-            rf += total;
-            prev_old = old;
-        }
-        self.rim_force = rf;
-        self.col_total_valid = true;
-        if model.mass_kg > 0.0 {
-            self.update_internal_forces(model);
-        }
         soft
     }
 
     /// The friction module's ramp step (MODEL.md 2.3: [`Chain::rescale`]
     /// followed by [`Chain::refresh_history`], every step of a ramped
     /// window), in O(1) per column and link: scales, stiffnesses, history
-    /// terms, lumped factors and the rim force are scaled now (as in
-    /// [`Chain::ramp_rescale_eager`]), the arm forces by the next step's arm
+    /// terms, lumped factors and the rim force are scaled now (a block's
+    /// history h - s k u and stiffness s (c0 + k) are linear in its forces
+    /// and scale, so they become r times themselves), the arm forces by the next step's arm
     /// passes as they load them, which also sum the energy of the scaled
     /// arm springs for the softening work. Returns the softening work of
     /// the equilibrium springs and lumped arms, J; the step's
     /// [`StepOutcome::softening`](super::step::StepOutcome) adds the arms'.
-    /// With inertia (its internal forces need the scaled forces now) this
-    /// is [`Chain::ramp_rescale_eager`]. [`Chain::settle_ramp`] applies a
-    /// pending scaling without a step.
+    /// With inertia the scaling is settled at once (its internal forces
+    /// need the scaled forces) and the whole softening work returned.
+    /// [`Chain::settle_ramp`] applies a pending scaling without a step.
     pub fn ramp_rescale(&mut self, model: &ChainModel, new_scale: &[f64]) -> f64 {
         debug_assert!(!self.ramp.pending, "a ramp is settled by a step first");
-        if model.mass_kg > 0.0 {
-            return self.ramp_rescale_eager(model, new_scale);
-        }
         if !self.col_total_valid {
             for j in 0..self.n {
                 self.col_total[j] = self.column_force(model, j);
@@ -699,6 +642,11 @@ impl Chain {
         }
         self.rim_force = rf;
         self.ramp.pending = true;
+        if model.mass_kg > 0.0 {
+            let arms = self.settle_ramp();
+            self.update_internal_forces(model);
+            return soft + arms;
+        }
         soft
     }
 

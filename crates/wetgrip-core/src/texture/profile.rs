@@ -195,20 +195,11 @@ impl Profile {
     /// distances relative to `start` (MODEL.md 1: crop comes first). `None`
     /// keeps that end.
     pub fn crop(&self, start_m: Option<f64>, end_m: Option<f64>) -> Result<Profile, TextureError> {
-        let (start, end) = self.crop_range(start_m, end_m)?;
-        let (x_m, h_m): (Vec<f64>, Vec<f64>) = self
-            .x_m
-            .iter()
-            .zip(&self.h_m)
-            .filter(|(x, _)| **x >= start && **x < end)
-            .map(|(x, h)| (x - start, *h))
-            .unzip();
-        check_crop(x_m.len(), start, end, self.span_m())?;
-        Profile::from_parts(x_m, h_m)
+        self.clone().into_cropped(start_m, end_m)
     }
 
-    /// [`Profile::crop`] in place: the same samples, bitwise, in this
-    /// profile's buffers (a long line is not copied to be cropped).
+    /// [`Profile::crop`] in this profile's own buffers (a long line is not
+    /// copied to be cropped).
     pub fn into_cropped(
         mut self,
         start_m: Option<f64>,

@@ -105,7 +105,7 @@ fn fused_rescale_and_refresh_equals_the_two_passes() {
 /// step's passes do), gives the forces and scales of [`Chain::rescale`]
 /// bitwise, its softening work to 1e-12, and history terms, stiffnesses
 /// and the rim force of a refresh from scratch ([`Chain::refresh_history`])
-/// to 1e-12; so does the eager ramp, with the softening bitwise.
+/// to 1e-12.
 #[test]
 fn ramp_rescale_equals_rescale_and_refresh() {
     let (model, table, mut chain, mut rng) = random_chain(5);
@@ -133,9 +133,6 @@ fn ramp_rescale_equals_rescale_and_refresh() {
         let mut two = chain.clone();
         let soft_two = two.rescale(&model, &scales);
         two.refresh_history(&model, &table);
-        let mut eager = chain.clone();
-        let soft_eager = eager.ramp_rescale_eager(&model, &scales);
-        assert_eq!(soft_eager.to_bits(), soft_two.to_bits(), "round {round}");
         let soft = chain.ramp_rescale(&model, &scales);
         assert!(chain.ramp.pending);
         let soft = soft + chain.settle_ramp();
@@ -150,14 +147,6 @@ fn ramp_rescale_equals_rescale_and_refresh() {
             (&chain.link_s, &two.link_s),
         ] {
             assert_eq!(bits(a), bits(b), "round {round}");
-        }
-        for (a, b) in [
-            (&eager.f_col, &two.f_col),
-            (&eager.f_link, &two.f_link),
-            (&eager.w_col, &two.w_col),
-            (&eager.w_link, &two.w_link),
-        ] {
-            assert_eq!(bits(a), bits(b), "eager, round {round}");
         }
         assert!(soft != 0.0);
         close(&chain.hc, &two.hc, "hc");
@@ -198,11 +187,9 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it() {
     let w = vec![-1.0; n];
     let drive = RimDrive::Position(chain.rim);
     let run = |mut c: Chain, lazy: bool, two_threads: bool| {
-        let soft = if lazy {
-            c.ramp_rescale(&model, &scales)
-        } else {
-            c.ramp_rescale_eager(&model, &scales)
-        };
+        // Settled before the step: the scaling made in a pass of its own.
+        let soft = c.ramp_rescale(&model, &scales);
+        let soft = if lazy { soft } else { soft + c.settle_ramp() };
         let params = StepParams {
             model: &model,
             table: &table,
@@ -215,26 +202,26 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it() {
         assert!(!c.ramp.pending);
         (c, soft + out.softening, out)
     };
-    let (eager, soft_e, out_e) = run(chain.clone(), false, false);
+    let (settled, soft_s, out_s) = run(chain.clone(), false, false);
     let (lazy, soft_l, out_l) = run(chain.clone(), true, false);
     let (lazy2, soft_l2, out_l2) = run(chain.clone(), true, true);
-    assert_eq!(out_e.softening, 0.0);
+    assert_eq!(out_s.softening, 0.0);
     assert!(out_l.softening != 0.0);
-    close(&[soft_l], &[soft_e], 1e-12, "softening");
+    close(&[soft_l], &[soft_s], 1e-12, "softening");
     close(
         &[out_l.dissipation],
-        &[out_e.dissipation],
+        &[out_s.dissipation],
         1e-11,
         "dissipation",
     );
-    close(&[lazy.rim_force], &[eager.rim_force], 1e-11, "rim force");
+    close(&[lazy.rim_force], &[settled.rim_force], 1e-11, "rim force");
     for (a, b, what) in [
-        (&lazy.f_col, &eager.f_col, "column forces"),
-        (&lazy.f_link, &eager.f_link, "link forces"),
-        (&lazy.y, &eager.y, "heights"),
-        (&lazy.hc, &eager.hc, "hc"),
-        (&lazy.hl, &eager.hl, "hl"),
-        (&lazy.kc, &eager.kc, "kc"),
+        (&lazy.f_col, &settled.f_col, "column forces"),
+        (&lazy.f_link, &settled.f_link, "link forces"),
+        (&lazy.y, &settled.y, "heights"),
+        (&lazy.hc, &settled.hc, "hc"),
+        (&lazy.hl, &settled.hl, "hl"),
+        (&lazy.kc, &settled.kc, "kc"),
     ] {
         close(a, b, 1e-11, what);
     }

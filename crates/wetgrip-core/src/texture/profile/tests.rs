@@ -86,21 +86,28 @@ fn uneven_line() -> Profile {
 }
 
 #[test]
-fn cropping_in_place_keeps_the_same_samples_bitwise() {
+fn cropping_keeps_the_samples_in_range_relative_to_the_start() {
+    // Against the crop written out: keep start <= x < end, subtract start.
     let p = uneven_line();
     for (start, end) in [(None, None), (Some(0.38), None), (Some(0.381), Some(0.39))] {
-        let copied = p.crop(start, end).unwrap();
-        let in_place = p.clone().into_cropped(start, end).unwrap();
-        assert_eq!(copied.x_m.len(), in_place.x_m.len());
-        assert!(copied
+        let s = start.unwrap_or(p.x_m[0]);
+        let e = end.unwrap_or(f64::INFINITY);
+        let (x, h): (Vec<f64>, Vec<f64>) = p
             .x_m
             .iter()
-            .zip(&in_place.x_m)
-            .all(|(a, b)| a.to_bits() == b.to_bits()));
-        assert!(copied
-            .h_m
+            .zip(&p.h_m)
+            .filter(|(x, _)| **x >= s && **x < e)
+            .map(|(x, h)| (x - s, *h))
+            .unzip();
+        let c = p.clone().into_cropped(start, end).unwrap();
+        assert_eq!(c.x_m.len(), x.len());
+        assert!(x
             .iter()
-            .zip(&in_place.h_m)
+            .zip(&c.x_m)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert!(h
+            .iter()
+            .zip(&c.h_m)
             .all(|(a, b)| a.to_bits() == b.to_bits()));
     }
     // The refusal names the profile's span as read, not as overwritten.
@@ -108,10 +115,6 @@ fn cropping_in_place_keeps_the_same_samples_bitwise() {
         .clone()
         .into_cropped(Some(0.4), Some(0.40001))
         .unwrap_err();
-    assert_eq!(
-        e.to_string(),
-        p.crop(Some(0.4), Some(0.40001)).unwrap_err().to_string()
-    );
     assert!(e.to_string().contains("spanning 370 mm"), "{e}");
 }
 
