@@ -155,14 +155,30 @@ fn split_cells<'a>(line: &'a str, sep: Sep, cells: &mut Vec<Cow<'a, str>>) {
     }
 }
 
+/// Lines of `text` with at least one ASCII digit.
+fn numeric_lines(text: &str) -> usize {
+    let (mut count, mut digit) = (0, false);
+    for b in text.bytes() {
+        if b == b'\n' {
+            count += usize::from(digit);
+            digit = false;
+        } else {
+            digit |= b.is_ascii_digit();
+        }
+    }
+    count + usize::from(digit)
+}
+
 fn read_csv(text: &str, opts: &ReadOptions) -> Result<Profile, TextureError> {
     let unit = opts.unit.unwrap_or(Unit::Mm).to_m();
     let mut sep = None;
     let mut columns = 0usize;
     let mut header_seen = false;
-    // Reserved once from the line count: a growing vector of a long line
-    // would hold up to twice its size while it doubles.
-    let lines = text.bytes().filter(|&b| b == b'\n').count() + 1;
+    // Reserved once from the count of lines that hold a digit (the most
+    // samples the file can give; blank or comment-only lines reserve
+    // nothing): a growing vector of a long line would hold up to twice its
+    // size while it doubles.
+    let lines = numeric_lines(text);
     let mut samples = SampleColumns::with_capacity(0);
     let mut heights: Vec<f64> = Vec::new();
     let mut cells: Vec<Cow<str>> = Vec::with_capacity(4);

@@ -185,3 +185,11 @@ fn real_captif_file_reads() {
     assert_eq!(p.len(), 51_067);
     assert!(p.x_m.windows(2).all(|w| w[0] < w[1]));
 }
+
+#[test]
+fn only_lines_with_digits_count_towards_the_reservation() {
+    assert_eq!(numeric_lines(""), 0);
+    assert_eq!(numeric_lines("\n\n\n"), 0);
+    assert_eq!(numeric_lines("x,h\n# c\n1,2\n\n3,4"), 2);
+    assert_eq!(numeric_lines("1,2\n3,4\n"), 2);
+}
