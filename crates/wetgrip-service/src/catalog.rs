@@ -4,10 +4,10 @@
 //! load the prepared samples, never the upload. Materials likewise.
 
 use crate::state::CpuPool;
+use crate::store::Db;
+use crate::store::Json;
 use crate::store::{self, MaterialRow, PreparedRow, ProfileRow, StoreError};
 use serde_json::json;
-use sqlx::types::Json;
-use sqlx::SqlitePool;
 use wetgrip_core::{
     check_limits, check_text, detect_format, estimate, example, material_sha256, read_profile,
     sha256_hex, validate, BinnedSpectrum, Format, HurstFit, JobEstimate, JobInputs, JobLimits,
@@ -188,7 +188,7 @@ fn prepared_row(p: &JobProfile, metrics: Result<&TextureMetrics, String>) -> Pre
 /// Stores an ingested profile, within its tenant's storage quota of
 /// `max_bytes` (its row's tenant; a built-in counts against none).
 pub async fn store_profile(
-    db: &SqlitePool,
+    db: &Db,
     ingested: &Ingested,
     raw: &[u8],
     max_bytes: i64,
@@ -200,7 +200,7 @@ pub async fn store_profile(
 /// upload, bitwise, with the crop and hash that identify them.
 /// `tenant` `None` reads any owner's (the worker's view).
 pub async fn load_profile(
-    db: &SqlitePool,
+    db: &Db,
     cpu: &CpuPool,
     tenant: Option<&str>,
     id: &str,
@@ -263,7 +263,7 @@ fn corrupt(id: &str, detail: &str) -> CatalogError {
 /// A profile's spectrum document as computed at upload (the PSD route's
 /// JSON body), or the reason it has none.
 pub async fn load_spectrum(
-    db: &SqlitePool,
+    db: &Db,
     tenant: &str,
     id: &str,
 ) -> Result<Result<String, String>, CatalogError> {
@@ -288,7 +288,7 @@ pub struct SpectrumDoc {
 
 /// Prepares the rows stored before samples were kept, from their uploads
 /// (once, at start).
-pub async fn backfill(db: &SqlitePool) -> Result<usize, CatalogError> {
+pub async fn backfill(db: &Db) -> Result<usize, CatalogError> {
     let ids = store::profiles_without_samples(db).await?;
     for id in &ids {
         let row = store::get_profile_any(db, id).await?;
@@ -323,7 +323,7 @@ pub async fn backfill(db: &SqlitePool) -> Result<usize, CatalogError> {
 
 /// A stored material; `tenant` `None` reads any owner's (the worker's view).
 pub async fn load_material(
-    db: &SqlitePool,
+    db: &Db,
     tenant: Option<&str>,
     id: &str,
 ) -> Result<Material, CatalogError> {
@@ -358,7 +358,7 @@ pub fn material_row(
 }
 
 /// Stores the built-in material and the example profile if absent.
-pub async fn preload(db: &SqlitePool) -> Result<(), CatalogError> {
+pub async fn preload(db: &Db) -> Result<(), CatalogError> {
     let m = Material::builtin();
     store::insert_material(
         db,
@@ -564,7 +564,7 @@ pub fn new_units(plan: &JobPlan) -> Vec<store::NewUnit> {
 
 /// Plans the units of jobs queued before units of work existed (once, at
 /// start); a job that can no longer be planned fails with the reason.
-pub async fn plan_unplanned_jobs(db: &SqlitePool) -> Result<usize, CatalogError> {
+pub async fn plan_unplanned_jobs(db: &Db) -> Result<usize, CatalogError> {
     let ids = store::jobs_without_units(db).await?;
     let cpu = CpuPool::new(1);
     for id in &ids {

@@ -1,8 +1,8 @@
 //! API keys: made, listed and revoked by `wetgrip keys`; only a key's
 //! SHA-256 is stored. Each key names the tenant it acts as.
 
+use crate::store::Db;
 use crate::store::{self, KeyRow, StoreError};
-use sqlx::SqlitePool;
 use wetgrip_core::sha256_hex;
 
 /// The keys' one error type.
@@ -19,7 +19,7 @@ pub enum KeyError {
 /// A new API key for `tenant`: `wg_` and 64 hex digits from two v4 UUIDs
 /// (244 bits from the operating system's generator). Returns (id, key); the
 /// key is shown once and only its hash is kept.
-pub async fn create(db: &SqlitePool, tenant: &str) -> Result<(String, String), KeyError> {
+pub async fn create(db: &Db, tenant: &str) -> Result<(String, String), KeyError> {
     let ok = !tenant.is_empty()
         && tenant.len() <= 64
         && tenant
@@ -39,11 +39,11 @@ pub async fn create(db: &SqlitePool, tenant: &str) -> Result<(String, String), K
 }
 
 /// Every key (never the key itself).
-pub async fn list(db: &SqlitePool) -> Result<Vec<KeyRow>, KeyError> {
+pub async fn list(db: &Db) -> Result<Vec<KeyRow>, KeyError> {
     Ok(store::list_keys(db).await?)
 }
 
 /// Revokes key `id`; false when there is no such active key.
-pub async fn revoke(db: &SqlitePool, id: &str) -> Result<bool, KeyError> {
+pub async fn revoke(db: &Db, id: &str) -> Result<bool, KeyError> {
     Ok(store::revoke_key(db, id).await?)
 }

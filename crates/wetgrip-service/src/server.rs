@@ -75,8 +75,8 @@ pub struct Server {
     pub addr: SocketAddr,
     state: Arc<AppState>,
     listener: tokio::net::TcpListener,
-    // Held for the process's life: the database's one owner.
-    _lock: std::fs::File,
+    // Held for the process's life: a SQLite database's one owner.
+    _lock: Option<std::fs::File>,
 }
 
 /// Takes the database's lock file (`<database>.lock`), exclusively and
@@ -111,11 +111,16 @@ impl Server {
         if config.bind.ip().is_unspecified() && config.allowed_hosts.is_empty() {
             return Err(ServiceError::NeedsHosts(config.bind));
         }
-        let lock = lock_database(&config.database)?;
+        let location = store::Location::parse(&config.database);
+        // A SQLite file has one owner; PostgreSQL is shared by design.
+        let lock = match location.sqlite_path() {
+            Some(path) => Some(lock_database(path)?),
+            None => None,
+        };
         let db = store::open_with(&config.database, config.busy_timeout)
             .await
             .map_err(|source| ServiceError::Database {
-                path: config.database.clone(),
+                path: location.redacted(),
                 source,
             })?;
         let keys = store::active_keys(&db).await.map_err(CatalogError::from)?;
@@ -140,15 +145,7 @@ impl Server {
                 source,
             })?;
         let addr = listener.local_addr().map_err(ServiceError::Serve)?;
-        let recovered = store::recover_units(&db, config.max_attempts)
-            .await
-            .map_err(CatalogError::from)?;
-        if recovered > 0 {
-            tracing::warn!(
-                units = recovered,
-                "units left running by an earlier process were queued again (or failed after their attempts)"
-            );
-        }
+        recover(&db, config.max_attempts).await?;
         catalog::preload(&db).await?;
         let backfilled = catalog::backfill(&db).await?;
         if backfilled > 0 {
@@ -195,7 +192,8 @@ impl Server {
             .collect();
         let sweeper = tokio::spawn(worker::sweep(state.clone()));
         let app = http::router(state.clone());
-        tracing::info!(addr = %self.addr, database = %state.config.database, workers = state.config.workers, access = ?state.access, "wetgrip serving");
+        let database = store::Location::parse(&state.config.database).redacted();
+        tracing::info!(addr = %self.addr, %database, workers = state.config.workers, access = ?state.access, "wetgrip serving");
         let graceful = hyper_util::server::graceful::GracefulShutdown::new();
         let connections = Arc::new(Semaphore::new(state.config.max_connections.max(1)));
         let mut builder = auto::Builder::new(TokioExecutor::new());
@@ -256,6 +254,25 @@ impl Server {
         state.db.close().await;
         Ok(())
     }
+}
+
+/// At the start of a SQLite server (which holds the file's lock, so no
+/// other process runs its units), units left running by an earlier
+/// process go back to the queue at once. A PostgreSQL node re-queues
+/// nothing: other nodes may be running those units, which return to the
+/// queue only when their lease expires (the sweep).
+pub(crate) async fn recover(db: &store::Db, max_attempts: i64) -> Result<(), CatalogError> {
+    if db.backend() != store::Backend::Sqlite {
+        return Ok(());
+    }
+    let recovered = store::recover_units(db, max_attempts).await?;
+    if recovered > 0 {
+        tracing::warn!(
+            units = recovered,
+            "units left running by an earlier process were queued again (or failed after their attempts)"
+        );
+    }
+    Ok(())
 }
 
 /// An accept error: a client that hung up is nothing; anything else (EMFILE

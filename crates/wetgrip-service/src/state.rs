@@ -1,7 +1,7 @@
 //! What the handlers and workers share, and how the service is configured.
 
 use crate::events::JobEvents;
-use sqlx::SqlitePool;
+use crate::store::Db;
 use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
@@ -23,7 +23,8 @@ pub const OPEN_TENANT: &str = "local";
 pub struct Config {
     /// Address to listen on.
     pub bind: SocketAddr,
-    /// SQLite database file.
+    /// The database: a SQLite file (a path or `sqlite://PATH`) or a
+    /// PostgreSQL URL (`postgres://...`), shared by any number of nodes.
     pub database: String,
     /// Worker pool size (0 queues jobs without running them: for tests and maintenance).
     pub workers: usize,
@@ -128,7 +129,7 @@ pub enum Access {
 /// What the handlers and workers share.
 pub struct AppState {
     /// The store.
-    pub db: SqlitePool,
+    pub db: Db,
     /// The configuration.
     pub config: Config,
     /// Who may call.
@@ -165,7 +166,7 @@ pub struct AppState {
 
 impl AppState {
     /// The state of a server on `db`.
-    pub fn new(db: SqlitePool, config: Config, access: Access) -> AppState {
+    pub fn new(db: Db, config: Config, access: Access) -> AppState {
         AppState {
             db,
             access,
@@ -176,7 +177,9 @@ impl AppState {
             shutting_down: AtomicBool::new(false),
             workers_alive: AtomicUsize::new(0),
             cpu: CpuPool::new(config.request_threads),
-            db_identity: file_identity(&config.database),
+            db_identity: crate::store::Location::parse(&config.database)
+                .sqlite_path()
+                .and_then(file_identity),
             keys_seen: Mutex::new(None),
             hosts: crate::http::guard::allowed_hosts(config.bind, &config.allowed_hosts),
             config,

@@ -1,13 +1,21 @@
-//! SQLite through sqlx: profiles, materials, jobs and results. Every write
+//! The store: profiles, materials, jobs, units and results, on SQLite (the
+//! embedded default) or PostgreSQL (shared by many nodes), both through
+//! sqlx's `Any` driver so that every query is written once. Every write
 //! that acknowledges something to a client is committed before the reply.
 //! The store knows rows, not HTTP: its errors are [`StoreError`], which the
 //! HTTP layer maps to problem details.
+//!
+//! The SQL is the dialect both engines share: `$N` parameters, `CASE`
+//! rather than SQLite's two-argument `MAX`/`MIN`, explicit casts where
+//! PostgreSQL would widen a sum to `numeric`. What differs is said by
+//! [`Backend`]: how a write transaction starts, the row locks PostgreSQL
+//! needs where SQLite has one writer, and the claim of a unit
+//! (`FOR UPDATE SKIP LOCKED` on PostgreSQL).
 
 use serde::{Deserialize, Serialize};
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::types::Json;
-use sqlx::SqlitePool;
-use std::str::FromStr;
+use sqlx::any::{Any, AnyPoolOptions, AnyTypeInfo, AnyValueRef};
+use sqlx::AnyConnection;
+use sqlx::{AnyPool, Executor};
 use std::time::Duration;
 
 #[cfg(test)]
@@ -70,28 +78,219 @@ pub enum StoreError {
     Database(#[from] sqlx::Error),
 }
 
-/// How long a statement waits for another writer's lock before it fails.
+/// How long a statement waits for another writer's lock before it fails
+/// (SQLite), and how long a request waits for a connection (both).
 pub const BUSY_TIMEOUT: Duration = Duration::from_secs(10);
 
-/// Opens (creating if needed) the database at `path` and runs the migrations.
-pub async fn open(path: &str) -> Result<SqlitePool, sqlx::Error> {
-    open_with(path, BUSY_TIMEOUT).await
+/// The database engine behind a [`Db`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// One file, one server process (it holds the file's lock).
+    Sqlite,
+    /// A server shared by any number of API and worker nodes.
+    Postgres,
+}
+
+/// Where the database is, from `--database`: `postgres://...` (or
+/// `postgresql://...`), `sqlite://PATH`, `sqlite:PATH`, or a bare file
+/// path (SQLite).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Location {
+    /// A SQLite file.
+    Sqlite(String),
+    /// A PostgreSQL connection URL.
+    Postgres(String),
+}
+
+impl Location {
+    /// Reads a `--database` value.
+    pub fn parse(s: &str) -> Location {
+        if s.starts_with("postgres://") || s.starts_with("postgresql://") {
+            Location::Postgres(s.to_string())
+        } else {
+            let path = s
+                .strip_prefix("sqlite://")
+                .or_else(|| s.strip_prefix("sqlite:"))
+                .unwrap_or(s);
+            Location::Sqlite(path.to_string())
+        }
+    }
+
+    /// The file, for SQLite.
+    pub fn sqlite_path(&self) -> Option<&str> {
+        match self {
+            Location::Sqlite(p) => Some(p),
+            Location::Postgres(_) => None,
+        }
+    }
+
+    /// The engine.
+    pub fn backend(&self) -> Backend {
+        match self {
+            Location::Sqlite(_) => Backend::Sqlite,
+            Location::Postgres(_) => Backend::Postgres,
+        }
+    }
+
+    /// The location without a password, for logs and errors.
+    pub fn redacted(&self) -> String {
+        match self {
+            Location::Sqlite(p) => p.clone(),
+            Location::Postgres(url) => match (url.find("://"), url.rfind('@')) {
+                (Some(a), Some(at)) if at > a => {
+                    let user = &url[a + 3..at];
+                    let user = user.split(':').next().unwrap_or_default();
+                    format!("{}{user}:***{}", &url[..a + 3], &url[at..])
+                }
+                _ => url.clone(),
+            },
+        }
+    }
+}
+
+/// A connection pool on one of the [`Backend`]s: what every store
+/// function takes.
+#[derive(Debug, Clone)]
+pub struct Db {
+    pool: AnyPool,
+    backend: Backend,
+}
+
+impl Db {
+    /// The engine.
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// The pool, for tests and maintenance that issue their own SQL.
+    pub fn pool(&self) -> &AnyPool {
+        &self.pool
+    }
+
+    /// Closes every connection.
+    pub async fn close(&self) {
+        self.pool.close().await
+    }
+
+    /// A transaction that writes after it reads. SQLite takes its one
+    /// write lock at once (a deferred transaction that upgrades its read
+    /// lock fails at once with "database is locked" under concurrent
+    /// writers instead of waiting out the busy timeout); PostgreSQL's
+    /// callers lock the rows they decide on ([`Db::for_update`]).
+    async fn write(&self) -> Result<sqlx::Transaction<'static, Any>, sqlx::Error> {
+        match self.backend {
+            Backend::Sqlite => self.pool.begin_with("BEGIN IMMEDIATE").await,
+            Backend::Postgres => self.pool.begin().await,
+        }
+    }
+
+    /// The clause that locks the rows a read-then-write transaction
+    /// decides on: nothing on SQLite, whose write transaction holds the
+    /// whole database already.
+    fn for_update(&self) -> &'static str {
+        match self.backend {
+            Backend::Sqlite => "",
+            Backend::Postgres => " FOR UPDATE",
+        }
+    }
+
+    /// On PostgreSQL, serializes the transactions that check and then use
+    /// one tenant's quota `kind` (SQLite's write lock does it for all).
+    async fn lock_quota(
+        &self,
+        tx: &mut AnyConnection,
+        kind: i32,
+        tenant: &str,
+    ) -> Result<(), sqlx::Error> {
+        if self.backend == Backend::Postgres {
+            sqlx::query("SELECT pg_advisory_xact_lock($1, hashtext($2))")
+                .bind(kind)
+                .bind(tenant)
+                .execute(&mut *tx)
+                .await?;
+        }
+        Ok(())
+    }
+}
+
+/// Seconds since the Unix epoch by the database's clock, as SQL: leases
+/// are compared on one clock however many nodes write them.
+fn epoch_sql(backend: Backend) -> &'static str {
+    match backend {
+        Backend::Sqlite => "CAST(strftime('%s', 'now') AS INTEGER)",
+        Backend::Postgres => "CAST(EXTRACT(EPOCH FROM clock_timestamp()) AS BIGINT)",
+    }
+}
+
+/// Opens (creating if needed) the database at `location` and runs its
+/// migrations.
+pub async fn open(location: &str) -> Result<Db, sqlx::Error> {
+    open_with(location, BUSY_TIMEOUT).await
 }
 
 /// [`open`] with a busy timeout of its own (tests of lock contention).
-pub async fn open_with(path: &str, busy_timeout: Duration) -> Result<SqlitePool, sqlx::Error> {
-    let opts = SqliteConnectOptions::from_str(&format!("sqlite://{path}"))?
-        .create_if_missing(true)
-        .journal_mode(SqliteJournalMode::Wal)
-        .synchronous(SqliteSynchronous::Full)
-        .busy_timeout(busy_timeout)
-        .foreign_keys(true);
-    let pool = SqlitePoolOptions::new()
-        .max_connections(8)
-        .connect_with(opts)
-        .await?;
-    sqlx::migrate!("../../migrations").run(&pool).await?;
-    Ok(pool)
+pub async fn open_with(location: &str, busy_timeout: Duration) -> Result<Db, sqlx::Error> {
+    sqlx::any::install_default_drivers();
+    match Location::parse(location) {
+        Location::Sqlite(path) => {
+            let url = format!("sqlite://{}?mode=rwc", url_path(&path));
+            let ms = busy_timeout.as_millis();
+            let pool = AnyPoolOptions::new()
+                .max_connections(8)
+                .after_connect(move |conn, _| {
+                    Box::pin(async move {
+                        // WAL: readers never wait for the writer;
+                        // synchronous FULL: a commit survives power loss.
+                        conn.execute(&*format!(
+                            "PRAGMA journal_mode = WAL; PRAGMA synchronous = FULL; \
+                             PRAGMA foreign_keys = ON; PRAGMA busy_timeout = {ms};"
+                        ))
+                        .await?;
+                        Ok(())
+                    })
+                })
+                .connect(&url)
+                .await?;
+            sqlx::migrate!("../../migrations/sqlite").run(&pool).await?;
+            Ok(Db {
+                pool,
+                backend: Backend::Sqlite,
+            })
+        }
+        Location::Postgres(url) => {
+            let pool = AnyPoolOptions::new()
+                .max_connections(8)
+                // A request, a heartbeat or /readyz that cannot get a
+                // connection (the server is down) fails in this time
+                // instead of the pool's default 30 s.
+                .acquire_timeout(busy_timeout.min(Duration::from_secs(5)))
+                .connect(&url)
+                .await?;
+            // The migrator holds an advisory lock: nodes that start
+            // together migrate once.
+            sqlx::migrate!("../../migrations/postgres")
+                .run(&pool)
+                .await?;
+            Ok(Db {
+                pool,
+                backend: Backend::Postgres,
+            })
+        }
+    }
+}
+
+/// A file path as the path of a `sqlite://` URL: every byte but
+/// unreserved characters and `/` percent-encoded (sqlx decodes it).
+fn url_path(path: &str) -> String {
+    let mut out = String::with_capacity(path.len());
+    for b in path.bytes() {
+        if b.is_ascii_alphanumeric() || b"-._~/".contains(&b) {
+            out.push(b as char);
+        } else {
+            out.push_str(&format!("%{b:02X}"));
+        }
+    }
+    out
 }
 
 /// Now as RFC 3339 UTC.
@@ -101,15 +300,69 @@ pub fn now() -> String {
         .unwrap_or_default()
 }
 
-/// Seconds since the Unix epoch.
-pub fn epoch_s() -> i64 {
-    time::OffsetDateTime::now_utc().unix_timestamp()
+/// A JSON document stored as text (both engines; PostgreSQL's `jsonb`
+/// would reorder keys and the store never queries inside documents).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct Json<T>(pub T);
+
+impl<T> sqlx::Type<Any> for Json<T> {
+    fn type_info() -> AnyTypeInfo {
+        <String as sqlx::Type<Any>>::type_info()
+    }
+    fn compatible(ty: &AnyTypeInfo) -> bool {
+        <String as sqlx::Type<Any>>::compatible(ty)
+    }
+}
+
+impl<'q, T: Serialize> sqlx::Encode<'q, Any> for Json<T> {
+    fn encode_by_ref(
+        &self,
+        buf: &mut <Any as sqlx::Database>::ArgumentBuffer<'q>,
+    ) -> Result<sqlx::encode::IsNull, sqlx::error::BoxDynError> {
+        let text = serde_json::to_string(&self.0)?;
+        <String as sqlx::Encode<'q, Any>>::encode(text, buf)
+    }
+}
+
+impl<'r, T: serde::de::DeserializeOwned> sqlx::Decode<'r, Any> for Json<T> {
+    fn decode(value: AnyValueRef<'r>) -> Result<Self, sqlx::error::BoxDynError> {
+        let text = <&str as sqlx::Decode<'r, Any>>::decode(value)?;
+        Ok(Json(serde_json::from_str(text)?))
+    }
+}
+
+/// A boolean column: PostgreSQL's `boolean`, SQLite's 0 or 1.
+#[derive(Debug, Clone, Copy)]
+struct Flag(bool);
+
+impl sqlx::Type<Any> for Flag {
+    fn type_info() -> AnyTypeInfo {
+        <bool as sqlx::Type<Any>>::type_info()
+    }
+    fn compatible(ty: &AnyTypeInfo) -> bool {
+        <bool as sqlx::Type<Any>>::compatible(ty) || <i64 as sqlx::Type<Any>>::compatible(ty)
+    }
+}
+
+impl<'r> sqlx::Decode<'r, Any> for Flag {
+    fn decode(value: AnyValueRef<'r>) -> Result<Self, sqlx::error::BoxDynError> {
+        match <bool as sqlx::Decode<'r, Any>>::decode(value.clone()) {
+            Ok(b) => Ok(Flag(b)),
+            Err(_) => Ok(Flag(<i64 as sqlx::Decode<'r, Any>>::decode(value)? != 0)),
+        }
+    }
+}
+
+impl From<Flag> for bool {
+    fn from(f: Flag) -> bool {
+        f.0
+    }
 }
 
 /// Where a job is in its life (OGC API - Processes statusCode).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, sqlx::Type)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
-#[sqlx(rename_all = "lowercase")]
 pub enum JobStatus {
     /// Queued.
     Accepted,
@@ -161,6 +414,31 @@ impl JobStatus {
 impl std::fmt::Display for JobStatus {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.as_str())
+    }
+}
+
+impl sqlx::Type<Any> for JobStatus {
+    fn type_info() -> AnyTypeInfo {
+        <String as sqlx::Type<Any>>::type_info()
+    }
+    fn compatible(ty: &AnyTypeInfo) -> bool {
+        <String as sqlx::Type<Any>>::compatible(ty)
+    }
+}
+
+impl<'q> sqlx::Encode<'q, Any> for JobStatus {
+    fn encode_by_ref(
+        &self,
+        buf: &mut <Any as sqlx::Database>::ArgumentBuffer<'q>,
+    ) -> Result<sqlx::encode::IsNull, sqlx::error::BoxDynError> {
+        <&str as sqlx::Encode<'q, Any>>::encode(self.as_str(), buf)
+    }
+}
+
+impl<'r> sqlx::Decode<'r, Any> for JobStatus {
+    fn decode(value: AnyValueRef<'r>) -> Result<Self, sqlx::error::BoxDynError> {
+        let s = <&str as sqlx::Decode<'r, Any>>::decode(value)?;
+        JobStatus::parse(s).ok_or_else(|| format!("unknown job status '{s}'").into())
     }
 }
 
@@ -217,27 +495,32 @@ pub struct PreparedRow {
 const PROFILE_COLUMNS: &str =
     "id, name, format, unit, spacing_mm, crop_start_mm, crop_end_mm, sha256, metrics, created, tenant";
 
-/// Rows `tenant` may read: its own and the built-ins.
-const VISIBLE: &str = "(tenant = ? OR tenant IS NULL)";
+/// Rows the tenant bound as parameter `$n` may read: its own and the
+/// built-ins.
+fn visible(n: usize) -> String {
+    format!("(tenant = ${n} OR tenant IS NULL)")
+}
 
 /// Stores a profile with its raw upload and what it was prepared into,
 /// unless the tenant's storage would pass `max_bytes`. A built-in (tenant
 /// `None`) is not counted.
 pub async fn insert_profile(
-    db: &SqlitePool,
+    db: &Db,
     p: &ProfileRow,
     raw: &[u8],
     prepared: &PreparedRow,
     max_bytes: i64,
 ) -> Result<(), StoreError> {
     let bytes = (raw.len() + prepared.samples.len()) as i64;
-    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let mut tx = db.write().await?;
     if let Some(tenant) = &p.tenant {
-        let used: i64 =
-            sqlx::query_scalar("SELECT COALESCE(SUM(bytes), 0) FROM profiles WHERE tenant = ?")
-                .bind(tenant)
-                .fetch_one(&mut *tx)
-                .await?;
+        db.lock_quota(&mut tx, QUOTA_STORAGE, tenant).await?;
+        let used: i64 = sqlx::query_scalar(
+            "SELECT CAST(COALESCE(SUM(bytes), 0) AS BIGINT) FROM profiles WHERE tenant = $1",
+        )
+        .bind(tenant)
+        .fetch_one(&mut *tx)
+        .await?;
         if used + bytes > max_bytes {
             return Err(StoreError::QuotaExceeded {
                 what: "storage",
@@ -253,7 +536,7 @@ pub async fn insert_profile(
         "INSERT INTO profiles (id, name, format, unit, spacing_mm, crop_start_mm, crop_end_mm, sha256, metrics, created,
                                samples_bytes, dropouts, cropped_sha256, spectrum, spectrum_error, tenant, bytes,
                                origin_mm, dropout_index, msd)
-         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19, $20)",
     )
     .bind(&p.id)
     .bind(&p.name)
@@ -283,6 +566,10 @@ pub async fn insert_profile(
     Ok(())
 }
 
+/// The advisory-lock namespaces of [`Db::lock_quota`].
+const QUOTA_STORAGE: i32 = 1;
+const QUOTA_WORK: i32 = 2;
+
 /// Bytes per row of `profile_chunks` (migration 0005: SQLite holds about
 /// two copies of a statement's blob while it stores it).
 const CHUNK_BYTES: usize = 1 << 20;
@@ -306,24 +593,26 @@ impl ChunkKind {
 }
 
 async fn insert_chunks(
-    tx: &mut sqlx::SqliteConnection,
+    tx: &mut AnyConnection,
     id: &str,
     kind: ChunkKind,
     bytes: &[u8],
 ) -> Result<(), StoreError> {
-    sqlx::query("DELETE FROM profile_chunks WHERE profile_id = ? AND kind = ?")
+    sqlx::query("DELETE FROM profile_chunks WHERE profile_id = $1 AND kind = $2")
         .bind(id)
         .bind(kind.as_str())
         .execute(&mut *tx)
         .await?;
     for (seq, chunk) in bytes.chunks(CHUNK_BYTES).enumerate() {
-        sqlx::query("INSERT INTO profile_chunks (profile_id, kind, seq, data) VALUES (?, ?, ?, ?)")
-            .bind(id)
-            .bind(kind.as_str())
-            .bind(seq as i64)
-            .bind(chunk)
-            .execute(&mut *tx)
-            .await?;
+        sqlx::query(
+            "INSERT INTO profile_chunks (profile_id, kind, seq, data) VALUES ($1, $2, $3, $4)",
+        )
+        .bind(id)
+        .bind(kind.as_str())
+        .bind(seq as i64)
+        .bind(chunk)
+        .execute(&mut *tx)
+        .await?;
     }
     Ok(())
 }
@@ -332,13 +621,13 @@ async fn insert_chunks(
 /// into one buffer of their total size, inside the caller's transaction
 /// (the row that names the chunks and the chunks are one snapshot).
 async fn read_chunks(
-    tx: &mut sqlx::SqliteConnection,
+    tx: &mut AnyConnection,
     id: &str,
     kind: ChunkKind,
 ) -> Result<Vec<u8>, StoreError> {
     use futures_util::TryStreamExt;
     let total: i64 = sqlx::query_scalar(
-        "SELECT COALESCE(SUM(length(data)), 0) FROM profile_chunks WHERE profile_id = ? AND kind = ?",
+        "SELECT CAST(COALESCE(SUM(length(data)), 0) AS BIGINT) FROM profile_chunks WHERE profile_id = $1 AND kind = $2",
     )
     .bind(id)
     .bind(kind.as_str())
@@ -346,7 +635,7 @@ async fn read_chunks(
     .await?;
     let mut out = Vec::with_capacity(total.max(0) as usize);
     let mut rows = sqlx::query_scalar::<_, Vec<u8>>(
-        "SELECT data FROM profile_chunks WHERE profile_id = ? AND kind = ? ORDER BY seq",
+        "SELECT data FROM profile_chunks WHERE profile_id = $1 AND kind = $2 ORDER BY seq",
     )
     .bind(id)
     .bind(kind.as_str())
@@ -362,35 +651,32 @@ fn profile_not_found(id: &str) -> StoreError {
 }
 
 /// A profile's metadata, if `tenant` may read it.
-pub async fn get_profile(
-    db: &SqlitePool,
-    tenant: &str,
-    id: &str,
-) -> Result<ProfileRow, StoreError> {
+pub async fn get_profile(db: &Db, tenant: &str, id: &str) -> Result<ProfileRow, StoreError> {
     sqlx::query_as(&format!(
-        "SELECT {PROFILE_COLUMNS} FROM profiles WHERE id = ? AND {VISIBLE}"
+        "SELECT {PROFILE_COLUMNS} FROM profiles WHERE id = $1 AND {}",
+        visible(2)
     ))
     .bind(id)
     .bind(tenant)
-    .fetch_optional(db)
+    .fetch_optional(&db.pool)
     .await?
     .ok_or_else(|| profile_not_found(id))
 }
 
 /// A profile's metadata, whoever owns it (the worker and start-up).
-pub async fn get_profile_any(db: &SqlitePool, id: &str) -> Result<ProfileRow, StoreError> {
+pub async fn get_profile_any(db: &Db, id: &str) -> Result<ProfileRow, StoreError> {
     sqlx::query_as(&format!(
-        "SELECT {PROFILE_COLUMNS} FROM profiles WHERE id = ?"
+        "SELECT {PROFILE_COLUMNS} FROM profiles WHERE id = $1"
     ))
     .bind(id)
-    .fetch_optional(db)
+    .fetch_optional(&db.pool)
     .await?
     .ok_or_else(|| profile_not_found(id))
 }
 
 /// A profile's prepared samples and spectrum; `None` for a row stored
 /// before they were kept (see [`profiles_without_samples`]).
-pub async fn get_prepared(db: &SqlitePool, id: &str) -> Result<Option<PreparedRow>, StoreError> {
+pub async fn get_prepared(db: &Db, id: &str) -> Result<Option<PreparedRow>, StoreError> {
     type Row = (
         Option<i64>,
         i64,
@@ -403,10 +689,10 @@ pub async fn get_prepared(db: &SqlitePool, id: &str) -> Result<Option<PreparedRo
     );
     // One read transaction: a profile deleted between the row and its
     // chunks reads as not found, never as empty samples.
-    let mut tx = db.begin().await?;
+    let mut tx = db.pool.begin().await?;
     let row: Option<Row> = sqlx::query_as(
         "SELECT samples_bytes, dropouts, cropped_sha256, spectrum, spectrum_error, origin_mm, dropout_index, msd
-         FROM profiles WHERE id = ?",
+         FROM profiles WHERE id = $1",
     )
     .bind(id)
     .fetch_optional(&mut *tx)
@@ -442,42 +728,43 @@ pub async fn get_prepared(db: &SqlitePool, id: &str) -> Result<Option<PreparedRo
 /// samples (the PSD routes need not read a large profile); `None` for a row
 /// stored before they were kept.
 pub async fn get_spectrum(
-    db: &SqlitePool,
+    db: &Db,
     tenant: &str,
     id: &str,
 ) -> Result<Option<(Option<String>, Option<String>)>, StoreError> {
-    let row: Option<(bool, Option<String>, Option<String>)> = sqlx::query_as(&format!(
-        "SELECT samples_bytes IS NOT NULL, spectrum, spectrum_error FROM profiles WHERE id = ? AND {VISIBLE}"
+    let row: Option<(Option<i64>, Option<String>, Option<String>)> = sqlx::query_as(&format!(
+        "SELECT samples_bytes, spectrum, spectrum_error FROM profiles WHERE id = $1 AND {}",
+        visible(2)
     ))
     .bind(id)
     .bind(tenant)
-    .fetch_optional(db)
+    .fetch_optional(&db.pool)
     .await?;
     let (prepared, spectrum, error) = row.ok_or_else(|| profile_not_found(id))?;
-    Ok(prepared.then_some((spectrum, error)))
+    Ok(prepared.map(|_| (spectrum, error)))
 }
 
 /// Ids of profiles stored before their samples were kept.
-pub async fn profiles_without_samples(db: &SqlitePool) -> Result<Vec<String>, StoreError> {
+pub async fn profiles_without_samples(db: &Db) -> Result<Vec<String>, StoreError> {
     Ok(
         sqlx::query_scalar(
             "SELECT id FROM profiles WHERE samples_bytes IS NULL OR msd IS NULL OR dropout_index IS NULL OR origin_mm IS NULL ORDER BY id",
         )
-            .fetch_all(db)
+            .fetch_all(&db.pool)
             .await?,
     )
 }
 
 /// Fills in an older row's prepared samples and spectrum.
-pub async fn set_prepared(db: &SqlitePool, id: &str, p: &PreparedRow) -> Result<(), StoreError> {
-    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+pub async fn set_prepared(db: &Db, id: &str, p: &PreparedRow) -> Result<(), StoreError> {
+    let mut tx = db.write().await?;
     insert_chunks(&mut tx, id, ChunkKind::Samples, &p.samples).await?;
     sqlx::query(
-        "UPDATE profiles SET samples_bytes = ?, dropouts = ?, cropped_sha256 = ?, spectrum = ?, spectrum_error = ?,
-                             origin_mm = ?, dropout_index = ?, msd = ?,
-                             bytes = (SELECT COALESCE(SUM(length(data)), 0) FROM profile_chunks
+        "UPDATE profiles SET samples_bytes = $1, dropouts = $2, cropped_sha256 = $3, spectrum = $4, spectrum_error = $5,
+                             origin_mm = $6, dropout_index = $7, msd = $8,
+                             bytes = (SELECT CAST(COALESCE(SUM(length(data)), 0) AS BIGINT) FROM profile_chunks
                                       WHERE profile_id = profiles.id)
-         WHERE id = ?",
+         WHERE id = $9",
     )
     .bind(p.samples.len() as i64)
     .bind(p.dropouts)
@@ -497,12 +784,15 @@ pub async fn set_prepared(db: &SqlitePool, id: &str, p: &PreparedRow) -> Result<
 /// Fails unless profile `id` is `tenant`'s own: not found when `tenant`
 /// may not read it, [`StoreError::BuiltIn`] for a built-in.
 async fn check_own_profile(
-    tx: &mut sqlx::SqliteConnection,
+    db: &Db,
+    tx: &mut AnyConnection,
     tenant: &str,
     id: &str,
 ) -> Result<(), StoreError> {
     let owner: Option<Option<String>> = sqlx::query_scalar(&format!(
-        "SELECT tenant FROM profiles WHERE id = ? AND {VISIBLE}"
+        "SELECT tenant FROM profiles WHERE id = $1 AND {}{}",
+        visible(2),
+        db.for_update()
     ))
     .bind(id)
     .bind(tenant)
@@ -517,14 +807,14 @@ async fn check_own_profile(
 
 /// Sets (or with `None` removes) the alignment of a profile of `tenant`.
 pub async fn set_alignment(
-    db: &SqlitePool,
+    db: &Db,
     tenant: &str,
     id: &str,
     alignment: Option<&str>,
 ) -> Result<(), StoreError> {
-    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
-    check_own_profile(&mut tx, tenant, id).await?;
-    sqlx::query("UPDATE profiles SET alignment = ? WHERE id = ? AND tenant = ?")
+    let mut tx = db.write().await?;
+    check_own_profile(db, &mut tx, tenant, id).await?;
+    sqlx::query("UPDATE profiles SET alignment = $1 WHERE id = $2 AND tenant = $3")
         .bind(alignment)
         .bind(id)
         .bind(tenant)
@@ -536,25 +826,22 @@ pub async fn set_alignment(
 
 /// A profile's alignment (JSON `[[chainage_m, lon, lat]]`), if it has one
 /// and `tenant` may read it.
-pub async fn get_alignment(
-    db: &SqlitePool,
-    tenant: &str,
-    id: &str,
-) -> Result<Option<String>, StoreError> {
+pub async fn get_alignment(db: &Db, tenant: &str, id: &str) -> Result<Option<String>, StoreError> {
     let row: Option<Option<String>> = sqlx::query_scalar(&format!(
-        "SELECT alignment FROM profiles WHERE id = ? AND {VISIBLE}"
+        "SELECT alignment FROM profiles WHERE id = $1 AND {}",
+        visible(2)
     ))
     .bind(id)
     .bind(tenant)
-    .fetch_optional(db)
+    .fetch_optional(&db.pool)
     .await?;
     row.ok_or_else(|| profile_not_found(id))
 }
 
 /// A profile's raw upload.
-pub async fn get_profile_raw(db: &SqlitePool, id: &str) -> Result<Vec<u8>, StoreError> {
-    let mut tx = db.begin().await?;
-    let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM profiles WHERE id = ?")
+pub async fn get_profile_raw(db: &Db, id: &str) -> Result<Vec<u8>, StoreError> {
+    let mut tx = db.pool.begin().await?;
+    let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM profiles WHERE id = $1")
         .bind(id)
         .fetch_optional(&mut *tx)
         .await?;
@@ -566,18 +853,19 @@ pub async fn get_profile_raw(db: &SqlitePool, id: &str) -> Result<Vec<u8>, Store
 
 /// The profiles `tenant` may read, newest first: `limit` from `offset`.
 pub async fn list_profiles(
-    db: &SqlitePool,
+    db: &Db,
     tenant: &str,
     limit: i64,
     offset: i64,
 ) -> Result<Vec<ProfileRow>, StoreError> {
     Ok(sqlx::query_as(&format!(
-        "SELECT {PROFILE_COLUMNS} FROM profiles WHERE {VISIBLE} ORDER BY created DESC, id LIMIT ? OFFSET ?"
+        "SELECT {PROFILE_COLUMNS} FROM profiles WHERE {} ORDER BY created DESC, id LIMIT $2 OFFSET $3",
+        visible(1)
     ))
     .bind(tenant)
     .bind(limit)
     .bind(offset)
-    .fetch_all(db)
+    .fetch_all(&db.pool)
     .await?)
 }
 
@@ -586,11 +874,11 @@ pub async fn list_profiles(
 /// Read-then-write, so the transaction starts with `BEGIN IMMEDIATE`: a
 /// deferred one that upgrades its read lock fails at once with "database is
 /// locked" under concurrent writers instead of waiting out the busy timeout.
-pub async fn delete_profile(db: &SqlitePool, tenant: &str, id: &str) -> Result<(), StoreError> {
-    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
-    check_own_profile(&mut tx, tenant, id).await?;
+pub async fn delete_profile(db: &Db, tenant: &str, id: &str) -> Result<(), StoreError> {
+    let mut tx = db.write().await?;
+    check_own_profile(db, &mut tx, tenant, id).await?;
     let busy: i64 = sqlx::query_scalar(
-        "SELECT COUNT(*) FROM jobs WHERE profile_id = ? AND status IN ('accepted', 'running')",
+        "SELECT COUNT(*) FROM jobs WHERE profile_id = $1 AND status IN ('accepted', 'running')",
     )
     .bind(id)
     .fetch_one(&mut *tx)
@@ -602,7 +890,7 @@ pub async fn delete_profile(db: &SqlitePool, tenant: &str, id: &str) -> Result<(
         });
     }
     // Finished jobs keep their results; the foreign key lets go of the profile.
-    sqlx::query("DELETE FROM profiles WHERE id = ? AND tenant = ?")
+    sqlx::query("DELETE FROM profiles WHERE id = $1 AND tenant = $2")
         .bind(id)
         .bind(tenant)
         .execute(&mut *tx)
@@ -623,6 +911,7 @@ pub struct MaterialRow {
     /// SHA-256 of the canonical document.
     pub sha256: String,
     /// Whether it is the built-in one.
+    #[sqlx(try_from = "Flag")]
     pub builtin: bool,
     /// Creation time.
     pub created: String,
@@ -638,9 +927,9 @@ fn material_not_found(id: &str) -> StoreError {
 }
 
 /// Stores a material (or keeps the existing row for the same id).
-pub async fn insert_material(db: &SqlitePool, m: &MaterialRow) -> Result<(), StoreError> {
+pub async fn insert_material(db: &Db, m: &MaterialRow) -> Result<(), StoreError> {
     sqlx::query(
-        "INSERT INTO materials (id, name, document, sha256, builtin, created, tenant) VALUES (?, ?, ?, ?, ?, ?, ?)
+        "INSERT INTO materials (id, name, document, sha256, builtin, created, tenant) VALUES ($1, $2, $3, $4, $5, $6, $7)
          ON CONFLICT (id) DO NOTHING",
     )
     .bind(&m.id)
@@ -650,52 +939,50 @@ pub async fn insert_material(db: &SqlitePool, m: &MaterialRow) -> Result<(), Sto
     .bind(m.builtin)
     .bind(&m.created)
     .bind(&m.tenant)
-    .execute(db)
+    .execute(&db.pool)
     .await?;
     Ok(())
 }
 
 /// A material, if `tenant` may read it.
-pub async fn get_material(
-    db: &SqlitePool,
-    tenant: &str,
-    id: &str,
-) -> Result<MaterialRow, StoreError> {
+pub async fn get_material(db: &Db, tenant: &str, id: &str) -> Result<MaterialRow, StoreError> {
     sqlx::query_as(&format!(
-        "SELECT {MATERIAL_COLUMNS} FROM materials WHERE id = ? AND {VISIBLE}"
+        "SELECT {MATERIAL_COLUMNS} FROM materials WHERE id = $1 AND {}",
+        visible(2)
     ))
     .bind(id)
     .bind(tenant)
-    .fetch_optional(db)
+    .fetch_optional(&db.pool)
     .await?
     .ok_or_else(|| material_not_found(id))
 }
 
 /// A material, whoever owns it (the worker).
-pub async fn get_material_any(db: &SqlitePool, id: &str) -> Result<MaterialRow, StoreError> {
+pub async fn get_material_any(db: &Db, id: &str) -> Result<MaterialRow, StoreError> {
     sqlx::query_as(&format!(
-        "SELECT {MATERIAL_COLUMNS} FROM materials WHERE id = ?"
+        "SELECT {MATERIAL_COLUMNS} FROM materials WHERE id = $1"
     ))
     .bind(id)
-    .fetch_optional(db)
+    .fetch_optional(&db.pool)
     .await?
     .ok_or_else(|| material_not_found(id))
 }
 
 /// The materials `tenant` may read, the built-in first: `limit` from `offset`.
 pub async fn list_materials(
-    db: &SqlitePool,
+    db: &Db,
     tenant: &str,
     limit: i64,
     offset: i64,
 ) -> Result<Vec<MaterialRow>, StoreError> {
     Ok(sqlx::query_as(&format!(
-        "SELECT {MATERIAL_COLUMNS} FROM materials WHERE {VISIBLE} ORDER BY builtin DESC, created, id LIMIT ? OFFSET ?"
+        "SELECT {MATERIAL_COLUMNS} FROM materials WHERE {} ORDER BY builtin DESC, created, id LIMIT $2 OFFSET $3",
+        visible(1)
     ))
     .bind(tenant)
     .bind(limit)
     .bind(offset)
-    .fetch_all(db)
+    .fetch_all(&db.pool)
     .await?)
 }
 
@@ -746,14 +1033,22 @@ fn job_not_found(id: &str) -> StoreError {
 /// wait, or its tenant's queued and running work would pass
 /// `max_tenant_work`.
 pub async fn insert_job(
-    db: &SqlitePool,
+    db: &Db,
     j: &JobRow,
     units: &[NewUnit],
     max_queue: i64,
     max_tenant_work: f64,
 ) -> Result<(), StoreError> {
-    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
-    let waiting: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE status = ?")
+    let mut tx = db.write().await?;
+    db.lock_quota(&mut tx, QUOTA_WORK, &j.tenant).await?;
+    if let (Backend::Postgres, Some(profile)) = (db.backend, &j.profile_id) {
+        // A deletion of the profile waits for this job, and then sees it.
+        sqlx::query("SELECT id FROM profiles WHERE id = $1 FOR SHARE")
+            .bind(profile)
+            .execute(&mut *tx)
+            .await?;
+    }
+    let waiting: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE status = $1")
         .bind(JobStatus::Accepted)
         .fetch_one(&mut *tx)
         .await?;
@@ -761,7 +1056,7 @@ pub async fn insert_job(
         return Err(StoreError::QueueFull(waiting));
     }
     let queued: f64 = sqlx::query_scalar(
-        "SELECT COALESCE(SUM(work), 0.0) FROM jobs WHERE tenant = ? AND status IN ('accepted', 'running')",
+        "SELECT CAST(COALESCE(SUM(work), 0.0) AS DOUBLE PRECISION) FROM jobs WHERE tenant = $1 AND status IN ('accepted', 'running')",
     )
     .bind(&j.tenant)
     .fetch_one(&mut *tx)
@@ -778,7 +1073,7 @@ pub async fn insert_job(
     }
     sqlx::query(
         "INSERT INTO jobs (id, process_id, status, progress, inputs, profile_id, material_id, created, updated, work, tenant)
-         VALUES (?, ?, ?, 0, ?, ?, ?, ?, ?, ?, ?)",
+         VALUES ($1, $2, $3, 0, $4, $5, $6, $7, $8, $9, $10)",
     )
     .bind(&j.id)
     .bind(&j.process_id)
@@ -798,29 +1093,29 @@ pub async fn insert_job(
 }
 
 /// A job of `tenant`.
-pub async fn get_job(db: &SqlitePool, tenant: &str, id: &str) -> Result<JobRow, StoreError> {
+pub async fn get_job(db: &Db, tenant: &str, id: &str) -> Result<JobRow, StoreError> {
     sqlx::query_as(&format!(
-        "SELECT {JOB_COLUMNS} FROM jobs WHERE id = ? AND tenant = ?"
+        "SELECT {JOB_COLUMNS} FROM jobs WHERE id = $1 AND tenant = $2"
     ))
     .bind(id)
     .bind(tenant)
-    .fetch_optional(db)
+    .fetch_optional(&db.pool)
     .await?
     .ok_or_else(|| job_not_found(id))
 }
 
 /// A job, whoever owns it (the worker).
-pub async fn get_job_any(db: &SqlitePool, id: &str) -> Result<JobRow, StoreError> {
-    sqlx::query_as(&format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?"))
+pub async fn get_job_any(db: &Db, id: &str) -> Result<JobRow, StoreError> {
+    sqlx::query_as(&format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = $1"))
         .bind(id)
-        .fetch_optional(db)
+        .fetch_optional(&db.pool)
         .await?
         .ok_or_else(|| job_not_found(id))
 }
 
 /// Jobs of `tenant`, newest first, optionally of some statuses; `limit` from `offset`.
 pub async fn list_jobs(
-    db: &SqlitePool,
+    db: &Db,
     tenant: &str,
     statuses: &[JobStatus],
     limit: i64,
@@ -829,23 +1124,23 @@ pub async fn list_jobs(
     let filter = if statuses.is_empty() {
         String::new()
     } else {
-        format!("AND status IN ({})", vec!["?"; statuses.len()].join(", "))
+        format!("AND status IN ({})", vec!["$1"; statuses.len()].join(", "))
     };
     let sql = format!(
-        "SELECT {JOB_COLUMNS} FROM jobs WHERE tenant = ? {filter} ORDER BY created DESC, id LIMIT ? OFFSET ?"
+        "SELECT {JOB_COLUMNS} FROM jobs WHERE tenant = $1 {filter} ORDER BY created DESC, id LIMIT $2 OFFSET $3"
     );
     let mut q = sqlx::query_as(&sql).bind(tenant);
     for s in statuses {
         q = q.bind(*s);
     }
-    Ok(q.bind(limit).bind(offset).fetch_all(db).await?)
+    Ok(q.bind(limit).bind(offset).fetch_all(&db.pool).await?)
 }
 
 /// Counts of jobs by status (every tenant: the operator's metrics).
-pub async fn job_counts(db: &SqlitePool) -> Result<Vec<(JobStatus, i64)>, StoreError> {
+pub async fn job_counts(db: &Db) -> Result<Vec<(JobStatus, i64)>, StoreError> {
     Ok(
         sqlx::query_as("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status")
-            .fetch_all(db)
+            .fetch_all(&db.pool)
             .await?,
     )
 }
@@ -853,17 +1148,12 @@ pub async fn job_counts(db: &SqlitePool) -> Result<Vec<(JobStatus, i64)>, StoreE
 /// Stores the result and marks the job successful, in one transaction, if
 /// it still runs under `claim`; returns false (and stores nothing) when
 /// not: a dismissed or reclaimed job never ends successful.
-pub async fn finish_job(
-    db: &SqlitePool,
-    id: &str,
-    claim: i64,
-    document: &str,
-) -> Result<bool, StoreError> {
-    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+pub async fn finish_job(db: &Db, id: &str, claim: i64, document: &str) -> Result<bool, StoreError> {
+    let mut tx = db.write().await?;
     let t = now();
     let r = sqlx::query(
-        "UPDATE jobs SET status = 'successful', progress = 100, message = 'done', finished = ?, updated = ?, lease_until = NULL
-         WHERE id = ? AND claim = ? AND status = 'running'",
+        "UPDATE jobs SET status = 'successful', progress = 100, message = 'done', finished = $1, updated = $2, lease_until = NULL
+         WHERE id = $3 AND claim = $4 AND status = 'running'",
     )
     .bind(&t)
     .bind(&t)
@@ -874,46 +1164,44 @@ pub async fn finish_job(
     if r.rows_affected() != 1 {
         return Ok(false);
     }
-    sqlx::query("INSERT OR REPLACE INTO results (job_id, document) VALUES (?, ?)")
-        .bind(id)
-        .bind(document)
-        .execute(&mut *tx)
-        .await?;
+    sqlx::query(
+        "INSERT INTO results (job_id, document) VALUES ($1, $2)
+         ON CONFLICT (job_id) DO UPDATE SET document = excluded.document",
+    )
+    .bind(id)
+    .bind(document)
+    .execute(&mut *tx)
+    .await?;
     tx.commit().await?;
     Ok(true)
 }
 
 /// Fails a job running under `claim` with the reason; false when it no
 /// longer runs under that claim.
-pub async fn fail_job(
-    db: &SqlitePool,
-    id: &str,
-    claim: i64,
-    message: &str,
-) -> Result<bool, StoreError> {
+pub async fn fail_job(db: &Db, id: &str, claim: i64, message: &str) -> Result<bool, StoreError> {
     let t = now();
     let r = sqlx::query(
-        "UPDATE jobs SET status = 'failed', message = ?, finished = ?, updated = ?, lease_until = NULL
-         WHERE id = ? AND claim = ? AND status = 'running'",
+        "UPDATE jobs SET status = 'failed', message = $1, finished = $2, updated = $3, lease_until = NULL
+         WHERE id = $4 AND claim = $5 AND status = 'running'",
     )
     .bind(message)
     .bind(&t)
     .bind(&t)
     .bind(id)
     .bind(claim)
-    .execute(db)
+    .execute(&db.pool)
     .await?;
     Ok(r.rows_affected() == 1)
 }
 
 /// Fails a queued or running job outside any claim (one that cannot even
 /// be planned at start).
-pub async fn fail_unplanned(db: &SqlitePool, id: &str, message: &str) -> Result<(), StoreError> {
-    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+pub async fn fail_unplanned(db: &Db, id: &str, message: &str) -> Result<(), StoreError> {
+    let mut tx = db.write().await?;
     let t = now();
     sqlx::query(
-        "UPDATE jobs SET status = 'failed', message = ?, finished = ?, updated = ?, lease_until = NULL
-         WHERE id = ? AND status IN ('accepted', 'running')",
+        "UPDATE jobs SET status = 'failed', message = $1, finished = $2, updated = $3, lease_until = NULL
+         WHERE id = $4 AND status IN ('accepted', 'running')",
     )
     .bind(message)
     .bind(&t)
@@ -928,10 +1216,10 @@ pub async fn fail_unplanned(db: &SqlitePool, id: &str, message: &str) -> Result<
 
 /// Marks a stopped job's unfinished units dismissed: their heartbeats and
 /// results become no-ops, and no worker claims them.
-async fn void_units(tx: &mut sqlx::SqliteConnection, id: &str) -> Result<(), StoreError> {
+async fn void_units(tx: &mut AnyConnection, id: &str) -> Result<(), StoreError> {
     sqlx::query(
         "UPDATE units SET status = 'dismissed', lease_until = NULL
-         WHERE job_id = ? AND status IN ('held', 'queued', 'running')",
+         WHERE job_id = $1 AND status IN ('held', 'queued', 'running')",
     )
     .bind(id)
     .execute(&mut *tx)
@@ -943,14 +1231,16 @@ async fn void_units(tx: &mut sqlx::SqliteConnection, id: &str) -> Result<(), Sto
 /// transaction: it is `dismissed` when this returns, and its worker's
 /// claim is void (its heartbeat and result writes become no-ops). Returns
 /// the status before; a finished job is left as it is.
-pub async fn dismiss(db: &SqlitePool, tenant: &str, id: &str) -> Result<JobStatus, StoreError> {
-    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
-    let before: Option<JobStatus> =
-        sqlx::query_scalar("SELECT status FROM jobs WHERE id = ? AND tenant = ?")
-            .bind(id)
-            .bind(tenant)
-            .fetch_optional(&mut *tx)
-            .await?;
+pub async fn dismiss(db: &Db, tenant: &str, id: &str) -> Result<JobStatus, StoreError> {
+    let mut tx = db.write().await?;
+    let before: Option<JobStatus> = sqlx::query_scalar(&format!(
+        "SELECT status FROM jobs WHERE id = $1 AND tenant = $2{}",
+        db.for_update()
+    ))
+    .bind(id)
+    .bind(tenant)
+    .fetch_optional(&mut *tx)
+    .await?;
     let before = before.ok_or_else(|| job_not_found(id))?;
     if !before.is_terminal() {
         let t = now();
@@ -960,8 +1250,8 @@ pub async fn dismiss(db: &SqlitePool, tenant: &str, id: &str) -> Result<JobStatu
             "dismissed before it started"
         };
         sqlx::query(
-            "UPDATE jobs SET status = 'dismissed', message = ?, finished = ?, updated = ?, lease_until = NULL
-             WHERE id = ? AND status IN ('accepted', 'running')",
+            "UPDATE jobs SET status = 'dismissed', message = $1, finished = $2, updated = $3, lease_until = NULL
+             WHERE id = $4 AND status IN ('accepted', 'running')",
         )
         .bind(message)
         .bind(&t)
@@ -976,13 +1266,13 @@ pub async fn dismiss(db: &SqlitePool, tenant: &str, id: &str) -> Result<JobStatu
 }
 
 /// Deletes a finished job of `tenant` and its result.
-pub async fn delete_job(db: &SqlitePool, tenant: &str, id: &str) -> Result<(), StoreError> {
+pub async fn delete_job(db: &Db, tenant: &str, id: &str) -> Result<(), StoreError> {
     let r = sqlx::query(
-        "DELETE FROM jobs WHERE id = ? AND tenant = ? AND status IN ('successful', 'failed', 'dismissed')",
+        "DELETE FROM jobs WHERE id = $1 AND tenant = $2 AND status IN ('successful', 'failed', 'dismissed')",
     )
     .bind(id)
     .bind(tenant)
-    .execute(db)
+    .execute(&db.pool)
     .await?;
     if r.rows_affected() == 0 {
         let j = get_job(db, tenant, id).await?;
@@ -996,11 +1286,11 @@ pub async fn delete_job(db: &SqlitePool, tenant: &str, id: &str) -> Result<(), S
 }
 
 /// A job's result document.
-pub async fn get_result(db: &SqlitePool, id: &str) -> Result<Option<String>, StoreError> {
+pub async fn get_result(db: &Db, id: &str) -> Result<Option<String>, StoreError> {
     Ok(
-        sqlx::query_scalar("SELECT document FROM results WHERE job_id = ?")
+        sqlx::query_scalar("SELECT document FROM results WHERE job_id = $1")
             .bind(id)
-            .fetch_optional(db)
+            .fetch_optional(&db.pool)
             .await?,
     )
 }
@@ -1022,70 +1312,70 @@ pub struct KeyRow {
 
 /// Stores a new key's hash for `tenant`.
 pub async fn insert_key(
-    db: &SqlitePool,
+    db: &Db,
     id: &str,
     tenant: &str,
     sha256: &str,
     prefix: &str,
 ) -> Result<(), StoreError> {
     sqlx::query(
-        "INSERT INTO api_keys (id, tenant, sha256, prefix, created) VALUES (?, ?, ?, ?, ?)",
+        "INSERT INTO api_keys (id, tenant, sha256, prefix, created) VALUES ($1, $2, $3, $4, $5)",
     )
     .bind(id)
     .bind(tenant)
     .bind(sha256)
     .bind(prefix)
     .bind(now())
-    .execute(db)
+    .execute(&db.pool)
     .await?;
     Ok(())
 }
 
 /// Every key, oldest first.
-pub async fn list_keys(db: &SqlitePool) -> Result<Vec<KeyRow>, StoreError> {
+pub async fn list_keys(db: &Db) -> Result<Vec<KeyRow>, StoreError> {
     Ok(sqlx::query_as(
         "SELECT id, tenant, prefix, created, revoked FROM api_keys ORDER BY created, id",
     )
-    .fetch_all(db)
+    .fetch_all(&db.pool)
     .await?)
 }
 
 /// Revokes a key; false when there is no such active key.
-pub async fn revoke_key(db: &SqlitePool, id: &str) -> Result<bool, StoreError> {
-    let r = sqlx::query("UPDATE api_keys SET revoked = ? WHERE id = ? AND revoked IS NULL")
+pub async fn revoke_key(db: &Db, id: &str) -> Result<bool, StoreError> {
+    let r = sqlx::query("UPDATE api_keys SET revoked = $1 WHERE id = $2 AND revoked IS NULL")
         .bind(now())
         .bind(id)
-        .execute(db)
+        .execute(&db.pool)
         .await?;
     Ok(r.rows_affected() == 1)
 }
 
 /// The tenant of the active key whose hash is `sha256`.
-pub async fn key_tenant(db: &SqlitePool, sha256: &str) -> Result<Option<String>, StoreError> {
+pub async fn key_tenant(db: &Db, sha256: &str) -> Result<Option<String>, StoreError> {
     Ok(
-        sqlx::query_scalar("SELECT tenant FROM api_keys WHERE sha256 = ? AND revoked IS NULL")
+        sqlx::query_scalar("SELECT tenant FROM api_keys WHERE sha256 = $1 AND revoked IS NULL")
             .bind(sha256)
-            .fetch_optional(db)
+            .fetch_optional(&db.pool)
             .await?,
     )
 }
 
 /// How many keys are active.
-pub async fn active_keys(db: &SqlitePool) -> Result<i64, StoreError> {
+pub async fn active_keys(db: &Db) -> Result<i64, StoreError> {
     Ok(
         sqlx::query_scalar("SELECT COUNT(*) FROM api_keys WHERE revoked IS NULL")
-            .fetch_one(db)
+            .fetch_one(&db.pool)
             .await?,
     )
 }
 
 /// Writes the probe row: proves the database takes writes now.
-pub async fn probe_write(db: &SqlitePool) -> Result<(), StoreError> {
+pub async fn probe_write(db: &Db) -> Result<(), StoreError> {
     sqlx::query(
-        "INSERT INTO probe (id, at) VALUES (1, ?) ON CONFLICT (id) DO UPDATE SET at = excluded.at",
+        "INSERT INTO probe (id, at) VALUES (1, $1) ON CONFLICT (id) DO UPDATE SET at = excluded.at",
     )
     .bind(now())
-    .execute(db)
+    .execute(&db.pool)
     .await?;
     Ok(())
 }

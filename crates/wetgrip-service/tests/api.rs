@@ -7,7 +7,6 @@ use serde_json::{json, Value};
 use std::time::{Duration, Instant};
 use support::*;
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_input_gets_problem_details() {
     // No workers: jobs stay queued, so "in use" and "queue full" can be seen.
     let srv = start_with("bad", |c| {
@@ -130,7 +129,6 @@ async fn bad_input_gets_problem_details() {
     srv.shutdown().await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn dismissing_a_running_job_stops_it_and_the_worker_moves_on() {
     let srv = start_with("cancel", |c| c.workers = 1).await;
     let c = client();
@@ -154,7 +152,6 @@ async fn dismissing_a_running_job_stops_it_and_the_worker_moves_on() {
     srv.shutdown().await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn twenty_jobs_on_two_workers_all_finish_and_polls_stay_fast() {
     let srv = start_with("many", |c| c.workers = 2).await;
     let c = client();
@@ -202,7 +199,6 @@ async fn twenty_jobs_on_two_workers_all_finish_and_polls_stay_fast() {
     srv.shutdown().await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn events_stream_plots_and_dashboard() {
     let srv = start_with("events", |c| c.workers = 1).await;
     let c = client();
@@ -311,7 +307,6 @@ async fn events_stream_plots_and_dashboard() {
 /// over both workers, and each segment's statistics and interval are
 /// those of the patch values the result returns (Student's t from the
 /// printed table, t(0.975, 2) = 4.303).
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_survey_job_reports_segments_whose_intervals_match_their_patches() {
     let srv = start_with("survey", |c| c.workers = 2).await;
     let c = client();
@@ -479,7 +474,6 @@ async fn a_survey_job_reports_segments_whose_intervals_match_their_patches() {
 /// body limit, is stored, and a survey job over it (10 segments of 100 m,
 /// one tiny patch each) runs to the end. The profile's metadata counts every
 /// sample; the storage quota counts its bytes.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_kilometre_line_of_two_million_points_uploads_and_runs_by_segment() {
     let srv = start_with("kilometre", |c| c.workers = 2).await;
     let c = client();
@@ -537,3 +531,12 @@ async fn a_kilometre_line_of_two_million_points_uploads_and_runs_by_segment() {
     eprintln!("a 1 km line of {n} points ({bytes} bytes of CSV) uploaded and run in 10 segments");
     srv.shutdown().await;
 }
+
+on_both_backends!(
+    bad_input_gets_problem_details,
+    dismissing_a_running_job_stops_it_and_the_worker_moves_on,
+    twenty_jobs_on_two_workers_all_finish_and_polls_stay_fast,
+    events_stream_plots_and_dashboard,
+    a_survey_job_reports_segments_whose_intervals_match_their_patches,
+    a_kilometre_line_of_two_million_points_uploads_and_runs_by_segment,
+);

@@ -27,7 +27,6 @@ async fn execute(c: &reqwest::Client, base: &str, inputs: Value) -> reqwest::Res
 }
 
 // Defect 1: a 5.6 KB CSV whose last distance is 1e12 mm aborted the process.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_stray_distance_is_a_422_and_the_server_lives() {
     let srv = start_with("stray", |c| c.workers = 0).await;
     let c = client();
@@ -60,7 +59,6 @@ async fn a_stray_distance_is_a_422_and_the_server_lives() {
 
 // Defects 2, 3 and 10 (units, prefixes): physical ranges and the work
 // limits at submission, in the API's units, with the field named once.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn out_of_range_and_oversized_jobs_are_refused_at_submission() {
     let srv = start_with("ranges", |c| {
         c.workers = 0;
@@ -138,7 +136,6 @@ async fn out_of_range_and_oversized_jobs_are_refused_at_submission() {
 
 // Defect 4: submit then DELETE at once; 4 of 30 dismissals answered
 // "dismissed" and the job later ended "successful".
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_dismissed_job_never_ends_successful() {
     let srv = start_with("race", |c| c.workers = 2).await;
     let c = client();
@@ -218,7 +215,6 @@ async fn a_second_server_on_the_database_refuses_and_changes_nothing() {
 
 // Defect 5: leases were written but never used. A running job whose lease
 // expired (its worker gone) is returned to the queue by the sweep.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_sweep_reclaims_an_expired_lease() {
     let srv = start_with("sweep", |c| {
         c.workers = 0;
@@ -229,23 +225,23 @@ async fn the_sweep_reclaims_an_expired_lease() {
     let job = submit(&c, &srv.base, &small_job("captif-station-0")).await;
     // A worker elsewhere claimed unit 0 and died: running, lease in the past.
     let db = wetgrip_service::store::open(&srv.db).await.unwrap();
-    sqlx::query("UPDATE jobs SET status = 'running' WHERE id = ?")
+    sqlx::query("UPDATE jobs SET status = 'running' WHERE id = $1")
         .bind(&job)
-        .execute(&db)
+        .execute(db.pool())
         .await
         .unwrap();
     let claim = |attempts: i64| {
-        sqlx::query("UPDATE units SET status = 'running', claim = claim + 1, attempts = ?, lease_until = 0 WHERE job_id = ? AND idx = 0")
+        sqlx::query("UPDATE units SET status = 'running', claim = claim + 1, attempts = $1, lease_until = 0 WHERE job_id = $2 AND idx = 0")
             .bind(attempts)
             .bind(&job)
-            .execute(&db)
+            .execute(db.pool())
     };
     let unit = || {
         sqlx::query_as::<_, (String, Option<String>)>(
-            "SELECT status, error FROM units WHERE job_id = ? AND idx = 0",
+            "SELECT status, error FROM units WHERE job_id = $1 AND idx = 0",
         )
         .bind(&job)
-        .fetch_one(&db)
+        .fetch_one(db.pool())
     };
     let until = |want: &'static str| async move {
         let t = Instant::now();
@@ -362,8 +358,56 @@ async fn readyz_fails_when_the_database_file_is_gone() {
     srv.shutdown().await;
 }
 
-// Defect 8: half-open connections were held indefinitely.
+// Issue 17: /readyz fails while PostgreSQL is unreachable and recovers
+// when it returns; what was stored before is there, and jobs run again.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs PostgreSQL"]
+async fn readyz_fails_while_postgres_is_down_and_recovers() {
+    let mut srv = on(Backend::Postgres, start_with("pgdown", |c| c.workers = 1)).await;
+    let c = client();
+    let base = srv.base.clone();
+    let ready = || async {
+        c.get(format!("{base}/readyz"))
+            .send()
+            .await
+            .unwrap()
+            .status()
+    };
+    assert_eq!(ready().await, 200);
+    let before = upload_example(&c, &srv.base).await;
+    srv.postgres().unwrap().stop();
+    let t = Instant::now();
+    assert_eq!(ready().await, 503, "not ready while the database is down");
+    println!(
+        "readyz answered 503 in {:?} with PostgreSQL down",
+        t.elapsed()
+    );
+    srv.postgres().unwrap().start_again();
+    let t = Instant::now();
+    while ready().await != 200 {
+        assert!(
+            t.elapsed() < Duration::from_secs(30),
+            "readyz did not recover"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    println!(
+        "readyz ready again {:?} after PostgreSQL started",
+        t.elapsed()
+    );
+    let r = c
+        .get(format!("{}/profiles/{before}", srv.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200, "the upload from before is kept");
+    let job = submit(&c, &srv.base, &small_job(&before)).await;
+    let v = wait_for(&c, &srv.base, &job, &["successful", "failed"]).await;
+    assert_eq!(v["status"], "successful", "{v}");
+    srv.shutdown().await;
+}
+
+// Defect 8: half-open connections were held indefinitely.
 async fn a_client_that_never_finishes_its_headers_is_cut() {
     let srv = start_with("slowloris", |c| {
         c.workers = 0;
@@ -392,7 +436,6 @@ async fn a_client_that_never_finishes_its_headers_is_cut() {
 // Defect 8: no connection cap (about 20,000 connections exhausted the
 // descriptors and /healthz stopped answering). At the cap, new
 // connections wait; one freed lets the next in.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn connections_beyond_the_cap_wait_for_a_free_one() {
     let srv = start_with("cap", |c| {
         c.workers = 0;
@@ -423,7 +466,6 @@ async fn connections_beyond_the_cap_wait_for_a_free_one() {
 
 // Defect 9: no authentication or tenancy; anyone listed and deleted
 // everything, built-ins included.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn tenants_see_only_their_own_and_the_builtins() {
     let (srv, keys) = start_with_keys("tenants", &["acme", "other"], |c| c.workers = 1).await;
     let base = &srv.base;
@@ -557,10 +599,9 @@ async fn tenants_see_only_their_own_and_the_builtins() {
 }
 
 // Defect 9: a server bound beyond loopback started without keys.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn beyond_loopback_the_server_refuses_to_start_without_keys() {
-    let dir = TempDir::new("nokeys");
-    let db = dir.0.join("wetgrip.db").to_string_lossy().into_owned();
+    let mut dir = TempDir::new("nokeys");
+    let db = database(&mut dir);
     let mut c = wetgrip_service::Config::new("0.0.0.0:0".parse().unwrap(), db.clone());
     match Server::bind(c.clone()).await {
         Err(ServiceError::NeedsHosts(_)) => {}
@@ -579,7 +620,6 @@ async fn beyond_loopback_the_server_refuses_to_start_without_keys() {
 
 // Defect 9: a page on another origin queued a job (no content type, no
 // Origin or Host check), and no page carried CSP, nosniff or frame headers.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cross_site_requests_are_refused_and_pages_carry_security_headers() {
     let srv = start_with("xsite", |c| c.workers = 0).await;
     let c = client();
@@ -652,7 +692,6 @@ async fn cross_site_requests_are_refused_and_pages_carry_security_headers() {
 
 // Defect 10: /profiles ignored limit (9.1 MB for 5,510 profiles); names had
 // no limit; a long URI answered 414 with an empty body; 500s carried SQL.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn lists_page_names_are_bounded_and_errors_say_no_sql() {
     let srv = start_with("pages", |c| c.workers = 0).await;
     let c = client();
@@ -739,11 +778,14 @@ async fn lists_page_names_are_bounded_and_errors_say_no_sql() {
     problem(r, 414).await;
     // A 500 carries an error id, never the database's text.
     let db = wetgrip_service::store::open(&srv.db).await.unwrap();
-    sqlx::query("DROP TABLE probe").execute(&db).await.unwrap();
+    sqlx::query("DROP TABLE probe")
+        .execute(db.pool())
+        .await
+        .unwrap();
     let r = c.get(format!("{base}/readyz")).send().await.unwrap();
     assert_eq!(r.status(), 503);
     sqlx::query("ALTER TABLE materials RENAME TO materials_gone")
-        .execute(&db)
+        .execute(db.pool())
         .await
         .unwrap();
     let v = problem(
@@ -763,7 +805,6 @@ async fn lists_page_names_are_bounded_and_errors_say_no_sql() {
 
 // What must hold: each job runs under a time budget and a memory estimate
 // checked at submission (422 naming the limit).
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_job_over_its_time_budget_fails_and_memory_is_estimated_at_submission() {
     let srv = start_with("budget", |c| {
         c.workers = 1;
@@ -802,7 +843,6 @@ async fn a_job_over_its_time_budget_fails_and_memory_is_estimated_at_submission(
 }
 
 // Per-tenant quota on storage: 429 with Retry-After, naming the quota.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_tenant_over_its_storage_quota_gets_429() {
     // The example upload holds about 2 MB (1.3 MB raw, 0.8 MB prepared).
     let srv = start_with("storage", |c| {
@@ -818,3 +858,18 @@ async fn a_tenant_over_its_storage_quota_gets_429() {
     assert!(v["detail"].as_str().unwrap().contains("storage"), "{v}");
     srv.shutdown().await;
 }
+
+on_both_backends!(
+    a_stray_distance_is_a_422_and_the_server_lives,
+    out_of_range_and_oversized_jobs_are_refused_at_submission,
+    a_dismissed_job_never_ends_successful,
+    the_sweep_reclaims_an_expired_lease,
+    a_client_that_never_finishes_its_headers_is_cut,
+    connections_beyond_the_cap_wait_for_a_free_one,
+    tenants_see_only_their_own_and_the_builtins,
+    beyond_loopback_the_server_refuses_to_start_without_keys,
+    cross_site_requests_are_refused_and_pages_carry_security_headers,
+    lists_page_names_are_bounded_and_errors_say_no_sql,
+    a_job_over_its_time_budget_fails_and_memory_is_estimated_at_submission,
+    a_tenant_over_its_storage_quota_gets_429,
+);

@@ -125,7 +125,7 @@ async fn execute(
         status: JobStatus::Accepted,
         message: None,
         progress: 0,
-        inputs: sqlx::types::Json(canonical),
+        inputs: crate::store::Json(canonical),
         profile_id: Some(stored.profile.clone()),
         material_id: stored.material.clone(),
         created: now.clone(),

@@ -34,7 +34,7 @@ async fn readyz(axum::extract::State(s): Shared) -> Response {
         Err(e) => Err(e.to_string()),
     };
     let same_file =
-        s.db_identity.is_none() || crate::state::file_identity(&s.config.database) == s.db_identity;
+        s.db_identity.is_none() || s.db_identity == database_file_identity(&s.config.database);
     let workers = s.workers_alive.load(Ordering::SeqCst);
     let workers_ok = workers > 0 || s.config.workers == 0;
     let ready =
@@ -56,6 +56,13 @@ async fn readyz(axum::extract::State(s): Shared) -> Response {
             "ready": ready
         }),
     )
+}
+
+/// The identity of the SQLite file `database` names now.
+fn database_file_identity(database: &str) -> Option<(u64, u64)> {
+    crate::store::Location::parse(database)
+        .sqlite_path()
+        .and_then(crate::state::file_identity)
 }
 
 async fn metrics(axum::extract::State(s): Shared) -> Result<Response, AppError> {

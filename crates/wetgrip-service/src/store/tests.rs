@@ -1,4 +1,6 @@
 use super::*;
+use sqlx::sqlite::{SqliteConnectOptions, SqlitePoolOptions};
+use std::str::FromStr;
 
 /// A fresh database file in the system's temporary folder, removed on drop.
 struct TempDb(std::path::PathBuf);
@@ -63,11 +65,11 @@ fn pattern(len: usize, seed: u64) -> Vec<u8> {
         .collect()
 }
 
-async fn chunk_count(db: &SqlitePool, id: &str, kind: &str) -> i64 {
-    sqlx::query_scalar("SELECT COUNT(*) FROM profile_chunks WHERE profile_id = ? AND kind = ?")
+async fn chunk_count(db: &Db, id: &str, kind: &str) -> i64 {
+    sqlx::query_scalar("SELECT COUNT(*) FROM profile_chunks WHERE profile_id = $1 AND kind = $2")
         .bind(id)
         .bind(kind)
-        .fetch_one(db)
+        .fetch_one(db.pool())
         .await
         .unwrap()
 }
@@ -95,7 +97,7 @@ async fn a_large_profile_is_stored_in_chunks_and_reads_back_bytewise() {
     assert!(back.samples == samples);
     // The quota counts both, as before chunks.
     let bytes: i64 = sqlx::query_scalar("SELECT bytes FROM profiles WHERE id = 'p1'")
-        .fetch_one(&db)
+        .fetch_one(db.pool())
         .await
         .unwrap();
     assert_eq!(bytes as usize, raw.len() + samples.len());
@@ -107,13 +109,13 @@ async fn a_large_profile_is_stored_in_chunks_and_reads_back_bytewise() {
     assert_eq!(chunk_count(&db, "p1", "samples").await, 1);
     assert!(get_prepared(&db, "p1").await.unwrap().unwrap().samples == again);
     let bytes: i64 = sqlx::query_scalar("SELECT bytes FROM profiles WHERE id = 'p1'")
-        .fetch_one(&db)
+        .fetch_one(db.pool())
         .await
         .unwrap();
     assert_eq!(bytes as usize, raw.len() + again.len());
     // A missing chunk is damage, not shorter samples.
     sqlx::query("DELETE FROM profile_chunks WHERE profile_id = 'p1' AND kind = 'samples'")
-        .execute(&db)
+        .execute(db.pool())
         .await
         .unwrap();
     assert!(matches!(
@@ -126,7 +128,7 @@ async fn a_large_profile_is_stored_in_chunks_and_reads_back_bytewise() {
     // Deleting the profile deletes its chunks.
     delete_profile(&db, "t", "p1").await.unwrap();
     let left: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM profile_chunks")
-        .fetch_one(&db)
+        .fetch_one(db.pool())
         .await
         .unwrap();
     assert_eq!(left, 0);
@@ -147,7 +149,7 @@ async fn rows_stored_in_one_piece_before_chunks_keep_their_bytes() {
             .create_if_missing(true)
             .foreign_keys(true);
         let pool = SqlitePoolOptions::new().connect_with(opts).await.unwrap();
-        let all = sqlx::migrate!("../../migrations");
+        let all = sqlx::migrate!("../../migrations/sqlite");
         let before = sqlx::migrate::Migrator {
             migrations: std::borrow::Cow::Owned(
                 all.migrations

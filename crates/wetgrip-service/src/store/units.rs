@@ -9,8 +9,8 @@
 //! `lease_until`, which are otherwise unset while units run) and writes the
 //! result under that claim.
 
-use super::{epoch_s, now, StoreError};
-use sqlx::SqlitePool;
+use super::{epoch_sql, now, Backend, Db, StoreError};
+use sqlx::AnyConnection;
 
 /// A unit as planned at submission.
 #[derive(Debug, Clone, Copy)]
@@ -66,13 +66,13 @@ pub struct UnitOutcome {
 
 /// Inserts a job's units, in the caller's transaction.
 pub(super) async fn insert_units(
-    tx: &mut sqlx::SqliteConnection,
+    tx: &mut AnyConnection,
     job_id: &str,
     units: &[NewUnit],
 ) -> Result<(), StoreError> {
     for u in units {
         sqlx::query(
-            "INSERT INTO units (job_id, idx, segment, patch, velocity, status) VALUES (?, ?, ?, ?, ?, ?)",
+            "INSERT INTO units (job_id, idx, segment, patch, velocity, status) VALUES ($1, $2, $3, $4, $5, $6)",
         )
         .bind(job_id)
         .bind(u.idx)
@@ -87,9 +87,9 @@ pub(super) async fn insert_units(
 }
 
 /// Plans units for a job stored before units existed (at start).
-pub async fn add_units(db: &SqlitePool, job_id: &str, units: &[NewUnit]) -> Result<(), StoreError> {
-    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
-    let n: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM units WHERE job_id = ?")
+pub async fn add_units(db: &Db, job_id: &str, units: &[NewUnit]) -> Result<(), StoreError> {
+    let mut tx = db.write().await?;
+    let n: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM units WHERE job_id = $1")
         .bind(job_id)
         .fetch_one(&mut *tx)
         .await?;
@@ -101,12 +101,12 @@ pub async fn add_units(db: &SqlitePool, job_id: &str, units: &[NewUnit]) -> Resu
 }
 
 /// Queued or running jobs without units (stored before units existed).
-pub async fn jobs_without_units(db: &SqlitePool) -> Result<Vec<String>, StoreError> {
+pub async fn jobs_without_units(db: &Db) -> Result<Vec<String>, StoreError> {
     Ok(sqlx::query_scalar(
         "SELECT id FROM jobs WHERE status IN ('accepted', 'running')
            AND NOT EXISTS (SELECT 1 FROM units WHERE job_id = jobs.id) ORDER BY created, id",
     )
-    .fetch_all(db)
+    .fetch_all(&db.pool)
     .await?)
 }
 
@@ -115,42 +115,69 @@ pub async fn jobs_without_units(db: &SqlitePool) -> Result<Vec<String>, StoreErr
 /// comes from the live job with the fewest running units (the oldest of
 /// those), so one big job takes every idle worker and a small job queued
 /// behind it still gets the next free one.
-pub async fn claim_unit(db: &SqlitePool, lease_s: i64) -> Result<Option<ClaimedUnit>, StoreError> {
-    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
-    let unit: Option<ClaimedUnit> = sqlx::query_as(
-        "UPDATE units SET status = 'running', claim = claim + 1, attempts = attempts + 1,
-                          lease_until = ?1, progress = 0
-         WHERE rowid = (
-             SELECT u.rowid FROM units u
-             WHERE u.status = 'queued' AND u.job_id = (
-                 SELECT j.id FROM jobs j
-                 WHERE j.status IN ('accepted', 'running')
-                   AND EXISTS (SELECT 1 FROM units q WHERE q.job_id = j.id AND q.status = 'queued')
-                 ORDER BY (SELECT COUNT(*) FROM units r WHERE r.job_id = j.id AND r.status = 'running'),
-                          j.created, j.id
-                 LIMIT 1)
-             ORDER BY u.idx LIMIT 1)
-           AND status = 'queued'
-         RETURNING job_id, idx, claim, attempts",
-    )
-    .bind(epoch_s() + lease_s)
-    .fetch_optional(&mut *tx)
-    .await?;
+///
+/// On PostgreSQL the unit is picked `FOR UPDATE SKIP LOCKED`, as queues
+/// on it do: claimers on any number of nodes never wait for each other and
+/// never get the same unit (its `status = 'queued'` and the fencing token
+/// decide). The job is marked in a statement of its own, so a claim holds
+/// one row lock at a time and cannot deadlock with a dismissal, which
+/// locks the job and then its units.
+pub async fn claim_unit(db: &Db, lease_s: i64) -> Result<Option<ClaimedUnit>, StoreError> {
+    let epoch = epoch_sql(db.backend);
+    let unit: Option<ClaimedUnit> = match db.backend {
+        Backend::Sqlite => {
+            sqlx::query_as(&format!(
+                "UPDATE units SET status = 'running', claim = claim + 1, attempts = attempts + 1,
+                                  lease_until = {epoch} + $1, progress = 0
+                 WHERE rowid = (
+                     SELECT u.rowid FROM units u
+                     WHERE u.status = 'queued' AND u.job_id = (
+                         SELECT j.id FROM jobs j
+                         WHERE j.status IN ('accepted', 'running')
+                           AND EXISTS (SELECT 1 FROM units q WHERE q.job_id = j.id AND q.status = 'queued')
+                         ORDER BY (SELECT COUNT(*) FROM units r WHERE r.job_id = j.id AND r.status = 'running'),
+                                  j.created, j.id
+                         LIMIT 1)
+                     ORDER BY u.idx LIMIT 1)
+                   AND status = 'queued'
+                 RETURNING job_id, idx, claim, attempts"
+            ))
+            .bind(lease_s)
+            .fetch_optional(&db.pool)
+            .await?
+        }
+        Backend::Postgres => {
+            sqlx::query_as(&format!(
+                "UPDATE units SET status = 'running', claim = units.claim + 1, attempts = units.attempts + 1,
+                                  lease_until = {epoch} + $1, progress = 0
+                 FROM (SELECT u.job_id, u.idx FROM units u JOIN jobs j ON j.id = u.job_id
+                       WHERE u.status = 'queued' AND j.status IN ('accepted', 'running')
+                       ORDER BY (SELECT COUNT(*) FROM units r WHERE r.job_id = u.job_id AND r.status = 'running'),
+                                j.created, j.id, u.idx
+                       LIMIT 1
+                       FOR UPDATE OF u SKIP LOCKED) AS pick
+                 WHERE units.job_id = pick.job_id AND units.idx = pick.idx AND units.status = 'queued'
+                 RETURNING units.job_id, units.idx, units.claim, units.attempts"
+            ))
+            .bind(lease_s)
+            .fetch_optional(&db.pool)
+            .await?
+        }
+    };
     if let Some(u) = &unit {
         let t = now();
         sqlx::query(
-            "UPDATE jobs SET status = 'running', started = COALESCE(started, ?), updated = ?,
-                             attempts = MAX(attempts, ?)
-             WHERE id = ? AND status IN ('accepted', 'running')",
+            "UPDATE jobs SET status = 'running', started = COALESCE(started, $1), updated = $2,
+                             attempts = CASE WHEN attempts > $3 THEN attempts ELSE $3 END
+             WHERE id = $4 AND status IN ('accepted', 'running')",
         )
         .bind(&t)
         .bind(&t)
         .bind(u.attempts)
         .bind(&u.job_id)
-        .execute(&mut *tx)
+        .execute(&db.pool)
         .await?;
     }
-    tx.commit().await?;
     Ok(unit)
 }
 
@@ -159,59 +186,78 @@ pub async fn claim_unit(db: &SqlitePool, lease_s: i64) -> Result<Option<ClaimedU
 /// (dismissed, or its lease was reclaimed) and write nothing more. The
 /// job's progress is brought up to date with it.
 pub async fn unit_heartbeat(
-    db: &SqlitePool,
+    db: &Db,
     u: &ClaimedUnit,
     progress: f64,
     lease_s: i64,
 ) -> Result<bool, StoreError> {
-    let r = sqlx::query(
-        "UPDATE units SET progress = ?, lease_until = ?
-         WHERE job_id = ? AND idx = ? AND claim = ? AND status = 'running'
-           AND EXISTS (SELECT 1 FROM jobs WHERE id = ? AND status = 'running')",
-    )
+    let r = sqlx::query(&format!(
+        "UPDATE units SET progress = $1, lease_until = {} + $2
+         WHERE job_id = $3 AND idx = $4 AND claim = $5 AND status = 'running'
+           AND EXISTS (SELECT 1 FROM jobs WHERE id = $6 AND status = 'running')",
+        epoch_sql(db.backend)
+    ))
     .bind(progress.clamp(0.0, 1.0))
-    .bind(epoch_s() + lease_s)
+    .bind(lease_s)
     .bind(&u.job_id)
     .bind(u.idx)
     .bind(u.claim)
     .bind(&u.job_id)
-    .execute(db)
+    .execute(&db.pool)
     .await?;
     if r.rows_affected() != 1 {
         return Ok(false);
     }
-    refresh_progress(db, &u.job_id).await?;
+    let mut conn = db.pool.acquire().await?;
+    refresh_progress(&mut conn, &u.job_id).await?;
     Ok(true)
 }
 
 /// Sets a running job's progress to its units done plus the running ones'
 /// fractions, over the units it may still run (0-99: 100 is the result's).
-async fn refresh_progress<'e, E>(db: E, job_id: &str) -> Result<(), StoreError>
-where
-    E: sqlx::Executor<'e, Database = sqlx::Sqlite>,
-{
-    sqlx::query(
-        "UPDATE jobs SET
-             progress = MIN(99, (SELECT CAST(100.0 * SUM(CASE WHEN status IN ('done', 'failed') THEN 1.0
-                                                           WHEN status = 'running' THEN progress
-                                                           ELSE 0.0 END)
-                                         / MAX(1, SUM(CASE WHEN status IN ('skipped', 'dismissed') THEN 0 ELSE 1 END))
-                                         AS INTEGER)
-                                 FROM units WHERE job_id = ?1)),
-             message = (SELECT 'units: ' || SUM(status IN ('done', 'failed')) || ' of '
-                               || SUM(status NOT IN ('skipped', 'dismissed')) || ' finished, '
-                               || SUM(status = 'running') || ' running'
-                               || CASE WHEN SUM(status = 'failed') > 0
-                                       THEN ', ' || SUM(status = 'failed') || ' failed' ELSE '' END
-                        FROM units WHERE job_id = ?1),
-             updated = ?2
-         WHERE id = ?1 AND status = 'running'",
+async fn refresh_progress(conn: &mut AnyConnection, job_id: &str) -> Result<(), StoreError> {
+    type Counts = (i64, i64, i64, i64, f64);
+    let (finished, failed, running, counted, fractions): Counts = sqlx::query_as(
+        "SELECT CAST(COALESCE(SUM(CASE WHEN status IN ('done', 'failed') THEN 1 ELSE 0 END), 0) AS BIGINT),
+                CAST(COALESCE(SUM(CASE WHEN status = 'failed' THEN 1 ELSE 0 END), 0) AS BIGINT),
+                CAST(COALESCE(SUM(CASE WHEN status = 'running' THEN 1 ELSE 0 END), 0) AS BIGINT),
+                CAST(COALESCE(SUM(CASE WHEN status IN ('skipped', 'dismissed') THEN 0 ELSE 1 END), 0) AS BIGINT),
+                CAST(COALESCE(SUM(CASE WHEN status = 'running' THEN progress ELSE 0.0 END), 0.0) AS DOUBLE PRECISION)
+         FROM units WHERE job_id = $1",
     )
     .bind(job_id)
+    .fetch_one(&mut *conn)
+    .await?;
+    let (progress, message) = progress_of(finished, failed, running, counted, fractions);
+    sqlx::query(
+        "UPDATE jobs SET progress = $1, message = $2, updated = $3 WHERE id = $4 AND status = 'running'",
+    )
+    .bind(progress)
+    .bind(message)
     .bind(now())
-    .execute(db)
+    .bind(job_id)
+    .execute(&mut *conn)
     .await?;
     Ok(())
+}
+
+/// A job's progress, 0-99 (100 is the result's), and its message, from its
+/// units: `finished` (done or failed, `failed` of them), `running` with
+/// their `fractions` summed, over the `counted` it may still run.
+pub(super) fn progress_of(
+    finished: i64,
+    failed: i64,
+    running: i64,
+    counted: i64,
+    fractions: f64,
+) -> (i64, String) {
+    let share = (finished as f64 + fractions) / counted.max(1) as f64;
+    let progress = ((100.0 * share) as i64).clamp(0, 99);
+    let mut message = format!("units: {finished} of {counted} finished, {running} running");
+    if failed > 0 {
+        message.push_str(&format!(", {failed} failed"));
+    }
+    (progress, message)
 }
 
 /// What a finished unit left: its result document and mu, or its failure.
@@ -242,21 +288,22 @@ pub enum Finish {
 /// `lease_s`. One transaction, so a crash never leaves a job whose units
 /// are all finished but unassembled and unclaimable.
 pub async fn finish_unit(
-    db: &SqlitePool,
+    db: &Db,
     u: &ClaimedUnit,
     outcome: Finished<'_>,
     release: impl FnOnce(&[UnitState]) -> Vec<i64>,
     lease_s: i64,
 ) -> Result<Finish, StoreError> {
-    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let mut tx = db.write().await?;
+    lock_job(db, &mut tx, &u.job_id).await?;
     let (status, result, mu, error) = match outcome {
         Finished::Done(doc, mu) => ("done", Some(doc), Some(mu), None),
         Finished::Failed(why) => ("failed", None, None, Some(why)),
     };
     let r = sqlx::query(
-        "UPDATE units SET status = ?, result = ?, mu = ?, error = ?, progress = 1, lease_until = NULL
-         WHERE job_id = ? AND idx = ? AND claim = ? AND status = 'running'
-           AND EXISTS (SELECT 1 FROM jobs WHERE id = ? AND status = 'running')",
+        "UPDATE units SET status = $1, result = $2, mu = $3, error = $4, progress = 1, lease_until = NULL
+         WHERE job_id = $5 AND idx = $6 AND claim = $7 AND status = 'running'
+           AND EXISTS (SELECT 1 FROM jobs WHERE id = $8 AND status = 'running')",
     )
     .bind(status)
     .bind(result)
@@ -271,27 +318,41 @@ pub async fn finish_unit(
     if r.rows_affected() != 1 {
         return Ok(Finish::Lost);
     }
-    let finish = advance(&mut tx, &u.job_id, release, lease_s).await?;
-    refresh_progress(&mut *tx, &u.job_id).await?;
+    let finish = advance(db, &mut tx, &u.job_id, release, lease_s).await?;
+    refresh_progress(&mut tx, &u.job_id).await?;
     tx.commit().await?;
     Ok(finish)
 }
 
+/// On PostgreSQL, locks job `id`'s row for the rest of the transaction:
+/// whoever finishes, settles or dismisses a job decides on its units one
+/// at a time (SQLite's write transaction does this for every job).
+async fn lock_job(db: &Db, tx: &mut AnyConnection, id: &str) -> Result<(), StoreError> {
+    if db.backend == Backend::Postgres {
+        sqlx::query("SELECT id FROM jobs WHERE id = $1 FOR UPDATE")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+    }
+    Ok(())
+}
+
 async fn advance(
-    tx: &mut sqlx::SqliteConnection,
+    db: &Db,
+    tx: &mut AnyConnection,
     job_id: &str,
     release: impl FnOnce(&[UnitState]) -> Vec<i64>,
     lease_s: i64,
 ) -> Result<Finish, StoreError> {
     let states: Vec<UnitState> =
-        sqlx::query_as("SELECT idx, status, mu FROM units WHERE job_id = ? ORDER BY idx")
+        sqlx::query_as("SELECT idx, status, mu FROM units WHERE job_id = $1 ORDER BY idx")
             .bind(job_id)
             .fetch_all(&mut *tx)
             .await?;
     let mut released = 0;
     for idx in release(&states) {
         released += sqlx::query(
-            "UPDATE units SET status = 'queued' WHERE job_id = ? AND idx = ? AND status = 'held'",
+            "UPDATE units SET status = 'queued' WHERE job_id = $1 AND idx = $2 AND status = 'held'",
         )
         .bind(job_id)
         .bind(idx)
@@ -305,11 +366,11 @@ async fn advance(
     if released > 0 || busy {
         return Ok(Finish::Stored);
     }
-    sqlx::query("UPDATE units SET status = 'skipped' WHERE job_id = ? AND status = 'held'")
+    sqlx::query("UPDATE units SET status = 'skipped' WHERE job_id = $1 AND status = 'held'")
         .bind(job_id)
         .execute(&mut *tx)
         .await?;
-    Ok(claim_assembly(&mut *tx, job_id, lease_s)
+    Ok(claim_assembly(db, tx, job_id, lease_s)
         .await?
         .map_or(Finish::Stored, Finish::Assemble))
 }
@@ -317,20 +378,23 @@ async fn advance(
 /// Claims the assembly of `job_id` if all its units are finished and no
 /// one holds it: a new job claim (the fencing token of the result write)
 /// with a lease of `lease_s`.
-async fn claim_assembly<'e, E>(db: E, job_id: &str, lease_s: i64) -> Result<Option<i64>, StoreError>
-where
-    E: sqlx::Executor<'e, Database = sqlx::Sqlite>,
-{
-    Ok(sqlx::query_scalar(
-        "UPDATE jobs SET claim = claim + 1, lease_until = ?, updated = ?, message = 'assembling the result'
-         WHERE id = ? AND status = 'running' AND lease_until IS NULL
+async fn claim_assembly(
+    db: &Db,
+    tx: &mut AnyConnection,
+    job_id: &str,
+    lease_s: i64,
+) -> Result<Option<i64>, StoreError> {
+    Ok(sqlx::query_scalar(&format!(
+        "UPDATE jobs SET claim = claim + 1, lease_until = {} + $1, updated = $2, message = 'assembling the result'
+         WHERE id = $3 AND status = 'running' AND lease_until IS NULL
            AND NOT EXISTS (SELECT 1 FROM units WHERE job_id = jobs.id AND status IN ('held', 'queued', 'running'))
          RETURNING claim",
-    )
-    .bind(epoch_s() + lease_s)
+        epoch_sql(db.backend)
+    ))
+    .bind(lease_s)
     .bind(now())
     .bind(job_id)
-    .fetch_optional(db)
+    .fetch_optional(&mut *tx)
     .await?)
 }
 
@@ -338,14 +402,14 @@ where
 /// running and no one holding its assembly: one a worker left between its
 /// last unit and the assembly, or whose assembly lease expired. The caller
 /// settles it with [`release_or_claim`].
-pub async fn unsettled_job(db: &SqlitePool) -> Result<Option<String>, StoreError> {
+pub async fn unsettled_job(db: &Db) -> Result<Option<String>, StoreError> {
     Ok(sqlx::query_scalar(
         "SELECT id FROM jobs WHERE status = 'running' AND lease_until IS NULL
            AND EXISTS (SELECT 1 FROM units WHERE job_id = jobs.id)
            AND NOT EXISTS (SELECT 1 FROM units WHERE job_id = jobs.id AND status IN ('queued', 'running'))
          ORDER BY created, id LIMIT 1",
     )
-    .fetch_optional(db)
+    .fetch_optional(&db.pool)
     .await?)
 }
 
@@ -353,61 +417,64 @@ pub async fn unsettled_job(db: &SqlitePool) -> Result<Option<String>, StoreError
 /// `release` names or, if none, skips the held units and claims the
 /// assembly (what [`finish_unit`] does after a unit).
 pub async fn release_or_claim(
-    db: &SqlitePool,
+    db: &Db,
     job_id: &str,
     release: impl FnOnce(&[UnitState]) -> Vec<i64>,
     lease_s: i64,
 ) -> Result<Finish, StoreError> {
-    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
-    let finish = advance(&mut tx, job_id, release, lease_s).await?;
+    let mut tx = db.write().await?;
+    lock_job(db, &mut tx, job_id).await?;
+    let finish = advance(db, &mut tx, job_id, release, lease_s).await?;
     tx.commit().await?;
     Ok(finish)
 }
 
 /// Every finished unit's outcome, for the assembly.
-pub async fn unit_outcomes(db: &SqlitePool, job_id: &str) -> Result<Vec<UnitOutcome>, StoreError> {
+pub async fn unit_outcomes(db: &Db, job_id: &str) -> Result<Vec<UnitOutcome>, StoreError> {
     Ok(sqlx::query_as(
-        "SELECT idx, status, result, error FROM units WHERE job_id = ? AND status IN ('done', 'failed') ORDER BY idx",
+        "SELECT idx, status, result, error FROM units WHERE job_id = $1 AND status IN ('done', 'failed') ORDER BY idx",
     )
     .bind(job_id)
-    .fetch_all(db)
+    .fetch_all(&db.pool)
     .await?)
 }
 
 /// The SET clause returning running units to the queue, or failing those
-/// that used their attempts: ?1 max attempts, ?2 the failure's message.
-const UNIT_REQUEUE_SET: &str = "status = CASE WHEN attempts >= ?1 THEN 'failed' ELSE 'queued' END,
-     error = CASE WHEN attempts >= ?1 THEN ?2 ELSE NULL END,
+/// that used their attempts: $1 max attempts, $2 the failure's message.
+const UNIT_REQUEUE_SET: &str = "status = CASE WHEN attempts >= $1 THEN 'failed' ELSE 'queued' END,
+     error = CASE WHEN attempts >= $1 THEN $2 ELSE NULL END,
      progress = 0, lease_until = NULL";
 
 /// Returns a unit running under `claim` to the queue (shutdown), or fails
 /// it when it has used its attempts.
 pub async fn requeue_unit(
-    db: &SqlitePool,
+    db: &Db,
     u: &ClaimedUnit,
     max_attempts: i64,
     why: &str,
 ) -> Result<bool, StoreError> {
     let r = sqlx::query(&format!(
-        "UPDATE units SET {UNIT_REQUEUE_SET} WHERE job_id = ?3 AND idx = ?4 AND claim = ?5 AND status = 'running'"
+        "UPDATE units SET {UNIT_REQUEUE_SET} WHERE job_id = $3 AND idx = $4 AND claim = $5 AND status = 'running'"
     ))
     .bind(max_attempts)
     .bind(format!("failed after {max_attempts} attempts; last: {why}"))
     .bind(&u.job_id)
     .bind(u.idx)
     .bind(u.claim)
-    .execute(db)
+    .execute(&db.pool)
     .await?;
     Ok(r.rows_affected() == 1)
 }
 
-/// Units and assemblies left running by a process that is gone (at start,
-/// holding the database's lock): units back to the queue (or failed after
+/// Units and assemblies left running by a process that is gone (at the
+/// start of a SQLite server, which holds the database's lock, so nothing
+/// else can be running them): units back to the queue (or failed after
 /// their attempts: a unit that crashed the server on each attempt is not
 /// retried forever), assemblies free to be claimed again. Returns the
-/// units moved.
-pub async fn recover_units(db: &SqlitePool, max_attempts: i64) -> Result<u64, StoreError> {
-    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+/// units moved. A PostgreSQL node never calls it: other nodes may be
+/// running those units, which return only when their lease expires.
+pub async fn recover_units(db: &Db, max_attempts: i64) -> Result<u64, StoreError> {
+    let mut tx = db.write().await?;
     let r = sqlx::query(&format!(
         "UPDATE units SET {UNIT_REQUEUE_SET} WHERE status = 'running'"
     ))
@@ -426,26 +493,33 @@ pub async fn recover_units(db: &SqlitePool, max_attempts: i64) -> Result<u64, St
 
 /// Units whose lease expired go back to the queue (or fail after their
 /// attempts) and expired assemblies become claimable again. Returns the
-/// jobs concerned.
-pub async fn sweep_units(db: &SqlitePool, max_attempts: i64) -> Result<Vec<String>, StoreError> {
-    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+/// jobs concerned. Any number of nodes may sweep at once: on PostgreSQL
+/// a unit another transaction holds is skipped (swept next time), so a
+/// sweep never waits on a row lock and never deadlocks.
+pub async fn sweep_units(db: &Db, max_attempts: i64) -> Result<Vec<String>, StoreError> {
+    let epoch = epoch_sql(db.backend);
+    let expired = match db.backend {
+        Backend::Sqlite => "status = 'running' AND lease_until < {epoch}".to_string(),
+        Backend::Postgres => "(job_id, idx) IN (SELECT job_id, idx FROM units
+                                 WHERE status = 'running' AND lease_until < {epoch}
+                                 FOR UPDATE SKIP LOCKED)"
+            .to_string(),
+    }
+    .replace("{epoch}", epoch);
     let mut ids: Vec<String> = sqlx::query_scalar(&format!(
-        "UPDATE units SET {UNIT_REQUEUE_SET} WHERE status = 'running' AND lease_until < ?3 RETURNING job_id"
+        "UPDATE units SET {UNIT_REQUEUE_SET} WHERE {expired} RETURNING job_id"
     ))
     .bind(max_attempts)
     .bind(format!(
         "failed: its lease expired on each of its {max_attempts} attempts"
     ))
-    .bind(epoch_s())
-    .fetch_all(&mut *tx)
+    .fetch_all(&db.pool)
     .await?;
-    let jobs: Vec<String> = sqlx::query_scalar(
-        "UPDATE jobs SET lease_until = NULL WHERE status = 'running' AND lease_until < ? RETURNING id",
-    )
-    .bind(epoch_s())
-    .fetch_all(&mut *tx)
+    let jobs: Vec<String> = sqlx::query_scalar(&format!(
+        "UPDATE jobs SET lease_until = NULL WHERE status = 'running' AND lease_until < {epoch} RETURNING id"
+    ))
+    .fetch_all(&db.pool)
     .await?;
-    tx.commit().await?;
     ids.extend(jobs);
     ids.sort();
     ids.dedup();

@@ -8,7 +8,11 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use wetgrip_service::{Config, Server};
 
-pub struct TempDir(pub PathBuf);
+pub mod postgres;
+
+/// A temporary folder, and the PostgreSQL server of a test on that
+/// backend; both go when it is dropped.
+pub struct TempDir(pub PathBuf, pub Option<postgres::Postgres>);
 
 impl TempDir {
     pub fn new(tag: &str) -> TempDir {
@@ -18,7 +22,7 @@ impl TempDir {
             uuid_like()
         ));
         std::fs::create_dir_all(&p).unwrap();
-        TempDir(p)
+        TempDir(p, None)
     }
 }
 
@@ -119,11 +123,70 @@ pub struct Running {
     _dir: TempDir,
 }
 
-pub fn config(dir: &TempDir, workers: usize) -> Config {
-    let mut c = Config::new(
-        "127.0.0.1:0".parse().unwrap(),
-        dir.0.join("wetgrip.db").to_string_lossy(),
-    );
+/// The store a test runs on: the integration suite runs every test that
+/// is not about one engine on both (see [`on_both_backends`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    Sqlite,
+    Postgres,
+}
+
+tokio::task_local! {
+    static BACKEND: Backend;
+}
+
+/// Runs a test body with the servers it starts on `backend`.
+pub async fn on<F: std::future::Future>(backend: Backend, body: F) -> F::Output {
+    BACKEND.scope(backend, body).await
+}
+
+/// The backend of the running test (SQLite outside [`on`]).
+pub fn backend() -> Backend {
+    BACKEND.try_with(|b| *b).unwrap_or(Backend::Sqlite)
+}
+
+/// Each named `async fn` as two tests, `sqlite::NAME` and
+/// `postgres::NAME`, the second `#[ignore = "needs PostgreSQL"]` so that
+/// a machine without it shows it ignored, never passed (`.ci/run` runs it).
+#[macro_export]
+macro_rules! on_both_backends {
+    ($($name:ident),* $(,)?) => {
+        mod sqlite {
+            $(
+                #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+                async fn $name() {
+                    super::support::on(super::support::Backend::Sqlite, super::$name()).await
+                }
+            )*
+        }
+        mod postgres {
+            $(
+                #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+                #[ignore = "needs PostgreSQL"]
+                async fn $name() {
+                    super::support::on(super::support::Backend::Postgres, super::$name()).await
+                }
+            )*
+        }
+    };
+}
+
+/// Where a test's server keeps its data: a file in `dir`, or a database
+/// on a PostgreSQL server of its own (kept in `dir`).
+pub fn database(dir: &mut TempDir) -> String {
+    match backend() {
+        Backend::Sqlite => dir.0.join("wetgrip.db").to_string_lossy().into_owned(),
+        Backend::Postgres => {
+            let pg = dir
+                .1
+                .get_or_insert_with(|| postgres::Postgres::start("suite"));
+            pg.database("wetgrip")
+        }
+    }
+}
+
+pub fn config(dir: &mut TempDir, workers: usize) -> Config {
+    let mut c = Config::new("127.0.0.1:0".parse().unwrap(), database(dir));
     c.workers = workers;
     c.solver_threads = 1;
     c.grace = Duration::from_secs(2);
@@ -131,8 +194,8 @@ pub fn config(dir: &TempDir, workers: usize) -> Config {
 }
 
 pub async fn start_with(tag: &str, f: impl FnOnce(&mut Config)) -> Running {
-    let dir = TempDir::new(tag);
-    let mut c = config(&dir, 2);
+    let mut dir = TempDir::new(tag);
+    let mut c = config(&mut dir, 2);
     f(&mut c);
     serve(c, dir).await
 }
@@ -161,6 +224,11 @@ async fn serve(c: Config, dir: TempDir) -> Running {
 }
 
 impl Running {
+    /// The PostgreSQL server of a test on that backend.
+    pub fn postgres(&mut self) -> Option<&mut postgres::Postgres> {
+        self._dir.1.as_mut()
+    }
+
     pub async fn shutdown(mut self) {
         if let Some(tx) = self.stop.take() {
             let _ = tx.send(());
@@ -177,8 +245,8 @@ pub async fn start_with_keys(
     tenants: &[&str],
     f: impl FnOnce(&mut Config),
 ) -> (Running, Vec<String>) {
-    let dir = TempDir::new(tag);
-    let mut c = config(&dir, 1);
+    let mut dir = TempDir::new(tag);
+    let mut c = config(&mut dir, 1);
     f(&mut c);
     let db = wetgrip_service::store::open(&c.database).await.unwrap();
     let mut keys = Vec::new();
