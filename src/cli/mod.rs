@@ -58,6 +58,9 @@ enum Command {
     Synth(synth::SynthArgs),
     /// Run the HTTP service (OGC API - Processes jobs, SQLite, worker pool).
     Serve(Box<serve::ServeArgs>),
+    /// Workers only, no HTTP: claim and run units of work from a database
+    /// shared with API nodes (`serve --workers 0`), e.g. PostgreSQL.
+    Worker(Box<serve::WorkerArgs>),
     /// API keys of a database: create, list, revoke.
     Keys(keys::KeysArgs),
 }
@@ -72,6 +75,7 @@ impl Cli {
             Command::Simulate(a) => simulate::run(*a, out),
             Command::Synth(a) => synth::run(a, out),
             Command::Serve(a) => serve::run(*a),
+            Command::Worker(a) => serve::run_worker(*a),
             Command::Keys(a) => keys::run(a, out),
         }
     }

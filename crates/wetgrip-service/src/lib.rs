@@ -20,5 +20,5 @@ pub mod state;
 pub mod store;
 pub mod worker;
 
-pub use server::{shutdown_signal, Server, ServiceError};
+pub use server::{shutdown_signal, work, Server, ServiceError};
 pub use state::{Access, AppState, Config, OPEN_TENANT, PROCESS_ID};

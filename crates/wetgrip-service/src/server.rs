@@ -187,10 +187,7 @@ impl Server {
         shutdown: impl std::future::Future<Output = ()> + Send + 'static,
     ) -> Result<(), ServiceError> {
         let state = self.state.clone();
-        let workers: Vec<_> = (0..state.config.workers)
-            .map(|i| tokio::spawn(worker::worker(state.clone(), i)))
-            .collect();
-        let sweeper = tokio::spawn(worker::sweep(state.clone()));
+        let pool = WorkerPool::start(&state);
         let app = http::router(state.clone());
         let database = store::Location::parse(&state.config.database).redacted();
         tracing::info!(addr = %self.addr, %database, workers = state.config.workers, access = ?state.access, "wetgrip serving");
@@ -247,13 +244,69 @@ impl Server {
         {
             tracing::warn!("connections still open after the grace period were closed");
         }
-        for w in workers {
-            let _ = w.await;
-        }
-        sweeper.abort();
-        state.db.close().await;
+        pool.stop(&state).await;
         Ok(())
     }
+}
+
+/// A node's workers and its lease sweep.
+struct WorkerPool {
+    workers: Vec<tokio::task::JoinHandle<()>>,
+    sweeper: tokio::task::JoinHandle<()>,
+}
+
+impl WorkerPool {
+    fn start(state: &Arc<AppState>) -> WorkerPool {
+        WorkerPool {
+            workers: (0..state.config.workers)
+                .map(|i| tokio::spawn(worker::worker(state.clone(), i)))
+                .collect(),
+            sweeper: tokio::spawn(worker::sweep(state.clone())),
+        }
+    }
+
+    /// Stops claiming, lets running units finish within the grace period
+    /// (or returns them to the queue), and closes the store.
+    async fn stop(self, state: &AppState) {
+        state.shutting_down.store(true, Ordering::SeqCst);
+        state.wake.notify_waiters();
+        for w in self.workers {
+            let _ = w.await;
+        }
+        self.sweeper.abort();
+        state.db.close().await;
+    }
+}
+
+/// A worker node: `config.workers` workers and the lease sweep on
+/// `config.database`, without HTTP, until `shutdown` resolves. Any number
+/// of them share a PostgreSQL database with the API nodes (`wetgrip serve
+/// --workers 0`); on SQLite a worker node is the file's one owner, like a
+/// server.
+pub async fn work(
+    config: Config,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<(), ServiceError> {
+    let location = store::Location::parse(&config.database);
+    let _lock = match location.sqlite_path() {
+        Some(path) => Some(lock_database(path)?),
+        None => None,
+    };
+    let db = store::open_with(&config.database, config.busy_timeout)
+        .await
+        .map_err(|source| ServiceError::Database {
+            path: location.redacted(),
+            source,
+        })?;
+    recover(&db, config.max_attempts).await?;
+    // No HTTP: the access mode only matters to requests, which never come.
+    let state = Arc::new(AppState::new(db, config, Access::Keys));
+    let pool = WorkerPool::start(&state);
+    tracing::info!(database = %location.redacted(), workers = state.config.workers, "wetgrip worker node running");
+    shutdown.await;
+    tracing::info!("shutting down: no new units are claimed");
+    pool.stop(&state).await;
+    Ok(())
 }
 
 /// At the start of a SQLite server (which holds the file's lock, so no

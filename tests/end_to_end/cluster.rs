@@ -1,0 +1,261 @@
+//! Issue 17: a cluster on loopback, real processes on one PostgreSQL of
+//! the test's own: an API node (`serve --workers 0`) and two worker nodes
+//! (`wetgrip worker`). A worker killed mid-job, then the API node killed
+//! and restarted: each survey job still finishes with every unit exactly
+//! once. A dismissal reaches the worker on the other node within 2 s.
+
+use super::support::postgres::Postgres;
+use super::support::*;
+use serde_json::{json, Value};
+use std::collections::BTreeSet;
+use std::io::BufRead;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// A node process and its log lines as they came, with their time.
+struct Node {
+    child: std::process::Child,
+    base: String,
+    log: Arc<Mutex<Vec<(Instant, String)>>>,
+}
+
+impl Node {
+    fn start(args: &[&str], api: bool) -> Node {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_wetgrip"))
+            .args(args)
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let stderr = child.stderr.take().unwrap();
+        let log: Arc<Mutex<Vec<(Instant, String)>>> = Arc::default();
+        let (tx, rx) = std::sync::mpsc::channel();
+        {
+            let log = log.clone();
+            std::thread::spawn(move || {
+                for line in std::io::BufReader::new(stderr).lines() {
+                    let Ok(line) = line else { break };
+                    if let Some(addr) = line.strip_prefix("wetgrip listening on ") {
+                        let _ = tx.send(addr.trim().to_string());
+                    }
+                    log.lock().unwrap().push((Instant::now(), line));
+                }
+            });
+        }
+        let base = if api {
+            rx.recv_timeout(Duration::from_secs(30))
+                .expect("the API node printed its address")
+        } else {
+            String::new()
+        };
+        Node { child, base, log }
+    }
+
+    fn api(url: &str) -> Node {
+        Node::start(
+            &[
+                "serve",
+                "--bind",
+                "127.0.0.1:0",
+                "--workers",
+                "0",
+                "--lease-s",
+                "3",
+                "--database",
+                url,
+            ],
+            true,
+        )
+    }
+
+    fn worker(url: &str) -> Node {
+        Node::start(
+            &[
+                "worker",
+                "--workers",
+                "1",
+                "--lease-s",
+                "3",
+                "--database",
+                url,
+            ],
+            false,
+        )
+    }
+
+    fn kill(&mut self) {
+        self.child.kill().unwrap();
+        self.child.wait().unwrap();
+    }
+
+    /// When the log first said `what` at or after `since`.
+    fn said(&self, what: &str, since: Instant) -> Option<Instant> {
+        self.log
+            .lock()
+            .unwrap()
+            .iter()
+            .find(|(t, l)| *t >= since && l.contains(what))
+            .map(|(t, _)| *t)
+    }
+}
+
+impl Drop for Node {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The example line as 3 survey segments of 7 patches at 2 velocities:
+/// 42 units of work.
+fn survey() -> Value {
+    json!({"inputs": {"profile": "captif-station-0", "elements": 2000, "spacing_um": 5.0,
+        "slide_mm": 1.0, "velocities_m_s": [1.0, 10.0], "segment_m": 0.6, "patches": 7}})
+}
+
+async fn progress(c: &reqwest::Client, base: &str, job: &str) -> Value {
+    c.get(format!("{base}/jobs/{job}"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap()
+}
+
+/// Waits until `job` has at least `percent` progress.
+async fn until_progress(c: &reqwest::Client, base: &str, job: &str, percent: i64) {
+    let t = Instant::now();
+    loop {
+        let st = progress(c, base, job).await;
+        if st["progress"].as_i64().unwrap_or(0) >= percent {
+            return;
+        }
+        assert!(t.elapsed() < Duration::from_secs(120), "no progress: {st}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// Every unit of `job` exactly once in its result (count and identity, from
+/// patches.csv) and once in the store; returns the units run more than once.
+async fn every_unit_once(c: &reqwest::Client, base: &str, url: &str, job: &str) -> i64 {
+    let csv = c
+        .get(format!("{base}/jobs/{job}/patches.csv"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    let ids: BTreeSet<(String, String, String)> = rows
+        .iter()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].into(), f[1].into(), f[2].into())
+        })
+        .collect();
+    assert_eq!(rows.len(), 42, "42 patch values in the result:\n{csv}");
+    assert_eq!(
+        ids.len(),
+        42,
+        "each (segment, patch, velocity) once:\n{csv}"
+    );
+    let expected: BTreeSet<(String, String, String)> = (0..3)
+        .flat_map(|s| {
+            (0..7).flat_map(move |p| {
+                ["1", "10"].map(|v| (s.to_string(), p.to_string(), v.to_string()))
+            })
+        })
+        .collect();
+    assert_eq!(ids, expected, "the planned units, no other");
+    assert!(
+        rows.iter().all(|l| l.ends_with(",\"\"")),
+        "no unit failed:\n{csv}"
+    );
+    let db = wetgrip_service::store::open(url).await.unwrap();
+    let (done, rerun): (i64, i64) = sqlx::query_as(
+        "SELECT CAST(SUM(CASE WHEN status = 'done' THEN 1 ELSE 0 END) AS BIGINT),
+                CAST(SUM(CASE WHEN attempts > 1 THEN 1 ELSE 0 END) AS BIGINT)
+         FROM units WHERE job_id = $1",
+    )
+    .bind(job)
+    .fetch_one(db.pool())
+    .await
+    .unwrap();
+    db.close().await;
+    assert_eq!(done, 42, "every unit done once in the store");
+    rerun
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs PostgreSQL"]
+async fn a_cluster_loses_no_unit_when_a_worker_or_the_api_node_is_killed() {
+    let pg = Postgres::start("cluster");
+    let url = pg.database("wetgrip");
+    let mut api = Node::api(&url);
+    let mut w1 = Node::worker(&url);
+    let w2 = Node::worker(&url);
+    let c = client();
+
+    // A worker killed mid-job: its unit returns when its lease expires
+    // and the other worker finishes the job.
+    let t = Instant::now();
+    let job = submit(&c, &api.base, &survey()).await;
+    until_progress(&c, &api.base, &job, 30).await;
+    w1.kill();
+    let st = wait_for(&c, &api.base, &job, &["successful", "failed"]).await;
+    assert_eq!(st["status"], "successful", "{st}");
+    let rerun = every_unit_once(&c, &api.base, &url, &job).await;
+    assert!(
+        rerun <= 1,
+        "only the killed worker's unit ran again: {rerun}"
+    );
+    println!(
+        "worker killed at 30 %: the job finished in {:.1} s on the other worker, 42 units once each, {rerun} run again",
+        t.elapsed().as_secs_f64()
+    );
+
+    // The API node killed and restarted: the workers go on meanwhile.
+    let w1 = Node::worker(&url);
+    let job = submit(&c, &api.base, &survey()).await;
+    until_progress(&c, &api.base, &job, 30).await;
+    api.kill();
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let api = Node::api(&url);
+    let st = wait_for(&c, &api.base, &job, &["successful", "failed"]).await;
+    assert_eq!(st["status"], "successful", "{st}");
+    let rerun = every_unit_once(&c, &api.base, &url, &job).await;
+    assert_eq!(rerun, 0, "no unit ran twice: the workers never stopped");
+    println!("API node killed and restarted at 30 %: 42 units once each");
+
+    // A dismissal reaches the worker running the unit, on another node.
+    let long = json!({"inputs": {"profile": "captif-station-0", "elements": 30000,
+        "slide_mm": 10.0, "velocities_m_s": [3.0], "patches": 1}});
+    let job = submit(&c, &api.base, &long).await;
+    wait_for(&c, &api.base, &job, &["running"]).await;
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let t = Instant::now();
+    let r = c
+        .delete(format!("{}/jobs/{job}", api.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200, "{:?}", r.text().await);
+    let stopped = loop {
+        if let Some(at) = [&w1, &w2]
+            .iter()
+            .find_map(|w| w.said("unit stopped: dismissed", t))
+        {
+            break at;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(10),
+            "the unit did not stop"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    let took = stopped.saturating_duration_since(t);
+    println!("dismissal reached the worker node in {took:?}");
+    assert!(took < Duration::from_secs(2), "dismissal took {took:?}");
+    drop((api, w1, w2));
+}
