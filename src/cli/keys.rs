@@ -10,7 +10,7 @@ use std::fmt::Write as _;
 /// The arguments.
 #[derive(Args)]
 pub struct KeysArgs {
-    /// SQLite database file.
+    /// The database: a SQLite file or a PostgreSQL URL.
     #[arg(
         long,
         env = "WETGRIP_DATABASE",
@@ -29,6 +29,22 @@ enum KeysCommand {
         /// The tenant the key acts as (1-64 of a-z, A-Z, 0-9, '-', '_', '.').
         #[arg(long)]
         tenant: String,
+    },
+    /// Store a key you chose, from WETGRIP_API_KEY (never from the command
+    /// line, which other users can read), for a tenant; importing it again
+    /// changes nothing (a deployment's provisioning step).
+    Import {
+        /// The tenant the key acts as.
+        #[arg(long)]
+        tenant: String,
+        /// The key (32 to 256 visible ASCII characters).
+        #[arg(
+            long = "key-from-env",
+            env = "WETGRIP_API_KEY",
+            hide_env_values = true,
+            hide = true
+        )]
+        key: Option<String>,
     },
     /// List the keys (id, tenant, prefix, created, revoked).
     List,
@@ -50,6 +66,15 @@ pub fn run(a: KeysArgs, o: &mut String) -> anyhow::Result<()> {
                 let (id, key) = wetgrip_service::keys::create(&db, &tenant).await?;
                 out!(o, "{key}");
                 eprintln!("key {id} for tenant '{tenant}': send it as `Authorization: Bearer <key>`; it is not shown again");
+            }
+            KeysCommand::Import { tenant, key } => {
+                let Some(key) = key else {
+                    anyhow::bail!("set WETGRIP_API_KEY to the key to import (it is read only from the environment)");
+                };
+                match wetgrip_service::keys::import(&db, &tenant, &key).await? {
+                    Some(id) => out!(o, "imported key {id} for tenant '{tenant}'"),
+                    None => out!(o, "the key of tenant '{tenant}' is stored already"),
+                }
             }
             KeysCommand::List => {
                 out!(o, "id\ttenant\tprefix\tcreated\trevoked");

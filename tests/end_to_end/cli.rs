@@ -246,6 +246,39 @@ fn keys_are_created_listed_and_revoked() {
     let (code, _, err) = wetgrip(&["keys", "create", "--tenant", "a b", "--database", db]);
     assert_eq!(code, 2);
     assert!(err.contains("tenant"), "{err}");
+    // A deployment's own key, from the environment only; twice is once.
+    let import = |key: Option<&str>, tenant: &str| {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_wetgrip"));
+        cmd.args(["keys", "import", "--tenant", tenant, "--database", db])
+            .env_remove("WETGRIP_API_KEY");
+        if let Some(k) = key {
+            cmd.env("WETGRIP_API_KEY", k);
+        }
+        let out = cmd.output().unwrap();
+        (
+            out.status.code().unwrap_or(-1),
+            String::from_utf8_lossy(&out.stdout).into_owned()
+                + &String::from_utf8_lossy(&out.stderr),
+        )
+    };
+    let mine = "wg_deployment_secret_0123456789abcdef";
+    let (code, said) = import(None, "ops");
+    assert!(code == 2 && said.contains("WETGRIP_API_KEY"), "{said}");
+    let (code, said) = import(Some("short"), "ops");
+    assert!(code == 2 && said.contains("32 to 256"), "{said}");
+    let (code, said) = import(Some(mine), "ops");
+    assert!(code == 0 && said.contains("imported key"), "{said}");
+    let (code, said) = import(Some(mine), "ops");
+    assert!(code == 0 && said.contains("stored already"), "{said}");
+    let (code, said) = import(Some(mine), "other");
+    assert!(code == 2 && said.contains("another tenant"), "{said}");
+    let (_, list, _) = wetgrip(&["keys", "list", "--database", db]);
+    assert_eq!(
+        list.lines().filter(|l| l.contains("\tops\t")).count(),
+        1,
+        "imported once: {list}"
+    );
+    assert!(!list.contains(mine), "never listed");
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -376,7 +376,13 @@ pub async fn preload(db: &Db) -> Result<(), CatalogError> {
             ..Default::default()
         };
         let ingested = ingest_profile(EXAMPLE_PROFILE.into(), example::BYTES, &o, store::now())?;
-        store_profile(db, &ingested, example::BYTES, i64::MAX).await?;
+        if let Err(e) = store_profile(db, &ingested, example::BYTES, i64::MAX).await {
+            // API nodes starting together on one PostgreSQL race to store
+            // it; the loser finds the winner's row.
+            if store::get_profile_any(db, EXAMPLE_PROFILE).await.is_err() {
+                return Err(e);
+            }
+        }
     }
     Ok(())
 }
