@@ -201,10 +201,40 @@ async fn a_cluster_loses_no_unit_when_a_worker_or_the_api_node_is_killed() {
     // and the other worker finishes the job.
     let t = Instant::now();
     let job = submit(&c, &api.base, &survey()).await;
+    // The API node's event stream follows what the worker nodes write.
+    let stream = {
+        let (c, url) = (c.clone(), format!("{}/jobs/{job}/events", api.base));
+        tokio::spawn(async move {
+            let mut resp = c.get(url).send().await.unwrap();
+            let mut text = String::new();
+            while let Some(chunk) = resp.chunk().await.unwrap() {
+                text.push_str(&String::from_utf8_lossy(&chunk));
+            }
+            text
+        })
+    };
     until_progress(&c, &api.base, &job, 30).await;
     w1.kill();
     let st = wait_for(&c, &api.base, &job, &["successful", "failed"]).await;
     assert_eq!(st["status"], "successful", "{st}");
+    let text = tokio::time::timeout(Duration::from_secs(30), stream)
+        .await
+        .expect("the stream ends at the terminal status")
+        .unwrap();
+    let events: Vec<Value> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("data: "))
+        .map(|d| serde_json::from_str(d).unwrap())
+        .collect();
+    let progress: BTreeSet<i64> = events
+        .iter()
+        .filter_map(|e| e["progress"].as_i64())
+        .collect();
+    assert_eq!(events.last().unwrap()["status"], "successful", "{text}");
+    assert!(
+        progress.len() >= 5,
+        "progress written by the worker nodes reached the stream: {progress:?}"
+    );
     let rerun = every_unit_once(&c, &api.base, &url, &job).await;
     assert!(
         rerun <= 1,
