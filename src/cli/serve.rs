@@ -30,6 +30,10 @@ pub struct NodeArgs {
     /// unit whose lease ran out is queued again for any node.
     #[arg(long, env = "WETGRIP_LEASE_S", default_value_t = 30)]
     pub lease_s: i64,
+    /// Most database connections this node holds (PostgreSQL serves every
+    /// node's from its max_connections, 100 by default).
+    #[arg(long, env = "WETGRIP_DB_CONNECTIONS", default_value_t = 8)]
+    pub db_connections: u32,
     /// Log format: text or json.
     #[arg(long, env = "WETGRIP_LOG_FORMAT", default_value = "text")]
     pub log_format: String,
@@ -122,6 +126,7 @@ fn node_config(bind: std::net::SocketAddr, a: NodeArgs) -> wetgrip_service::Conf
     config.grace = Duration::from_secs(a.grace_s);
     config.budget_max = Duration::from_secs(a.job_time_limit_s);
     config.lease_s = a.lease_s.max(1);
+    config.db_connections = a.db_connections.max(1);
     config
 }
 

@@ -117,7 +117,7 @@ impl Server {
             Some(path) => Some(lock_database(path)?),
             None => None,
         };
-        let db = store::open_with(&config.database, config.busy_timeout)
+        let db = store::open_with(&config.database, config.busy_timeout, config.db_connections)
             .await
             .map_err(|source| ServiceError::Database {
                 path: location.redacted(),
@@ -135,7 +135,7 @@ impl Server {
         } else {
             return Err(ServiceError::NeedsKeys {
                 addr: config.bind,
-                database: config.database.clone(),
+                database: location.redacted(),
             });
         };
         let listener = tokio::net::TcpListener::bind(config.bind)
@@ -292,7 +292,7 @@ pub async fn work(
         Some(path) => Some(lock_database(path)?),
         None => None,
     };
-    let db = store::open_with(&config.database, config.busy_timeout)
+    let db = store::open_with(&config.database, config.busy_timeout, config.db_connections)
         .await
         .map_err(|source| ServiceError::Database {
             path: location.redacted(),

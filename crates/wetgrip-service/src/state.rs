@@ -53,6 +53,8 @@ pub struct Config {
     pub write_backoff: Duration,
     /// How long a statement waits for another writer's lock.
     pub busy_timeout: Duration,
+    /// Most database connections this node holds.
+    pub db_connections: u32,
     /// A job's time budget: this much per unit of estimated work
     /// (ERE x arm x step), plus [`Config::budget_floor`], at most
     /// [`Config::budget_max`].
@@ -94,6 +96,7 @@ impl Config {
             write_attempts: 5,
             write_backoff: Duration::from_millis(500),
             busy_timeout: crate::store::BUSY_TIMEOUT,
+            db_connections: crate::store::CONNECTIONS,
             // About 20x the solver's measured 1 ns per unit: a run this
             // slow is stuck, not busy.
             budget_per_work: Duration::from_nanos(20),

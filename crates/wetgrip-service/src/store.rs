@@ -136,16 +136,47 @@ impl Location {
     pub fn redacted(&self) -> String {
         match self {
             Location::Sqlite(p) => p.clone(),
-            Location::Postgres(url) => match (url.find("://"), url.rfind('@')) {
-                (Some(a), Some(at)) if at > a => {
-                    let user = &url[a + 3..at];
-                    let user = user.split(':').next().unwrap_or_default();
-                    format!("{}{user}:***{}", &url[..a + 3], &url[at..])
-                }
-                _ => url.clone(),
-            },
+            Location::Postgres(url) => redact_url(url),
         }
     }
+}
+
+/// `url` with the password of its user info and of a `password` query
+/// parameter replaced by `***`.
+fn redact_url(url: &str) -> String {
+    let Some(scheme_end) = url.find("://").map(|i| i + 3) else {
+        return url.to_string();
+    };
+    let rest = &url[scheme_end..];
+    let authority_end = rest.find(['/', '?', '#']).unwrap_or(rest.len());
+    let (authority, tail) = rest.split_at(authority_end);
+    let authority = match authority.rfind('@') {
+        Some(at) => {
+            let user = authority[..at].split(':').next().unwrap_or_default();
+            let had_password = authority[..at].contains(':');
+            let user = if had_password {
+                format!("{user}:***")
+            } else {
+                user.to_string()
+            };
+            format!("{user}{}", &authority[at..])
+        }
+        None => authority.to_string(),
+    };
+    let tail = match tail.split_once('?') {
+        Some((path, query)) => {
+            let query: Vec<String> = query
+                .split('&')
+                .map(|kv| match kv.split_once('=') {
+                    Some((k, _)) if k.eq_ignore_ascii_case("password") => format!("{k}=***"),
+                    _ => kv.to_string(),
+                })
+                .collect();
+            format!("{path}?{}", query.join("&"))
+        }
+        None => tail.to_string(),
+    };
+    format!("{}{authority}{tail}", &url[..scheme_end])
 }
 
 /// A connection pool on one of the [`Backend`]s: what every store
@@ -181,6 +212,21 @@ impl Db {
         match self.backend {
             Backend::Sqlite => self.pool.begin_with("BEGIN IMMEDIATE").await,
             Backend::Postgres => self.pool.begin().await,
+        }
+    }
+
+    /// A read-only transaction that sees one snapshot: SQLite's always
+    /// does; PostgreSQL's default (read committed) gives each statement
+    /// its own, so a row and its chunks could come from before and after a
+    /// concurrent write.
+    async fn snapshot(&self) -> Result<sqlx::Transaction<'static, Any>, sqlx::Error> {
+        match self.backend {
+            Backend::Sqlite => self.pool.begin().await,
+            Backend::Postgres => {
+                self.pool
+                    .begin_with("BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY")
+                    .await
+            }
         }
     }
 
@@ -225,18 +271,31 @@ fn epoch_sql(backend: Backend) -> &'static str {
 /// Opens (creating if needed) the database at `location` and runs its
 /// migrations.
 pub async fn open(location: &str) -> Result<Db, sqlx::Error> {
-    open_with(location, BUSY_TIMEOUT).await
+    open_with(location, BUSY_TIMEOUT, CONNECTIONS).await
 }
 
-/// [`open`] with a busy timeout of its own (tests of lock contention).
-pub async fn open_with(location: &str, busy_timeout: Duration) -> Result<Db, sqlx::Error> {
+/// Connections a node's pool opens at most, by default.
+pub const CONNECTIONS: u32 = 8;
+
+/// [`open`] with a busy timeout (tests of lock contention) and a pool of
+/// at most `connections` of its own (a PostgreSQL server serves every
+/// node's pool from its `max_connections`).
+pub async fn open_with(
+    location: &str,
+    busy_timeout: Duration,
+    connections: u32,
+) -> Result<Db, sqlx::Error> {
+    let connections = connections.max(1);
     sqlx::any::install_default_drivers();
     match Location::parse(location) {
         Location::Sqlite(path) => {
-            let url = format!("sqlite://{}?mode=rwc", url_path(&path));
+            // Absolute, so that the URL has no host part and its `..` are
+            // the file system's (the URL parser folds them).
+            let path = std::path::absolute(&path).map_err(sqlx::Error::Io)?;
+            let url = format!("sqlite://{}?mode=rwc", url_path(&path.to_string_lossy()));
             let ms = busy_timeout.as_millis();
             let pool = AnyPoolOptions::new()
-                .max_connections(8)
+                .max_connections(connections)
                 .after_connect(move |conn, _| {
                     Box::pin(async move {
                         // WAL: readers never wait for the writer;
@@ -258,8 +317,21 @@ pub async fn open_with(location: &str, busy_timeout: Duration) -> Result<Db, sql
             })
         }
         Location::Postgres(url) => {
+            // No prepared-statement cache: sqlx 0.8's Any driver sends a
+            // NULL f64 as float4, and PostgreSQL's cached statement would
+            // keep that type for the next, non-NULL, value (a failed
+            // unit's mu, then a done one's). Parsing each statement costs
+            // well under a millisecond; a unit of work takes hundreds.
+            let url = if url.contains("statement-cache-capacity=") {
+                url
+            } else {
+                format!(
+                    "{url}{}statement-cache-capacity=0",
+                    if url.contains('?') { '&' } else { '?' }
+                )
+            };
             let pool = AnyPoolOptions::new()
-                .max_connections(8)
+                .max_connections(connections)
                 // A request, a heartbeat or /readyz that cannot get a
                 // connection (the server is down) fails in this time
                 // instead of the pool's default 30 s.
@@ -687,9 +759,9 @@ pub async fn get_prepared(db: &Db, id: &str) -> Result<Option<PreparedRow>, Stor
         Option<Vec<u8>>,
         Option<String>,
     );
-    // One read transaction: a profile deleted between the row and its
-    // chunks reads as not found, never as empty samples.
-    let mut tx = db.pool.begin().await?;
+    // One snapshot: a profile deleted between the row and its chunks
+    // reads as not found, never as empty samples.
+    let mut tx = db.snapshot().await?;
     let row: Option<Row> = sqlx::query_as(
         "SELECT samples_bytes, dropouts, cropped_sha256, spectrum, spectrum_error, origin_mm, dropout_index, msd
          FROM profiles WHERE id = $1",
@@ -840,7 +912,7 @@ pub async fn get_alignment(db: &Db, tenant: &str, id: &str) -> Result<Option<Str
 
 /// A profile's raw upload.
 pub async fn get_profile_raw(db: &Db, id: &str) -> Result<Vec<u8>, StoreError> {
-    let mut tx = db.pool.begin().await?;
+    let mut tx = db.snapshot().await?;
     let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM profiles WHERE id = $1")
         .bind(id)
         .fetch_optional(&mut *tx)
@@ -1124,10 +1196,12 @@ pub async fn list_jobs(
     let filter = if statuses.is_empty() {
         String::new()
     } else {
-        format!("AND status IN ({})", vec!["$1"; statuses.len()].join(", "))
+        let marks: Vec<String> = (0..statuses.len()).map(|i| format!("${}", i + 2)).collect();
+        format!("AND status IN ({})", marks.join(", "))
     };
+    let (l, o) = (statuses.len() + 2, statuses.len() + 3);
     let sql = format!(
-        "SELECT {JOB_COLUMNS} FROM jobs WHERE tenant = $1 {filter} ORDER BY created DESC, id LIMIT $2 OFFSET $3"
+        "SELECT {JOB_COLUMNS} FROM jobs WHERE tenant = $1 {filter} ORDER BY created DESC, id LIMIT ${l} OFFSET ${o}"
     );
     let mut q = sqlx::query_as(&sql).bind(tenant);
     for s in statuses {

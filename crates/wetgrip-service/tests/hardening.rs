@@ -741,6 +741,40 @@ async fn lists_page_names_are_bounded_and_errors_say_no_sql() {
     )
     .await;
     assert_eq!(v["field"], "limit");
+    // The status filter, one status and several, with a page after it.
+    let mut queued = Vec::new();
+    for _ in 0..3 {
+        queued.push(submit(&c, base, &small_job("captif-station-0")).await);
+    }
+    let jobs = |q: &'static str| {
+        let c = c.clone();
+        async move {
+            let v: Value = c
+                .get(format!("{base}/jobs?{q}"))
+                .send()
+                .await
+                .unwrap()
+                .json()
+                .await
+                .unwrap();
+            v["jobs"]
+                .as_array()
+                .unwrap_or_else(|| panic!("{q}: {v}"))
+                .iter()
+                .map(|j| j["jobID"].as_str().unwrap().to_string())
+                .collect::<Vec<_>>()
+        }
+    };
+    let mut accepted = jobs("status=accepted").await;
+    accepted.sort();
+    queued.sort();
+    assert_eq!(accepted, queued, "every queued job is accepted");
+    assert_eq!(jobs("status=accepted,running&limit=2").await.len(), 2);
+    assert_eq!(
+        jobs("status=accepted,running&limit=2&offset=2").await.len(),
+        1
+    );
+    assert!(jobs("status=successful,failed,dismissed").await.is_empty());
     // Names: length and control characters.
     let bytes = wetgrip_core::example::BYTES.to_vec();
     for (name, text) in [

@@ -144,4 +144,74 @@ async fn two_workers_race_for_a_thousand_units() {
     setup.close().await;
 }
 
-on_both_backends!(two_workers_race_for_a_thousand_units);
+/// A NULL float and then a value in the same statement on one connection:
+/// sqlx 0.8's Any driver types a NULL f64 as float4, which a cached
+/// PostgreSQL statement would keep for the value after it.
+async fn nulls_then_values_store_on_one_connection() {
+    let mut dir = TempDir::new("nulls");
+    let url = database(&mut dir);
+    // One connection: every statement runs on the connection that ran it
+    // before (with a pool, the alternation can hide a cached type).
+    let db = store::open_with(&url, store::BUSY_TIMEOUT, 1)
+        .await
+        .unwrap();
+    catalog::preload(&db).await.unwrap();
+    let t = store::now();
+    let job = JobRow {
+        id: "nulls".into(),
+        process_id: PROCESS_ID.into(),
+        status: store::JobStatus::Accepted,
+        message: None,
+        progress: 0,
+        inputs: store::Json(serde_json::json!({})),
+        profile_id: Some(catalog::EXAMPLE_PROFILE.into()),
+        material_id: catalog::BUILTIN_MATERIAL.into(),
+        created: t.clone(),
+        started: None,
+        finished: None,
+        updated: t,
+        attempts: 0,
+        claim: 0,
+        work: 1.0,
+        tenant: "local".into(),
+    };
+    let units: Vec<NewUnit> = (0..40)
+        .map(|idx| NewUnit {
+            idx,
+            segment: 0,
+            patch: idx,
+            velocity: 0,
+            held: false,
+        })
+        .collect();
+    store::insert_job(&db, &job, &units, 10, 1e9).await.unwrap();
+    for i in 0..40 {
+        let u = store::claim_unit(&db, 30).await.unwrap().unwrap();
+        // Failed (mu NULL), then done (mu a value), and so on: each of the
+        // pool's connections sees both.
+        let outcome = if i % 2 == 0 {
+            Finished::Failed("no figures")
+        } else {
+            Finished::Done("{}", 0.25 * i as f64)
+        };
+        let f = store::finish_unit(&db, &u, outcome, |_| Vec::new(), 30)
+            .await
+            .unwrap_or_else(|e| panic!("unit {i}: {e}"));
+        assert_ne!(f, Finish::Lost);
+    }
+    let mus: Vec<Option<f64>> =
+        sqlx::query_scalar("SELECT mu FROM units WHERE job_id = 'nulls' ORDER BY idx")
+            .fetch_all(db.pool())
+            .await
+            .unwrap();
+    let want: Vec<Option<f64>> = (0..40)
+        .map(|i| (i % 2 == 1).then_some(0.25 * i as f64))
+        .collect();
+    assert_eq!(mus, want);
+    db.close().await;
+}
+
+on_both_backends!(
+    two_workers_race_for_a_thousand_units,
+    nulls_then_values_store_on_one_connection,
+);

@@ -186,3 +186,40 @@ async fn rows_stored_in_one_piece_before_chunks_keep_their_bytes() {
         vec!["older".to_string()]
     );
 }
+
+#[test]
+fn a_postgres_url_is_logged_without_its_passwords() {
+    let r = |s: &str| Location::parse(s).redacted();
+    assert_eq!(
+        r("postgres://wetgrip:s3cret@db:5432/wetgrip"),
+        "postgres://wetgrip:***@db:5432/wetgrip"
+    );
+    assert_eq!(
+        r("postgresql://u:p@ss@db/x?sslmode=require&password=also"),
+        "postgresql://u:***@db/x?sslmode=require&password=***"
+    );
+    assert_eq!(r("postgres://db/x"), "postgres://db/x");
+    assert_eq!(r("postgres://u@db/x?a=1"), "postgres://u@db/x?a=1");
+    assert_eq!(r("sqlite://./w.db"), "./w.db");
+    assert_eq!(Location::parse("w.db").backend(), Backend::Sqlite);
+    assert_eq!(
+        Location::parse("postgresql://db/x").backend(),
+        Backend::Postgres
+    );
+}
+
+#[tokio::test]
+async fn a_sqlite_path_opens_the_file_the_file_system_names() {
+    let dir = std::env::temp_dir().join(format!("wetgrip-path-{}", uuid::Uuid::new_v4()));
+    let sub = dir.join("a dir #1").join("sub");
+    std::fs::create_dir_all(&sub).unwrap();
+    // `..`, a space and a `#`: the URL sqlx is given must not fold or cut
+    // them (the lock file and /readyz use the path as given).
+    let given = format!("{}/../w.db", sub.display());
+    let db = open(&given).await.unwrap();
+    probe_write(&db).await.unwrap();
+    db.close().await;
+    assert!(dir.join("a dir #1").join("w.db").exists());
+    assert!(!sub.join("w.db").exists() && !dir.join("w.db").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -166,7 +166,7 @@ pub async fn claim_unit(db: &Db, lease_s: i64) -> Result<Option<ClaimedUnit>, St
     };
     if let Some(u) = &unit {
         let t = now();
-        sqlx::query(
+        let marked = sqlx::query(
             "UPDATE jobs SET status = 'running', started = COALESCE(started, $1), updated = $2,
                              attempts = CASE WHEN attempts > $3 THEN attempts ELSE $3 END
              WHERE id = $4 AND status IN ('accepted', 'running')",
@@ -176,7 +176,13 @@ pub async fn claim_unit(db: &Db, lease_s: i64) -> Result<Option<ClaimedUnit>, St
         .bind(u.attempts)
         .bind(&u.job_id)
         .execute(&db.pool)
-        .await?;
+        .await;
+        if let Err(e) = marked {
+            // Not run unless its job is running: give the unit back now
+            // (or, if this fails too, when its lease expires).
+            let _ = requeue_unit(db, u, i64::MAX, "its job could not be marked running").await;
+            return Err(e.into());
+        }
     }
     Ok(unit)
 }
@@ -385,8 +391,9 @@ async fn claim_assembly(
     lease_s: i64,
 ) -> Result<Option<i64>, StoreError> {
     Ok(sqlx::query_scalar(&format!(
-        "UPDATE jobs SET claim = claim + 1, lease_until = {} + $1, updated = $2, message = 'assembling the result'
-         WHERE id = $3 AND status = 'running' AND lease_until IS NULL
+        "UPDATE jobs SET claim = claim + 1, lease_until = {} + $1, updated = $2, message = 'assembling the result',
+                         status = 'running', started = COALESCE(started, $2)
+         WHERE id = $3 AND status IN ('accepted', 'running') AND lease_until IS NULL
            AND NOT EXISTS (SELECT 1 FROM units WHERE job_id = jobs.id AND status IN ('held', 'queued', 'running'))
          RETURNING claim",
         epoch_sql(db.backend)
@@ -400,11 +407,13 @@ async fn claim_assembly(
 
 /// A job whose units are all finished or held, with nothing queued or
 /// running and no one holding its assembly: one a worker left between its
-/// last unit and the assembly, or whose assembly lease expired. The caller
+/// last unit and the assembly, or whose assembly lease expired (or one
+/// still `accepted` because the claim that would have marked it running
+/// failed, whose units then failed after their attempts). The caller
 /// settles it with [`release_or_claim`].
 pub async fn unsettled_job(db: &Db) -> Result<Option<String>, StoreError> {
     Ok(sqlx::query_scalar(
-        "SELECT id FROM jobs WHERE status = 'running' AND lease_until IS NULL
+        "SELECT id FROM jobs WHERE status IN ('accepted', 'running') AND lease_until IS NULL
            AND EXISTS (SELECT 1 FROM units WHERE job_id = jobs.id)
            AND NOT EXISTS (SELECT 1 FROM units WHERE job_id = jobs.id AND status IN ('queued', 'running'))
          ORDER BY created, id LIMIT 1",
@@ -515,8 +524,17 @@ pub async fn sweep_units(db: &Db, max_attempts: i64) -> Result<Vec<String>, Stor
     ))
     .fetch_all(&db.pool)
     .await?;
+    let expired_jobs = match db.backend {
+        Backend::Sqlite => "status = 'running' AND lease_until < {epoch}".to_string(),
+        Backend::Postgres => {
+            "id IN (SELECT id FROM jobs WHERE status = 'running' AND lease_until < {epoch}
+                                     FOR UPDATE SKIP LOCKED)"
+                .to_string()
+        }
+    }
+    .replace("{epoch}", epoch);
     let jobs: Vec<String> = sqlx::query_scalar(&format!(
-        "UPDATE jobs SET lease_until = NULL WHERE status = 'running' AND lease_until < {epoch} RETURNING id"
+        "UPDATE jobs SET lease_until = NULL WHERE {expired_jobs} RETURNING id"
     ))
     .fetch_all(&db.pool)
     .await?;
