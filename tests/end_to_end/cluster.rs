@@ -20,9 +20,10 @@ struct Node {
 }
 
 impl Node {
-    fn start(args: &[&str], api: bool) -> Node {
+    fn start(args: &[&str], api: bool, log_filter: &str) -> Node {
         let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_wetgrip"))
             .args(args)
+            .env("RUST_LOG", log_filter)
             .stderr(std::process::Stdio::piped())
             .spawn()
             .unwrap();
@@ -64,6 +65,24 @@ impl Node {
                 url,
             ],
             true,
+            "info,sqlx=warn",
+        )
+    }
+
+    /// A worker node that logs each unit it claims.
+    fn chatty_worker(url: &str) -> Node {
+        Node::start(
+            &[
+                "worker",
+                "--workers",
+                "1",
+                "--lease-s",
+                "3",
+                "--database",
+                url,
+            ],
+            false,
+            "info,wetgrip_service::worker=debug",
         )
     }
 
@@ -79,6 +98,7 @@ impl Node {
                 url,
             ],
             false,
+            "info,sqlx=warn",
         )
     }
 
@@ -287,5 +307,77 @@ async fn a_cluster_loses_no_unit_when_a_worker_or_the_api_node_is_killed() {
     let took = stopped.saturating_duration_since(t);
     println!("dismissal reached the worker node in {took:?}");
     assert!(took < Duration::from_secs(2), "dismissal took {took:?}");
+    drop((api, w1, w2));
+}
+
+/// Two worker processes race for 1,000 tiny units of one job: no unit is
+/// claimed twice (each row's fencing token is 1 and its attempts 1: a
+/// second claim would have raised both), none is left behind, both
+/// workers got units, and the result has each unit once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs PostgreSQL"]
+async fn two_worker_processes_race_for_a_thousand_units() {
+    let pg = Postgres::start("race");
+    let url = pg.database("wetgrip");
+    let api = Node::api(&url);
+    let (w1, w2) = (Node::chatty_worker(&url), Node::chatty_worker(&url));
+    let c = client();
+    let tiny = json!({"inputs": {"profile": "captif-station-0", "elements": 50, "spacing_um": 10.0,
+        "slide_mm": 0.2, "windows": 4, "velocities_m_s": [1.0, 10.0], "patches": 500}});
+    let t = Instant::now();
+    let job = submit(&c, &api.base, &tiny).await;
+    let st = wait_for(&c, &api.base, &job, &["successful", "failed"]).await;
+    assert_eq!(st["status"], "successful", "{st}");
+    let took = t.elapsed();
+    let csv = c
+        .get(format!("{}/jobs/{job}/patches.csv", api.base))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let ids: BTreeSet<(String, String)> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[1].to_string(), f[2].to_string())
+        })
+        .collect();
+    assert_eq!(csv.lines().count() - 1, 1000, "1,000 patch values");
+    assert_eq!(ids.len(), 1000, "each (patch, velocity) once");
+    let db = wetgrip_service::store::open(&url).await.unwrap();
+    let (units, done, once): (i64, i64, i64) = sqlx::query_as(
+        "SELECT COUNT(*),
+                CAST(SUM(CASE WHEN status = 'done' THEN 1 ELSE 0 END) AS BIGINT),
+                CAST(SUM(CASE WHEN claim = 1 AND attempts = 1 THEN 1 ELSE 0 END) AS BIGINT)
+         FROM units WHERE job_id = $1",
+    )
+    .bind(&job)
+    .fetch_one(db.pool())
+    .await
+    .unwrap();
+    db.close().await;
+    assert_eq!(
+        (units, done, once),
+        (1000, 1000, 1000),
+        "claimed once each, none left"
+    );
+    let claimed = |w: &Node| {
+        w.log
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|(_, l)| l.contains("unit running"))
+            .count()
+    };
+    let (a, b) = (claimed(&w1), claimed(&w2));
+    assert_eq!(a + b, 1000, "the workers' logs name 1,000 claims");
+    assert!(a > 0 && b > 0, "both workers claimed units: {a} and {b}");
+    println!(
+        "1,000 units on two worker processes in {:.1} s ({a} and {b}), each claimed once",
+        took.as_secs_f64()
+    );
     drop((api, w1, w2));
 }
