@@ -23,6 +23,8 @@ VOLUME ["/var/lib/wetgrip"]
 #   docker run -v wetgrip:/var/lib/wetgrip -p 8080:8080 \
 #     -e WETGRIP_ALLOWED_HOSTS=wetgrip.example.org,localhost IMAGE
 # (a name with a port, e.g. localhost:9000, when the published port differs).
+# On PostgreSQL with API and worker nodes (`serve --workers 0`, `worker`),
+# see docker-compose.yml: it imports the key from WETGRIP_API_KEY.
 ENV WETGRIP_BIND=0.0.0.0:8080 \
     WETGRIP_DATABASE=/var/lib/wetgrip/wetgrip.db \
     WETGRIP_ALLOWED_HOSTS=localhost,127.0.0.1

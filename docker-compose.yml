@@ -2,7 +2,7 @@
 # API node and N worker nodes, all from the repository's Dockerfile.
 #
 #   export WETGRIP_API_KEY=wg_$(openssl rand -hex 32)   # what clients send
-#   export POSTGRES_PASSWORD=$(openssl rand -hex 16)
+#   export POSTGRES_PASSWORD=$(openssl rand -hex 16)   # URL-safe: it goes into a URL
 #   docker-compose up -d --scale worker=4
 #   curl -H "Authorization: Bearer $WETGRIP_API_KEY" http://localhost:8080/jobs
 #
@@ -44,7 +44,9 @@ services:
     command: ["keys", "import", "--tenant", "${WETGRIP_TENANT:-agency}"]
     environment:
       <<: *env
-      WETGRIP_API_KEY: ${WETGRIP_API_KEY:?set WETGRIP_API_KEY to the key clients will send}
+      # Unset, `keys import` stops with what to set (and the API node,
+      # which waits for it, does not start).
+      WETGRIP_API_KEY: ${WETGRIP_API_KEY:-}
     healthcheck:
       disable: true
     depends_on:

@@ -60,7 +60,12 @@ pub fn run(a: KeysArgs, o: &mut String) -> anyhow::Result<()> {
     runtime.block_on(async {
         let db = wetgrip_service::store::open(&a.database)
             .await
-            .with_context(|| format!("database {}", a.database))?;
+            .with_context(|| {
+                format!(
+                    "database {}",
+                    wetgrip_service::store::Location::parse(&a.database).redacted()
+                )
+            })?;
         match a.command {
             KeysCommand::Create { tenant } => {
                 let (id, key) = wetgrip_service::keys::create(&db, &tenant).await?;
@@ -68,7 +73,7 @@ pub fn run(a: KeysArgs, o: &mut String) -> anyhow::Result<()> {
                 eprintln!("key {id} for tenant '{tenant}': send it as `Authorization: Bearer <key>`; it is not shown again");
             }
             KeysCommand::Import { tenant, key } => {
-                let Some(key) = key else {
+                let Some(key) = key.filter(|k| !k.is_empty()) else {
                     anyhow::bail!("set WETGRIP_API_KEY to the key to import (it is read only from the environment)");
                 };
                 match wetgrip_service::keys::import(&db, &tenant, &key).await? {

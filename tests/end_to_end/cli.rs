@@ -272,6 +272,11 @@ fn keys_are_created_listed_and_revoked() {
     assert!(code == 0 && said.contains("stored already"), "{said}");
     let (code, said) = import(Some(mine), "other");
     assert!(code == 2 && said.contains("another tenant"), "{said}");
+    // The key revoked above stays refused; an empty variable is unset.
+    let (code, said) = import(Some(key), "acme");
+    assert!(code == 2 && said.contains("was revoked"), "{said}");
+    let (code, said) = import(Some(""), "ops");
+    assert!(code == 2 && said.contains("set WETGRIP_API_KEY"), "{said}");
     let (_, list, _) = wetgrip(&["keys", "list", "--database", db]);
     assert_eq!(
         list.lines().filter(|l| l.contains("\tops\t")).count(),

@@ -42,13 +42,18 @@ impl Node {
                 }
             });
         }
-        let base = if api {
-            rx.recv_timeout(Duration::from_secs(30))
-                .expect("the API node printed its address")
-        } else {
-            String::new()
+        let mut node = Node {
+            child,
+            base: String::new(),
+            log,
         };
-        Node { child, base, log }
+        if api {
+            // On a timeout the panic drops `node`, which kills the process.
+            node.base = rx
+                .recv_timeout(Duration::from_secs(30))
+                .expect("the API node printed its address");
+        }
+        node
     }
 
     fn api(url: &str) -> Node {
@@ -71,22 +76,14 @@ impl Node {
 
     /// A worker node that logs each unit it claims.
     fn chatty_worker(url: &str) -> Node {
-        Node::start(
-            &[
-                "worker",
-                "--workers",
-                "1",
-                "--lease-s",
-                "3",
-                "--database",
-                url,
-            ],
-            false,
-            "info,wetgrip_service::worker=debug",
-        )
+        Node::worker_logging(url, "info,wetgrip_service::worker=debug")
     }
 
     fn worker(url: &str) -> Node {
+        Node::worker_logging(url, "info,sqlx=warn")
+    }
+
+    fn worker_logging(url: &str, filter: &str) -> Node {
         Node::start(
             &[
                 "worker",
@@ -98,7 +95,7 @@ impl Node {
                 url,
             ],
             false,
-            "info,sqlx=warn",
+            filter,
         )
     }
 

@@ -17,6 +17,9 @@ pub enum KeyError {
     /// An imported key that is already another tenant's.
     #[error("that key is already the key of another tenant")]
     Taken,
+    /// An imported key that was revoked: it stays refused.
+    #[error("that key was revoked on {0}; choose a new one")]
+    Revoked(String),
     /// The store failed.
     #[error(transparent)]
     Store(#[from] StoreError),
@@ -61,8 +64,9 @@ pub async fn import(db: &Db, tenant: &str, key: &str) -> Result<Option<String>, 
         return Err(KeyError::Key(len));
     }
     let hash = sha256_hex(key.as_bytes());
-    match store::key_tenant(db, &hash).await? {
-        Some(t) if t == tenant => return Ok(None),
+    match store::key_by_hash(db, &hash).await? {
+        Some((_, Some(revoked))) => return Err(KeyError::Revoked(revoked)),
+        Some((t, None)) if t == tenant => return Ok(None),
         Some(_) => return Err(KeyError::Taken),
         None => {}
     }

@@ -102,6 +102,25 @@ fn lock_database(database: &str) -> Result<std::fs::File, ServiceError> {
     }
 }
 
+/// Takes a SQLite file's lock (its one owner; PostgreSQL is shared by
+/// design) and opens the store, migrations run.
+async fn open_store(
+    config: &Config,
+) -> Result<(store::Location, Option<std::fs::File>, store::Db), ServiceError> {
+    let location = store::Location::parse(&config.database);
+    let lock = match location.sqlite_path() {
+        Some(path) => Some(lock_database(path)?),
+        None => None,
+    };
+    let db = store::open_with(&config.database, config.busy_timeout, config.db_connections)
+        .await
+        .map_err(|source| ServiceError::Database {
+            path: location.redacted(),
+            source,
+        })?;
+    Ok((location, lock, db))
+}
+
 impl Server {
     /// Takes the database's lock, opens it (migrations), binds the address,
     /// and only then returns interrupted jobs to the queue and stores the
@@ -111,18 +130,7 @@ impl Server {
         if config.bind.ip().is_unspecified() && config.allowed_hosts.is_empty() {
             return Err(ServiceError::NeedsHosts(config.bind));
         }
-        let location = store::Location::parse(&config.database);
-        // A SQLite file has one owner; PostgreSQL is shared by design.
-        let lock = match location.sqlite_path() {
-            Some(path) => Some(lock_database(path)?),
-            None => None,
-        };
-        let db = store::open_with(&config.database, config.busy_timeout, config.db_connections)
-            .await
-            .map_err(|source| ServiceError::Database {
-                path: location.redacted(),
-                source,
-            })?;
+        let (location, lock, db) = open_store(&config).await?;
         let keys = store::active_keys(&db).await.map_err(CatalogError::from)?;
         let access = if keys > 0 {
             Access::Keys
@@ -287,17 +295,7 @@ pub async fn work(
     config: Config,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<(), ServiceError> {
-    let location = store::Location::parse(&config.database);
-    let _lock = match location.sqlite_path() {
-        Some(path) => Some(lock_database(path)?),
-        None => None,
-    };
-    let db = store::open_with(&config.database, config.busy_timeout, config.db_connections)
-        .await
-        .map_err(|source| ServiceError::Database {
-            path: location.redacted(),
-            source,
-        })?;
+    let (location, _lock, db) = open_store(&config).await?;
     recover(&db, config.max_attempts).await?;
     // No HTTP: the access mode only matters to requests, which never come.
     let state = Arc::new(AppState::new(db, config, Access::Keys));

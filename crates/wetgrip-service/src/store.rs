@@ -142,41 +142,41 @@ impl Location {
 }
 
 /// `url` with the password of its user info and of a `password` query
-/// parameter replaced by `***`.
+/// parameter replaced by `***`. The user info ends at the last `@` before
+/// the query, so a password with an unencoded `/` or `#` is masked too.
 fn redact_url(url: &str) -> String {
     let Some(scheme_end) = url.find("://").map(|i| i + 3) else {
         return url.to_string();
     };
-    let rest = &url[scheme_end..];
-    let authority_end = rest.find(['/', '?', '#']).unwrap_or(rest.len());
-    let (authority, tail) = rest.split_at(authority_end);
-    let authority = match authority.rfind('@') {
+    let (before_query, query) = match url[scheme_end..].find('?') {
+        Some(q) => url.split_at(scheme_end + q),
+        None => (url, ""),
+    };
+    let mut out = url[..scheme_end].to_string();
+    let rest = &before_query[scheme_end..];
+    match rest.rfind('@') {
         Some(at) => {
-            let user = authority[..at].split(':').next().unwrap_or_default();
-            let had_password = authority[..at].contains(':');
-            let user = if had_password {
-                format!("{user}:***")
-            } else {
-                user.to_string()
-            };
-            format!("{user}{}", &authority[at..])
+            let userinfo = &rest[..at];
+            match userinfo.split_once(':') {
+                Some((user, _)) => out.push_str(&format!("{user}:***")),
+                None => out.push_str(userinfo),
+            }
+            out.push_str(&rest[at..]);
         }
-        None => authority.to_string(),
-    };
-    let tail = match tail.split_once('?') {
-        Some((path, query)) => {
-            let query: Vec<String> = query
-                .split('&')
-                .map(|kv| match kv.split_once('=') {
-                    Some((k, _)) if k.eq_ignore_ascii_case("password") => format!("{k}=***"),
-                    _ => kv.to_string(),
-                })
-                .collect();
-            format!("{path}?{}", query.join("&"))
-        }
-        None => tail.to_string(),
-    };
-    format!("{}{authority}{tail}", &url[..scheme_end])
+        None => out.push_str(rest),
+    }
+    if let Some(q) = query.strip_prefix('?') {
+        let pairs: Vec<String> = q
+            .split('&')
+            .map(|kv| match kv.split_once('=') {
+                Some((k, _)) if k.eq_ignore_ascii_case("password") => format!("{k}=***"),
+                _ => kv.to_string(),
+            })
+            .collect();
+        out.push('?');
+        out.push_str(&pairs.join("&"));
+    }
+    out
 }
 
 /// A connection pool on one of the [`Backend`]s: what every store
@@ -1428,6 +1428,20 @@ pub async fn revoke_key(db: &Db, id: &str) -> Result<bool, StoreError> {
 pub async fn key_tenant(db: &Db, sha256: &str) -> Result<Option<String>, StoreError> {
     Ok(
         sqlx::query_scalar("SELECT tenant FROM api_keys WHERE sha256 = $1 AND revoked IS NULL")
+            .bind(sha256)
+            .fetch_optional(&db.pool)
+            .await?,
+    )
+}
+
+/// The tenant and revocation time of the key whose hash is `sha256`,
+/// revoked or not.
+pub async fn key_by_hash(
+    db: &Db,
+    sha256: &str,
+) -> Result<Option<(String, Option<String>)>, StoreError> {
+    Ok(
+        sqlx::query_as("SELECT tenant, revoked FROM api_keys WHERE sha256 = $1")
             .bind(sha256)
             .fetch_optional(&db.pool)
             .await?,

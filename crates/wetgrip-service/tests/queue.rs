@@ -14,14 +14,11 @@ use wetgrip_service::{catalog, PROCESS_ID};
 
 const UNITS: i64 = 1000;
 
-async fn two_workers_race_for_a_thousand_units() {
-    let mut dir = TempDir::new("race");
-    let url = database(&mut dir);
-    let setup = store::open(&url).await.unwrap();
-    catalog::preload(&setup).await.unwrap();
+/// A queued job `id` of the example profile and the built-in material.
+fn job_row(id: &str) -> JobRow {
     let t = store::now();
-    let job = JobRow {
-        id: "race".into(),
+    JobRow {
+        id: id.into(),
         process_id: PROCESS_ID.into(),
         status: store::JobStatus::Accepted,
         message: None,
@@ -37,7 +34,15 @@ async fn two_workers_race_for_a_thousand_units() {
         claim: 0,
         work: 1.0,
         tenant: "local".into(),
-    };
+    }
+}
+
+async fn two_workers_race_for_a_thousand_units() {
+    let mut dir = TempDir::new("race");
+    let url = database(&mut dir);
+    let setup = store::open(&url).await.unwrap();
+    catalog::preload(&setup).await.unwrap();
+    let job = job_row("race");
     let units: Vec<NewUnit> = (0..UNITS)
         .map(|idx| NewUnit {
             idx,
@@ -156,25 +161,7 @@ async fn nulls_then_values_store_on_one_connection() {
         .await
         .unwrap();
     catalog::preload(&db).await.unwrap();
-    let t = store::now();
-    let job = JobRow {
-        id: "nulls".into(),
-        process_id: PROCESS_ID.into(),
-        status: store::JobStatus::Accepted,
-        message: None,
-        progress: 0,
-        inputs: store::Json(serde_json::json!({})),
-        profile_id: Some(catalog::EXAMPLE_PROFILE.into()),
-        material_id: catalog::BUILTIN_MATERIAL.into(),
-        created: t.clone(),
-        started: None,
-        finished: None,
-        updated: t,
-        attempts: 0,
-        claim: 0,
-        work: 1.0,
-        tenant: "local".into(),
-    };
+    let job = job_row("nulls");
     let units: Vec<NewUnit> = (0..40)
         .map(|idx| NewUnit {
             idx,

@@ -199,6 +199,18 @@ fn a_postgres_url_is_logged_without_its_passwords() {
         "postgresql://u:***@db/x?sslmode=require&password=***"
     );
     assert_eq!(r("postgres://db/x"), "postgres://db/x");
+    assert_eq!(
+        r("postgres://u:ab/c#d@h:5432/db"),
+        "postgres://u:***@h:5432/db"
+    );
+    assert_eq!(
+        r("postgres://u:p%40x@h/db?host=/run/pg"),
+        "postgres://u:***@h/db?host=/run/pg"
+    );
+    assert_eq!(
+        r("postgres:///db?host=/run/pg"),
+        "postgres:///db?host=/run/pg"
+    );
     assert_eq!(r("postgres://u@db/x?a=1"), "postgres://u@db/x?a=1");
     assert_eq!(r("sqlite://./w.db"), "./w.db");
     assert_eq!(Location::parse("w.db").backend(), Backend::Sqlite);

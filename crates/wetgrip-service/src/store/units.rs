@@ -178,9 +178,18 @@ pub async fn claim_unit(db: &Db, lease_s: i64) -> Result<Option<ClaimedUnit>, St
         .execute(&db.pool)
         .await;
         if let Err(e) = marked {
-            // Not run unless its job is running: give the unit back now
-            // (or, if this fails too, when its lease expires).
-            let _ = requeue_unit(db, u, i64::MAX, "its job could not be marked running").await;
+            // Not run unless its job is running: give the unit back now,
+            // with the attempt it did not make (or, if this fails too,
+            // when its lease expires).
+            let _ = sqlx::query(
+                "UPDATE units SET status = 'queued', attempts = attempts - 1, progress = 0, lease_until = NULL
+                 WHERE job_id = $1 AND idx = $2 AND claim = $3 AND status = 'running'",
+            )
+            .bind(&u.job_id)
+            .bind(u.idx)
+            .bind(u.claim)
+            .execute(&db.pool)
+            .await;
             return Err(e.into());
         }
     }

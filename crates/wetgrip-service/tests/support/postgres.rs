@@ -121,11 +121,26 @@ impl Postgres {
         pg
     }
 
-    /// Starts the server (again, on a new free port the first time).
+    /// Starts the server (again, on its port; a new free one the first
+    /// time, or when another process took the port meanwhile).
     pub fn start_again(&mut self) {
         if self.port == 0 {
             self.port = free_port();
         }
+        // Between releasing a free port and PostgreSQL binding it, another
+        // test's socket may take it.
+        for attempt in 0..5 {
+            match self.try_start() {
+                Ok(()) => return,
+                Err(log) if attempt < 4 && log.contains("already in use") => {
+                    self.port = free_port();
+                }
+                Err(log) => panic!("pg_ctl start failed: {log}"),
+            }
+        }
+    }
+
+    fn try_start(&mut self) -> Result<(), String> {
         let data = self.dir.join("data");
         let opts = format!(
             "-p {} -k {} -c listen_addresses=127.0.0.1 -c fsync=off -c max_connections=200",
@@ -147,13 +162,18 @@ impl Postgres {
                 "start",
             ],
         );
-        assert!(
-            out.status.success(),
-            "pg_ctl start failed: {}{}",
-            String::from_utf8_lossy(&out.stderr),
-            std::fs::read_to_string(&log).unwrap_or_default()
-        );
+        // Whatever pg_ctl says, a server may be up: Drop stops it.
         self.stopped = false;
+        if out.status.success() {
+            Ok(())
+        } else {
+            self.stop_now();
+            Err(format!(
+                "{}{}",
+                String::from_utf8_lossy(&out.stderr),
+                std::fs::read_to_string(&log).unwrap_or_default()
+            ))
+        }
     }
 
     /// Stops the server (fast: open connections are cut).
@@ -161,6 +181,10 @@ impl Postgres {
         if self.stopped {
             return;
         }
+        self.stop_now();
+    }
+
+    fn stop_now(&mut self) {
         let data = self.dir.join("data");
         let _ = run(
             &self.bin,
@@ -196,7 +220,8 @@ impl Postgres {
 
 impl Drop for Postgres {
     fn drop(&mut self) {
-        self.stop();
+        // Unconditionally: a start that timed out may still have come up.
+        self.stop_now();
         let _ = std::fs::remove_dir_all(&self.dir);
     }
 }
