@@ -378,10 +378,10 @@ async fn readyz_fails_while_postgres_is_down_and_recovers() {
     srv.postgres().unwrap().stop();
     let t = Instant::now();
     assert_eq!(ready().await, 503, "not ready while the database is down");
-    println!(
-        "readyz answered 503 in {:?} with PostgreSQL down",
-        t.elapsed()
-    );
+    let took = t.elapsed();
+    println!("readyz answered 503 in {took:?} with PostgreSQL down");
+    // Its 2 s bound, with room for a loaded machine.
+    assert!(took < Duration::from_secs(4), "readyz took {took:?}");
     srv.postgres().unwrap().start_again();
     let t = Instant::now();
     while ready().await != 200 {

@@ -28,10 +28,17 @@ async fn healthz() -> Response {
 /// process opened (a deleted or replaced file would take uploads and lose
 /// them), workers are alive (or none were asked for) and the server is not
 /// stopping.
+/// How long `/readyz` waits for the database's probe write.
+const READY_WITHIN: std::time::Duration = std::time::Duration::from_secs(2);
+
 async fn readyz(axum::extract::State(s): Shared) -> Response {
-    let writable = match store::probe_write(&s.db).await {
-        Ok(()) => Ok(()),
-        Err(e) => Err(e.to_string()),
+    // An orchestrator's probe gives up after a second or two: a database
+    // that cannot take a write in 2 s (PostgreSQL down: the pool would
+    // wait 5 s for a connection) is not ready, and the answer says so in time.
+    let writable = match tokio::time::timeout(READY_WITHIN, store::probe_write(&s.db)).await {
+        Ok(Ok(())) => Ok(()),
+        Ok(Err(e)) => Err(e.to_string()),
+        Err(_) => Err(format!("no write within {} s", READY_WITHIN.as_secs_f64())),
     };
     let same_file =
         s.db_identity.is_none() || s.db_identity == database_file_identity(&s.config.database);
