@@ -196,6 +196,28 @@ async fn twenty_jobs_on_two_workers_all_finish_and_polls_stay_fast() {
         t.elapsed()
     );
     assert!(worst < Duration::from_millis(100), "{worst:?}");
+    // The operator's metrics count them from the store, on either engine.
+    let m = c
+        .get(format!("{}/metrics", srv.base))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let metric = |name: &str| -> f64 {
+        m.lines()
+            .find_map(|l| l.strip_prefix(name)?.strip_prefix(' ')?.parse().ok())
+            .unwrap_or_else(|| panic!("{name} in {m}"))
+    };
+    let finished: f64 = ["successful", "failed", "dismissed"]
+        .iter()
+        .map(|st| metric(&format!("wetgrip_jobs{{status=\"{st}\"}}")))
+        .sum();
+    assert_eq!(finished, jobs.len() as f64, "{m}");
+    assert_eq!(metric("wetgrip_queue_depth"), 0.0, "{m}");
+    assert!(metric("wetgrip_solver_seconds_total") > 0.0, "{m}");
+    assert_eq!(metric("wetgrip_workers_alive"), 2.0, "{m}");
     srv.shutdown().await;
 }
 
