@@ -155,14 +155,7 @@ async fn until_progress(c: &reqwest::Client, base: &str, job: &str, percent: i64
 /// Every unit of `job` exactly once in its result (count and identity, from
 /// patches.csv) and once in the store; returns the units run more than once.
 async fn every_unit_once(c: &reqwest::Client, base: &str, url: &str, job: &str) -> i64 {
-    let csv = c
-        .get(format!("{base}/jobs/{job}/patches.csv"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let csv = get_text(c, &format!("{base}/jobs/{job}/patches.csv")).await;
     let rows: Vec<&str> = csv.lines().skip(1).collect();
     let ids: BTreeSet<(String, String, String)> = rows
         .iter()
@@ -326,14 +319,7 @@ async fn two_worker_processes_race_for_a_thousand_units() {
     let st = wait_for(&c, &api.base, &job, &["successful", "failed"]).await;
     assert_eq!(st["status"], "successful", "{st}");
     let took = t.elapsed();
-    let csv = c
-        .get(format!("{}/jobs/{job}/patches.csv", api.base))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let csv = get_text(&c, &format!("{}/jobs/{job}/patches.csv", api.base)).await;
     let ids: BTreeSet<(String, String)> = csv
         .lines()
         .skip(1)

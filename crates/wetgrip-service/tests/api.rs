@@ -169,14 +169,7 @@ async fn twenty_jobs_on_two_workers_all_finish_and_polls_stay_fast() {
         let mut done = 0;
         for j in &jobs {
             let p = Instant::now();
-            let s: Value = c
-                .get(format!("{base}/jobs/{j}"))
-                .send()
-                .await
-                .unwrap()
-                .json()
-                .await
-                .unwrap();
+            let s: Value = get_json(&c, &format!("{base}/jobs/{j}")).await;
             worst = worst.max(p.elapsed());
             polls += 1;
             if s["status"] == "successful" {
@@ -197,14 +190,7 @@ async fn twenty_jobs_on_two_workers_all_finish_and_polls_stay_fast() {
     );
     assert!(worst < Duration::from_millis(100), "{worst:?}");
     // The operator's metrics count them from the store, on either engine.
-    let m = c
-        .get(format!("{}/metrics", srv.base))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = get_text(&c, &format!("{}/metrics", srv.base)).await;
     let metric = |name: &str| -> f64 {
         m.lines()
             .find_map(|l| l.strip_prefix(name)?.strip_prefix(' ')?.parse().ok())
@@ -292,14 +278,7 @@ async fn events_stream_plots_and_dashboard() {
         assert_eq!(r.status(), 200, "{url}");
         assert_eq!(r.headers()["content-type"], "image/svg+xml");
     }
-    let csv = c
-        .get(format!("{base}/jobs/{job}/results.csv"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let csv = get_text(&c, &format!("{base}/jobs/{job}/results.csv")).await;
     assert_eq!(csv.lines().count(), 3);
     let html = c
         .get(format!("{base}/"))
@@ -374,14 +353,7 @@ async fn a_survey_job_reports_segments_whose_intervals_match_their_patches() {
     let job = submit(&c, base, &body).await;
     let st = wait_for(&c, base, &job, &["successful", "failed"]).await;
     assert_eq!(st["status"], "successful", "{st}");
-    let doc: Value = c
-        .get(format!("{base}/jobs/{job}/results"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let doc: Value = get_json(&c, &format!("{base}/jobs/{job}/results")).await;
     assert_eq!(doc["schema_version"], 3);
     assert_eq!(doc["settings"]["segment_m"], 0.6, "the settings echo it");
     let segments = doc["segments"].as_array().unwrap();
@@ -440,27 +412,13 @@ async fn a_survey_job_reports_segments_whose_intervals_match_their_patches() {
     assert!((top - pooled).abs() < 1e-12, "{top} vs {pooled}");
     assert_eq!(doc["sampling"]["units_used"], 12);
     // The CSVs: a row per segment and velocity, a row per patch.
-    let csv = c
-        .get(format!("{base}/jobs/{job}/results.csv"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let csv = get_text(&c, &format!("{base}/jobs/{job}/results.csv")).await;
     let rows: Vec<&str> = csv.lines().collect();
     assert_eq!(rows.len(), 5, "{csv}");
     assert!(
         rows[0].starts_with("segment,start_chainage_m,end_chainage_m,mpd_mm,velocity_m_s,patches")
     );
-    let patches = c
-        .get(format!("{base}/jobs/{job}/patches.csv"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let patches = get_text(&c, &format!("{base}/jobs/{job}/patches.csv")).await;
     assert_eq!(patches.lines().count(), 13, "{patches}");
     // GeoJSON: a LineString per segment, its ends where the alignment puts
     // the segment's chainages (1e-3 degrees of longitude per metre).
@@ -536,14 +494,7 @@ async fn a_kilometre_line_of_two_million_points_uploads_and_runs_by_segment() {
     let job = submit(&c, base, &body).await;
     let st = wait_for(&c, base, &job, &["successful", "failed"]).await;
     assert_eq!(st["status"], "successful", "{st}");
-    let doc: Value = c
-        .get(format!("{base}/jobs/{job}/results"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let doc: Value = get_json(&c, &format!("{base}/jobs/{job}/results")).await;
     let segments = doc["segments"].as_array().unwrap();
     assert_eq!(segments.len(), 10, "1 km in 100 m segments");
     for g in segments {

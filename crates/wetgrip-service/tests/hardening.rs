@@ -156,14 +156,7 @@ async fn a_dismissed_job_never_ends_successful() {
     // Give every worker time to finish what it had claimed.
     tokio::time::sleep(Duration::from_secs(2)).await;
     for id in &ids {
-        let v: Value = c
-            .get(format!("{base}/jobs/{id}"))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let v: Value = get_json(&c, &format!("{base}/jobs/{id}")).await;
         assert_eq!(v["status"], "dismissed", "{v}");
         let r = c
             .get(format!("{base}/jobs/{id}/results"))
@@ -196,14 +189,7 @@ async fn a_second_server_on_the_database_refuses_and_changes_nothing() {
         Ok(_) => panic!("a second server started on a locked database"),
     }
     tokio::time::sleep(Duration::from_millis(1500)).await;
-    let after: Value = c
-        .get(format!("{}/jobs/{job}", srv.base))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let after: Value = get_json(&c, &format!("{}/jobs/{job}", srv.base)).await;
     assert_eq!(after["status"], "running", "{after}");
     assert_eq!(after["attempts"], before["attempts"], "not claimed again");
     c.delete(format!("{}/jobs/{job}", srv.base))
@@ -304,14 +290,7 @@ async fn a_unit_whose_result_cannot_be_stored_runs_again_after_its_lease() {
     // the failure is retried until the lock goes.
     let t = Instant::now();
     loop {
-        let m = c
-            .get(format!("{}/metrics", srv.base))
-            .send()
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
+        let m = get_text(&c, &format!("{}/metrics", srv.base)).await;
         let solver: f64 = m
             .lines()
             .find_map(|l| l.strip_prefix("wetgrip_solver_seconds_total "))
@@ -495,14 +474,7 @@ async fn tenants_see_only_their_own_and_the_builtins() {
             .status(),
         200
     );
-    let session: Value = anon
-        .get(format!("{base}/session"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let session: Value = get_json(&anon, &format!("{base}/session")).await;
     assert_eq!(session["access"], "keys");
     assert_eq!(session["authenticated"], false);
     // Tenant a's profile and job: b gets 404 for both, and lists neither.
@@ -519,14 +491,7 @@ async fn tenants_see_only_their_own_and_the_builtins() {
     let r = execute(&b, base, json!({"profile": own})).await;
     let v = problem(r, 422).await;
     assert_eq!(v["field"], "inputs.profile");
-    let listed: Value = b
-        .get(format!("{base}/profiles"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let listed: Value = get_json(&b, &format!("{base}/profiles")).await;
     let ids: Vec<&str> = listed["profiles"]
         .as_array()
         .unwrap()
@@ -534,14 +499,7 @@ async fn tenants_see_only_their_own_and_the_builtins() {
         .map(|p| p["id"].as_str().unwrap())
         .collect();
     assert_eq!(ids, ["captif-station-0"], "only the built-in");
-    let jobs: Value = b
-        .get(format!("{base}/jobs"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let jobs: Value = get_json(&b, &format!("{base}/jobs")).await;
     assert!(jobs["jobs"].as_array().unwrap().is_empty());
     problem(
         b.delete(format!("{base}/jobs/{job}")).send().await.unwrap(),
@@ -699,14 +657,7 @@ async fn lists_page_names_are_bounded_and_errors_say_no_sql() {
     for _ in 0..3 {
         upload_example(&c, base).await;
     }
-    let page: Value = c
-        .get(format!("{base}/profiles?limit=2"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let page: Value = get_json(&c, &format!("{base}/profiles?limit=2")).await;
     assert_eq!(page["profiles"].as_array().unwrap().len(), 2);
     let next = page["links"]
         .as_array()
@@ -714,14 +665,7 @@ async fn lists_page_names_are_bounded_and_errors_say_no_sql() {
         .iter()
         .find(|l| l["rel"] == "next")
         .expect("a next link");
-    let rest: Value = c
-        .get(format!("{base}{}", next["href"].as_str().unwrap()))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let rest: Value = get_json(&c, &format!("{base}{}", next["href"].as_str().unwrap())).await;
     assert_eq!(
         rest["profiles"].as_array().unwrap().len(),
         2,
@@ -749,14 +693,7 @@ async fn lists_page_names_are_bounded_and_errors_say_no_sql() {
     let jobs = |q: &'static str| {
         let c = c.clone();
         async move {
-            let v: Value = c
-                .get(format!("{base}/jobs?{q}"))
-                .send()
-                .await
-                .unwrap()
-                .json()
-                .await
-                .unwrap();
+            let v: Value = get_json(&c, &format!("{base}/jobs?{q}")).await;
             v["jobs"]
                 .as_array()
                 .unwrap_or_else(|| panic!("{q}: {v}"))

@@ -46,6 +46,16 @@ pub fn client() -> reqwest::Client {
         .unwrap()
 }
 
+/// The body of `GET url` as text (any status).
+pub async fn get_text(c: &reqwest::Client, url: &str) -> String {
+    c.get(url).send().await.unwrap().text().await.unwrap()
+}
+
+/// The body of `GET url` as JSON (any status).
+pub async fn get_json(c: &reqwest::Client, url: &str) -> Value {
+    c.get(url).send().await.unwrap().json().await.unwrap()
+}
+
 pub fn small_job(profile: &str) -> Value {
     json!({"inputs": {"profile": profile, "elements": 300, "spacing_um": 10.0, "slide_mm": 0.5, "velocities_m_s": [1.0, 10.0], "profile_offset_mm": 200.0}})
 }
