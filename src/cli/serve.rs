@@ -32,7 +32,7 @@ pub struct NodeArgs {
     pub lease_s: i64,
     /// Most database connections this node holds (PostgreSQL serves every
     /// node's from its max_connections, 100 by default).
-    #[arg(long, env = "WETGRIP_DB_CONNECTIONS", default_value_t = 8)]
+    #[arg(long, env = "WETGRIP_DB_CONNECTIONS", default_value_t = wetgrip_service::store::CONNECTIONS)]
     pub db_connections: u32,
     /// Log format: text or json.
     #[arg(long, env = "WETGRIP_LOG_FORMAT", default_value = "text")]

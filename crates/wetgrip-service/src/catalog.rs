@@ -4,9 +4,7 @@
 //! load the prepared samples, never the upload. Materials likewise.
 
 use crate::state::CpuPool;
-use crate::store::Db;
-use crate::store::Json;
-use crate::store::{self, MaterialRow, PreparedRow, ProfileRow, StoreError};
+use crate::store::{self, Db, Json, MaterialRow, PreparedRow, ProfileRow, StoreError};
 use serde_json::json;
 use wetgrip_core::{
     check_limits, check_text, detect_format, estimate, example, material_sha256, read_profile,

@@ -1,8 +1,7 @@
 //! API keys: made, listed and revoked by `wetgrip keys`; only a key's
 //! SHA-256 is stored. Each key names the tenant it acts as.
 
-use crate::store::Db;
-use crate::store::{self, KeyRow, StoreError};
+use crate::store::{self, Db, KeyRow, StoreError};
 use wetgrip_core::sha256_hex;
 
 /// The keys' one error type.

@@ -180,9 +180,7 @@ impl AppState {
             shutting_down: AtomicBool::new(false),
             workers_alive: AtomicUsize::new(0),
             cpu: CpuPool::new(config.request_threads),
-            db_identity: crate::store::Location::parse(&config.database)
-                .sqlite_path()
-                .and_then(file_identity),
+            db_identity: database_identity(&config.database),
             keys_seen: Mutex::new(None),
             hosts: crate::http::guard::allowed_hosts(config.bind, &config.allowed_hosts),
             config,
@@ -246,8 +244,16 @@ pub fn background_priority() {
     }
 }
 
+/// The (device, inode) of the SQLite file `database` names now; `None` for
+/// PostgreSQL (or where the platform has no such identity).
+pub fn database_identity(database: &str) -> Option<(u64, u64)> {
+    crate::store::Location::parse(database)
+        .sqlite_path()
+        .and_then(file_identity)
+}
+
 /// The (device, inode) of a file, where the platform has them.
-pub fn file_identity(path: &str) -> Option<(u64, u64)> {
+fn file_identity(path: &str) -> Option<(u64, u64)> {
     #[cfg(unix)]
     {
         use std::os::unix::fs::MetadataExt;

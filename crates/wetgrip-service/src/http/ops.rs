@@ -24,13 +24,13 @@ async fn healthz() -> Response {
     json_response(StatusCode::OK, json!({"status": "ok"}))
 }
 
+/// How long `/readyz` waits for the database's probe write.
+const READY_WITHIN: std::time::Duration = std::time::Duration::from_secs(2);
+
 /// Ready when the database takes a write now and is still the file this
 /// process opened (a deleted or replaced file would take uploads and lose
 /// them), workers are alive (or none were asked for) and the server is not
 /// stopping.
-/// How long `/readyz` waits for the database's probe write.
-const READY_WITHIN: std::time::Duration = std::time::Duration::from_secs(2);
-
 async fn readyz(axum::extract::State(s): Shared) -> Response {
     // An orchestrator's probe gives up after a second or two: a database
     // that cannot take a write in 2 s (PostgreSQL down: the pool would
@@ -40,8 +40,8 @@ async fn readyz(axum::extract::State(s): Shared) -> Response {
         Ok(Err(e)) => Err(e.to_string()),
         Err(_) => Err(format!("no write within {} s", READY_WITHIN.as_secs_f64())),
     };
-    let same_file =
-        s.db_identity.is_none() || s.db_identity == database_file_identity(&s.config.database);
+    let same_file = s.db_identity.is_none()
+        || s.db_identity == crate::state::database_identity(&s.config.database);
     let workers = s.workers_alive.load(Ordering::SeqCst);
     let workers_ok = workers > 0 || s.config.workers == 0;
     let ready =
@@ -63,13 +63,6 @@ async fn readyz(axum::extract::State(s): Shared) -> Response {
             "ready": ready
         }),
     )
-}
-
-/// The identity of the SQLite file `database` names now.
-fn database_file_identity(database: &str) -> Option<(u64, u64)> {
-    crate::store::Location::parse(database)
-        .sqlite_path()
-        .and_then(crate::state::file_identity)
 }
 
 async fn metrics(axum::extract::State(s): Shared) -> Result<Response, AppError> {

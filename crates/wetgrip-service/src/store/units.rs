@@ -123,12 +123,16 @@ pub async fn jobs_without_units(db: &Db) -> Result<Vec<String>, StoreError> {
 /// one row lock at a time and cannot deadlock with a dismissal, which
 /// locks the job and then its units.
 pub async fn claim_unit(db: &Db, lease_s: i64) -> Result<Option<ClaimedUnit>, StoreError> {
-    let epoch = epoch_sql(db.backend);
+    let claim = format!(
+        "UPDATE units SET status = 'running', claim = claim + 1, attempts = attempts + 1,
+                          lease_until = {} + $1, progress = 0",
+        epoch_sql(db.backend)
+    );
+    // The engines differ only in how the one row is picked.
     let unit: Option<ClaimedUnit> = match db.backend {
         Backend::Sqlite => {
             sqlx::query_as(&format!(
-                "UPDATE units SET status = 'running', claim = claim + 1, attempts = attempts + 1,
-                                  lease_until = {epoch} + $1, progress = 0
+                "{claim}
                  WHERE rowid = (
                      SELECT u.rowid FROM units u
                      WHERE u.status = 'queued' AND u.job_id = (
@@ -148,8 +152,7 @@ pub async fn claim_unit(db: &Db, lease_s: i64) -> Result<Option<ClaimedUnit>, St
         }
         Backend::Postgres => {
             sqlx::query_as(&format!(
-                "UPDATE units SET status = 'running', claim = units.claim + 1, attempts = units.attempts + 1,
-                                  lease_until = {epoch} + $1, progress = 0
+                "{claim}
                  FROM (SELECT u.job_id, u.idx FROM units u JOIN jobs j ON j.id = u.job_id
                        WHERE u.status = 'queued' AND j.status IN ('accepted', 'running')
                        ORDER BY (SELECT COUNT(*) FROM units r WHERE r.job_id = u.job_id AND r.status = 'running'),
@@ -517,13 +520,13 @@ pub async fn recover_units(db: &Db, max_attempts: i64) -> Result<u64, StoreError
 pub async fn sweep_units(db: &Db, max_attempts: i64) -> Result<Vec<String>, StoreError> {
     let epoch = epoch_sql(db.backend);
     let expired = match db.backend {
-        Backend::Sqlite => "status = 'running' AND lease_until < {epoch}".to_string(),
-        Backend::Postgres => "(job_id, idx) IN (SELECT job_id, idx FROM units
-                                 WHERE status = 'running' AND lease_until < {epoch}
-                                 FOR UPDATE SKIP LOCKED)"
-            .to_string(),
-    }
-    .replace("{epoch}", epoch);
+        Backend::Sqlite => format!("status = 'running' AND lease_until < {epoch}"),
+        Backend::Postgres => format!(
+            "(job_id, idx) IN (SELECT job_id, idx FROM units
+                               WHERE status = 'running' AND lease_until < {epoch}
+                               FOR UPDATE SKIP LOCKED)"
+        ),
+    };
     let mut ids: Vec<String> = sqlx::query_scalar(&format!(
         "UPDATE units SET {UNIT_REQUEUE_SET} WHERE {expired} RETURNING job_id"
     ))
@@ -534,14 +537,12 @@ pub async fn sweep_units(db: &Db, max_attempts: i64) -> Result<Vec<String>, Stor
     .fetch_all(&db.pool)
     .await?;
     let expired_jobs = match db.backend {
-        Backend::Sqlite => "status = 'running' AND lease_until < {epoch}".to_string(),
-        Backend::Postgres => {
+        Backend::Sqlite => format!("status = 'running' AND lease_until < {epoch}"),
+        Backend::Postgres => format!(
             "id IN (SELECT id FROM jobs WHERE status = 'running' AND lease_until < {epoch}
-                                     FOR UPDATE SKIP LOCKED)"
-                .to_string()
-        }
-    }
-    .replace("{epoch}", epoch);
+                    FOR UPDATE SKIP LOCKED)"
+        ),
+    };
     let jobs: Vec<String> = sqlx::query_scalar(&format!(
         "UPDATE jobs SET lease_until = NULL WHERE {expired_jobs} RETURNING id"
     ))
