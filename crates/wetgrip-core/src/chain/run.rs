@@ -487,10 +487,19 @@ impl Cores {
         if self.wanted.load(Ordering::Acquire) > 0 {
             return None;
         }
+        // Not `then_some`: a lease built and dropped would release a core.
+        if self.grab() {
+            Some(CoreLease(self))
+        } else {
+            None
+        }
+    }
+
+    /// Takes one free core off the pool, if there is one.
+    fn grab(&self) -> bool {
         self.free
             .fetch_update(Ordering::AcqRel, Ordering::Acquire, |f| f.checked_sub(1))
-            .ok()
-            .map(|_| CoreLease(self))
+            .is_ok()
     }
 
     /// Gives one core to the pool (a thread out of work lends its own).
@@ -510,9 +519,7 @@ impl Cores {
     /// the moment; false while every free core is in a step (a step returns
     /// its core when it ends).
     pub fn withdraw(&self) -> bool {
-        self.free
-            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |f| f.checked_sub(1))
-            .is_ok()
+        self.grab()
     }
 }
 

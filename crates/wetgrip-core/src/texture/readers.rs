@@ -155,18 +155,16 @@ fn split_cells<'a>(line: &'a str, sep: Sep, cells: &mut Vec<Cow<'a, str>>) {
     }
 }
 
-/// Lines of `text` with at least one ASCII digit.
-fn numeric_lines(text: &str) -> usize {
-    let (mut count, mut digit) = (0, false);
-    for b in text.bytes() {
-        if b == b'\n' {
-            count += usize::from(digit);
-            digit = false;
-        } else {
-            digit |= b.is_ascii_digit();
-        }
-    }
-    count + usize::from(digit)
+/// Whether the CSV reader skips `line`: blank, or a comment.
+fn skipped(line: &str) -> bool {
+    let t = line.trim();
+    t.is_empty() || t.starts_with('#')
+}
+
+/// Lines of `text` the CSV reader does not skip: at most one sample each
+/// (a header, or a dropout written `NaN` with no digit, is one of them).
+fn sample_lines(text: &str) -> usize {
+    text.lines().filter(|l| !skipped(l)).count()
 }
 
 fn read_csv(text: &str, opts: &ReadOptions) -> Result<Profile, TextureError> {
@@ -174,18 +172,18 @@ fn read_csv(text: &str, opts: &ReadOptions) -> Result<Profile, TextureError> {
     let mut sep = None;
     let mut columns = 0usize;
     let mut header_seen = false;
-    // Reserved once from the count of lines that hold a digit (the most
+    // Reserved once from the count of lines the loop reads (the most
     // samples the file can give; blank or comment-only lines reserve
     // nothing): a growing vector of a long line would hold up to twice its
     // size while it doubles.
-    let lines = numeric_lines(text);
+    let lines = sample_lines(text);
     let mut samples = SampleColumns::with_capacity(0);
     let mut heights: Vec<f64> = Vec::new();
     let mut cells: Vec<Cow<str>> = Vec::with_capacity(4);
     for (i, raw) in text.lines().enumerate() {
         let line_no = i + 1;
         let line = raw.trim_end_matches('\r');
-        if line.trim().is_empty() || line.trim_start().starts_with('#') {
+        if skipped(line) {
             continue;
         }
         let s = *sep.get_or_insert_with(|| {

@@ -187,9 +187,11 @@ fn real_captif_file_reads() {
 }
 
 #[test]
-fn only_lines_with_digits_count_towards_the_reservation() {
-    assert_eq!(numeric_lines(""), 0);
-    assert_eq!(numeric_lines("\n\n\n"), 0);
-    assert_eq!(numeric_lines("x,h\n# c\n1,2\n\n3,4"), 2);
-    assert_eq!(numeric_lines("1,2\n3,4\n"), 2);
+fn only_lines_the_reader_reads_count_towards_the_reservation() {
+    assert_eq!(sample_lines(""), 0);
+    assert_eq!(sample_lines("\n\n\n"), 0);
+    assert_eq!(sample_lines("x,h\n# c\n1,2\n\n3,4"), 3);
+    assert_eq!(sample_lines("1,2\n3,4\n"), 2);
+    // Dropouts without a digit are samples too: all four reserved.
+    assert_eq!(sample_lines("1\nNaN\nNA\n2\r\n"), 4);
 }
