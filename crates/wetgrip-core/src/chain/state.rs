@@ -467,7 +467,7 @@ impl Chain {
         let mut soft = 0.0;
         for j in 0..self.n {
             let old = self.scale[j];
-            let r = new_scale[j] / old;
+            let r = ratio(new_scale[j], old, self.inv_scale[j]);
             if r != 1.0 {
                 soft += self.scale_column(model, j, old, r);
             }
@@ -521,9 +521,10 @@ impl Chain {
     /// the scales; returns the softening work (1 - r) E_s of its springs, J.
     #[inline]
     fn scale_link(&mut self, model: &ChainModel, l: usize, old_link: f64) -> f64 {
+        let inv_old = self.inv_link_s[l];
         self.link_s[l] = self.link_scale(l);
         self.inv_link_s[l] = 1.0 / self.link_s[l];
-        let r = self.link_s[l] / old_link;
+        let r = ratio(self.link_s[l], old_link, inv_old);
         if r == 1.0 {
             return 0.0;
         }
@@ -591,54 +592,46 @@ impl Chain {
         let p = &mut self.ramp;
         let (r_col, k_col) = (&mut p.r_col[..n], &mut p.k_col[..n]);
         let (r_link, k_link) = (&mut p.r_link[..nl], &mut p.k_link[..nl]);
-        let mut prev_old = 0.0;
         let mut rf = 0.0;
         let mut soft = 0.0;
+        // Branch-free, and two divisions per ERE (the new scales'
+        // reciprocals) instead of five: this loop runs before every ramped
+        // step, and its divisions were most of its cost. A block whose
+        // scale stays gets r = 1 and weight 0, which change nothing.
         for j in 0..n {
-            let old = scale[j];
-            let r = new_scale[j] / old;
-            if r != 1.0 {
-                let (uj, w) = (u[j], w_col[j]);
-                let e = 0.5 * old * c0 * uj * uj + 0.5 * (w * w * fs1) / old;
-                soft += (1.0 - r) * e;
-                r_col[j] = r;
-                k_col[j] = (1.0 - r) * 0.5 / old;
-                w_col[j] *= r;
-                hc[j] *= r;
-                kc[j] *= r;
-                total[j] *= r;
-            } else {
-                r_col[j] = 1.0;
-                k_col[j] = 0.0;
-            }
+            let (old, inv_old) = (scale[j], inv_scale[j]);
+            let r = ratio(new_scale[j], old, inv_old);
+            let (uj, w) = (u[j], w_col[j]);
+            let e = 0.5 * old * c0 * uj * uj + 0.5 * (w * w * fs1) * inv_old;
+            soft += (1.0 - r) * e;
+            r_col[j] = r;
+            k_col[j] = (1.0 - r) * 0.5 * inv_old;
+            w_col[j] *= r;
+            hc[j] *= r;
+            kc[j] *= r;
+            total[j] *= r;
             scale[j] = new_scale[j];
             inv_scale[j] = 1.0 / scale[j];
             if j > 0 {
                 let l = j - 1;
-                let old_link = 0.5 * (prev_old + old);
+                let (old_link, inv_old_link) = (link_s[l], inv_link_s[l]);
                 link_s[l] = 0.5 * (scale[l] + scale[j]);
                 inv_link_s[l] = 1.0 / link_s[l];
-                let r = link_s[l] / old_link;
-                if r != 1.0 {
-                    if links {
-                        let (d, w) = (y[j] - y[l], w_link[l]);
-                        let e = 0.5 * old_link * ck0 * d * d + 0.5 * (w * w * fs3) / old_link;
-                        soft += (1.0 - r) * e;
-                        k_link[l] = (1.0 - r) * half_inv_ratio / old_link;
-                    } else {
-                        k_link[l] = 0.0;
-                    }
-                    r_link[l] = r;
-                    w_link[l] *= r;
-                    hl[l] *= r;
-                    kl[l] *= r;
+                let r = ratio(link_s[l], old_link, inv_old_link);
+                if links {
+                    let (d, w) = (y[j] - y[l], w_link[l]);
+                    let e = 0.5 * old_link * ck0 * d * d + 0.5 * (w * w * fs3) * inv_old_link;
+                    soft += (1.0 - r) * e;
+                    k_link[l] = (1.0 - r) * half_inv_ratio * inv_old_link;
                 } else {
-                    r_link[l] = 1.0;
                     k_link[l] = 0.0;
                 }
+                r_link[l] = r;
+                w_link[l] *= r;
+                hl[l] *= r;
+                kl[l] *= r;
             }
             rf += total[j];
-            prev_old = old;
         }
         self.rim_force = rf;
         self.ramp.pending = true;
@@ -694,6 +687,18 @@ impl Chain {
     /// stored energy falls by W). History terms must be refreshed afterwards.
     pub fn rescale(&mut self, model: &ChainModel, new_scale: &[f64]) -> f64 {
         self.rescale_pass(model, new_scale, None)
+    }
+}
+
+/// The ratio r = new / old of a Kraus rescale, as new x (1 / old) (a
+/// multiply where a division would be the ramp's cost), and exactly 1 for
+/// a scale that stays (x (1 / x) need not round to 1).
+#[inline(always)]
+fn ratio(new: f64, old: f64, inv_old: f64) -> f64 {
+    if new == old {
+        1.0
+    } else {
+        new * inv_old
     }
 }
 
