@@ -347,18 +347,18 @@ fn chunks_portable<const RAMP: bool>(
     [d, s_h, s_e]
 }
 
-/// [`chunks_portable`] in AVX registers.
+/// [`chunks_portable`] in AVX registers, its lane sums left in them.
 ///
 /// # Safety
 /// The CPU must have AVX and FMA.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn chunks_avx<const RAMP: bool>(
+unsafe fn chunks_avx_lanes<const RAMP: bool>(
     f: &mut [f64],
     co: &[[[f64; LANES]; 4]],
     inv_c: &[f64],
     x: Lanes,
-) -> [[f64; LANES]; 3] {
+) -> [std::arch::x86_64::__m256d; 3] {
     use std::arch::x86_64::*;
     let (fc, _) = f.as_chunks_mut::<LANES>();
     let last = co.len() - 1;
@@ -411,11 +411,101 @@ unsafe fn chunks_avx<const RAMP: bool>(
             _mm256_mul_pd(_mm256_set1_pd(x.ds), s_db),
             _mm256_mul_pd(_mm256_set1_pd(x.inv_s), s_dc),
         );
+        [d, s_h, s_e]
+    }
+}
+
+/// [`chunks_avx_lanes`] with its lane sums stored.
+///
+/// # Safety
+/// The CPU must have AVX and FMA.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn chunks_avx<const RAMP: bool>(
+    f: &mut [f64],
+    co: &[[[f64; LANES]; 4]],
+    inv_c: &[f64],
+    x: Lanes,
+) -> [[f64; LANES]; 3] {
+    use std::arch::x86_64::*;
+    // SAFETY: passed on from the caller; the stores are to whole arrays.
+    unsafe {
+        let v = chunks_avx_lanes::<RAMP>(f, co, inv_c, x);
         let mut out = [[0.0f64; LANES]; 3];
-        _mm256_storeu_pd(out[0].as_mut_ptr(), d);
-        _mm256_storeu_pd(out[1].as_mut_ptr(), s_h);
-        _mm256_storeu_pd(out[2].as_mut_ptr(), s_e);
+        for (o, v) in out.iter_mut().zip(v) {
+            _mm256_storeu_pd(o.as_mut_ptr(), v);
+        }
         out
+    }
+}
+
+impl ArmPass {
+    /// The lane sums of [`ArmPass::ramp_kernel`]'s AVX kernel in registers,
+    /// not yet summed across lanes: `ds db f + inv_s (dc/c) f^2`, `a f'` and
+    /// (`RAMP`) `f^2 inv_c` per lane, for a block with at least one chunk.
+    /// The passes sum four blocks' lanes at once
+    /// ([`sum_lanes_of_four`]), each in the kernel's order. `sds` is s ds.
+    ///
+    /// # Safety
+    /// The CPU must have AVX and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) unsafe fn lanes_avx<const RAMP: bool>(
+        &self,
+        f: &mut [f64],
+        ds: f64,
+        sds: f64,
+        inv_s: f64,
+        r: f64,
+        inv_c: &[f64],
+    ) -> [std::arch::x86_64::__m256d; 3] {
+        debug_assert!(!self.chunks.is_empty());
+        let f = &mut f[..LANES * self.chunks.len()];
+        let inv_c = if RAMP {
+            &inv_c[..LANES * self.chunks.len()]
+        } else {
+            &[]
+        };
+        let args = Lanes {
+            tail: self.arms % LANES,
+            sds,
+            ds,
+            inv_s,
+            r,
+        };
+        // SAFETY: passed on from the caller.
+        unsafe { chunks_avx_lanes::<RAMP>(f, &self.chunks, inv_c, args) }
+    }
+
+    /// Whether the block has no arm in state (every arm lumped).
+    #[inline]
+    pub(crate) fn is_empty(&self) -> bool {
+        self.chunks.is_empty()
+    }
+}
+
+/// The four blocks' lane sums `v[c]` summed across lanes, block c in lane
+/// c, each in the order `(v0 + v1) + (v2 + v3)` of the per-block sum:
+/// bitwise the per-block numbers, in five instructions instead of four
+/// blocks' extracts and shuffles.
+///
+/// # Safety
+/// The CPU must have AVX.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub(crate) unsafe fn sum_lanes_of_four(
+    v: [std::arch::x86_64::__m256d; 4],
+) -> std::arch::x86_64::__m256d {
+    use std::arch::x86_64::*;
+    // SAFETY: AVX is present (the caller's contract).
+    unsafe {
+        // [a0 + a1, b0 + b1, a2 + a3, b2 + b3]
+        let t0 = _mm256_hadd_pd(v[0], v[1]);
+        let t1 = _mm256_hadd_pd(v[2], v[3]);
+        let lo = _mm256_permute2f128_pd::<0x20>(t0, t1);
+        let hi = _mm256_permute2f128_pd::<0x31>(t0, t1);
+        _mm256_add_pd(lo, hi)
     }
 }
 

@@ -7,6 +7,42 @@ use super::arm;
 use super::model::ChainModel;
 use super::table::ArmTable;
 
+/// The four lanes of an AVX register as an array (a macro, not a closure:
+/// a closure would not inherit the pass's target features).
+#[cfg(target_arch = "x86_64")]
+macro_rules! lanes_of {
+    ($v:expr) => {{
+        let mut a = [0.0f64; 4];
+        std::arch::x86_64::_mm256_storeu_pd(a.as_mut_ptr(), $v);
+        a
+    }};
+}
+
+/// An array of four as an AVX register.
+#[cfg(target_arch = "x86_64")]
+macro_rules! loadu4 {
+    ($a:expr) => {
+        std::arch::x86_64::_mm256_loadu_pd(($a).as_ptr())
+    };
+}
+
+/// Whether the passes run their AVX code (the tests can ask for the
+/// portable code, to compare the two).
+#[inline]
+fn simd() -> bool {
+    #[cfg(test)]
+    if PORTABLE.with(|p| p.get()) {
+        return false;
+    }
+    arm::simd_available()
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Run the passes' portable code on this thread (tests only).
+    pub(super) static PORTABLE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
 /// The column half of the arm update: every column's arms, its dissipation,
 /// history term and total force.
 pub(super) struct ColumnPass<'a> {
@@ -47,7 +83,7 @@ pub(super) struct ColumnSums {
 impl ColumnPass<'_> {
     pub(super) fn run(self) -> ColumnSums {
         #[cfg(target_arch = "x86_64")]
-        if arm::simd_available() {
+        if simd() {
             // SAFETY: AVX and FMA are present.
             return unsafe { self.run_avx() };
         }
@@ -105,7 +141,120 @@ impl ColumnPass<'_> {
         let (mut diss, mut force, mut soft) = (0.0, 0.0, 0.0);
         let mut bin = bins.first().copied().unwrap_or(0);
         let mut row = self.table.row(bin);
-        for j in 0..n {
+        let mut start = 0;
+        #[cfg(target_arch = "x86_64")]
+        if SIMD && !row.column.is_empty() {
+            use std::arch::x86_64::*;
+            // Four columns at a time: their arm blocks one after the other,
+            // then their lane sums summed across lanes at once and the rest
+            // of the update in four lanes, each lane the operations of the
+            // per-column code below in its order (bitwise its numbers; the
+            // totals are still added column by column).
+            // SAFETY: AVX and FMA are present (the caller's contract); every
+            // load and store is of four values inside the sliced arrays
+            // (j + 4 <= n), unaligned.
+            unsafe {
+                let (vrim, vl0) = (_mm256_set1_pd(rim), _mm256_set1_pd(l0));
+                let zero = _mm256_setzero_pd();
+                while start + 4 <= n {
+                    let j = start;
+                    let u_new = _mm256_add_pd(
+                        _mm256_sub_pd(_mm256_loadu_pd(y_new.as_ptr().add(j)), vrim),
+                        vl0,
+                    );
+                    let du = _mm256_sub_pd(u_new, _mm256_loadu_pd(u.as_ptr().add(j)));
+                    let s = _mm256_loadu_pd(scale.as_ptr().add(j));
+                    let inv_s = _mm256_loadu_pd(inv_scale.as_ptr().add(j));
+                    let sds = _mm256_mul_pd(s, du);
+                    let (du_a, sds_a, inv_a) = (lanes_of!(du), lanes_of!(sds), lanes_of!(inv_s));
+                    let mut kv = [[zero; 4]; 3];
+                    let (mut ca, mut q_db, mut q_dc, mut q_a, mut rate, mut cs) = (
+                        [0.0f64; 4],
+                        [0.0f64; 4],
+                        [0.0f64; 4],
+                        [0.0f64; 4],
+                        [0.0f64; 4],
+                        [0.0f64; 4],
+                    );
+                    for c in 0..4 {
+                        if bins[j + c] != bin {
+                            bin = bins[j + c];
+                            row = self.table.row(bin);
+                        }
+                        ca[c] = row.column.ca_sum;
+                        q_db[c] = row.column_fast.q_db;
+                        q_dc[c] = row.column_fast.q_dc;
+                        q_a[c] = row.column_fast.q_a;
+                        rate[c] = row.fast_rate;
+                        cs[c] = row.column_stiffness;
+                        if row.column.is_empty() {
+                            continue;
+                        }
+                        let r = if RAMP { ratios[j + c] } else { 1.0 };
+                        let k = j + c;
+                        let [d, h, e] = row.column.lanes_avx::<RAMP>(
+                            &mut f[k * na..k * na + span],
+                            du_a[c],
+                            sds_a[c],
+                            inv_a[c],
+                            r,
+                            self.inv_c,
+                        );
+                        kv[0][c] = d;
+                        kv[1][c] = h;
+                        kv[2][c] = e;
+                    }
+                    // The kernel's s ds^2 sum c da + the lanes' sum.
+                    let d = _mm256_add_pd(
+                        _mm256_mul_pd(_mm256_mul_pd(sds, du), loadu4!(&ca)),
+                        arm::sum_lanes_of_four(kv[0]),
+                    );
+                    let h = arm::sum_lanes_of_four(kv[1]);
+                    if RAMP {
+                        let e = lanes_of!(arm::sum_lanes_of_four(kv[2]));
+                        for c in 0..4 {
+                            soft += weights[j + c] * e[c];
+                        }
+                    }
+                    let w_old = _mm256_loadu_pd(w.as_ptr().add(j));
+                    let fast_d = _mm256_add_pd(
+                        _mm256_mul_pd(_mm256_mul_pd(du, w_old), loadu4!(&q_db)),
+                        _mm256_mul_pd(
+                            _mm256_mul_pd(_mm256_mul_pd(inv_s, w_old), w_old),
+                            loadu4!(&q_dc),
+                        ),
+                    );
+                    let d = _mm256_add_pd(d, fast_d);
+                    let w_new = _mm256_mul_pd(loadu4!(&rate), sds);
+                    _mm256_storeu_pd(w.as_mut_ptr().add(j), w_new);
+                    let h = _mm256_add_pd(h, _mm256_mul_pd(w_new, loadu4!(&q_a)));
+                    _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
+                    for x in lanes_of!(d) {
+                        diss += x;
+                    }
+                    _mm256_storeu_pd(u.as_mut_ptr().add(j), u_new);
+                    if let Some((lo, hi)) = &mut range {
+                        let (pl, ph) = (lo.as_mut_ptr().add(j), hi.as_mut_ptr().add(j));
+                        _mm256_storeu_pd(pl, _mm256_min_pd(u_new, _mm256_loadu_pd(pl)));
+                        _mm256_storeu_pd(ph, _mm256_max_pd(u_new, _mm256_loadu_pd(ph)));
+                    }
+                    let hist = history.as_mut_ptr().add(j);
+                    let total = _mm256_add_pd(
+                        _mm256_mul_pd(_mm256_loadu_pd(stiffness.as_ptr().add(j)), u_new),
+                        _mm256_loadu_pd(hist),
+                    );
+                    _mm256_storeu_pd(totals.as_mut_ptr().add(j), total);
+                    for x in lanes_of!(total) {
+                        force += x;
+                    }
+                    let hist_new =
+                        _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, loadu4!(&cs)), u_new));
+                    _mm256_storeu_pd(hist, hist_new);
+                    start += 4;
+                }
+            }
+        }
+        for j in start..n {
             if bins[j] != bin {
                 bin = bins[j];
                 row = self.table.row(bin);
@@ -185,7 +334,7 @@ impl LinkPass<'_> {
             return (0.0, 0.0);
         }
         #[cfg(target_arch = "x86_64")]
-        if arm::simd_available() {
+        if simd() {
             // SAFETY: AVX and FMA are present.
             return unsafe { self.run_avx() };
         }
@@ -237,7 +386,105 @@ impl LinkPass<'_> {
         let (mut diss, mut soft) = (0.0, 0.0);
         let mut bin = bins.first().copied().unwrap_or(0);
         let mut row = self.table.row(bin);
-        for j in 0..nl {
+        let mut start = 0;
+        #[cfg(target_arch = "x86_64")]
+        if SIMD && !row.column.is_empty() {
+            use std::arch::x86_64::*;
+            // Four links at a time, as the column pass does.
+            // SAFETY: AVX and FMA are present (the caller's contract); every
+            // load and store is of four values inside the sliced arrays
+            // (j + 4 <= nl, and y, y_new have nl + 1), unaligned.
+            unsafe {
+                let (vratio, vinv_ratio) = (_mm256_set1_pd(ratio), _mm256_set1_pd(inv_ratio));
+                let zero = _mm256_setzero_pd();
+                while start + 4 <= nl {
+                    let j = start;
+                    let at = |a: &[f64], k: usize| a.as_ptr().add(k);
+                    let d_old =
+                        _mm256_sub_pd(_mm256_loadu_pd(at(y, j + 1)), _mm256_loadu_pd(at(y, j)));
+                    let d_new = _mm256_sub_pd(
+                        _mm256_loadu_pd(at(y_new, j + 1)),
+                        _mm256_loadu_pd(at(y_new, j)),
+                    );
+                    let s = _mm256_loadu_pd(at(scale, j));
+                    let inv_s = _mm256_loadu_pd(at(inv_scale, j));
+                    let dd = _mm256_sub_pd(d_new, d_old);
+                    // The kernel's scale is s ratio, its inverse inv_s / ratio.
+                    let sds = _mm256_mul_pd(_mm256_mul_pd(s, vratio), dd);
+                    let inv_k = _mm256_mul_pd(inv_s, vinv_ratio);
+                    let (dd_a, sds_a, inv_a) = (lanes_of!(dd), lanes_of!(sds), lanes_of!(inv_k));
+                    let mut kv = [[zero; 4]; 3];
+                    let (mut ca, mut q_db, mut q_dc, mut q_a, mut rate, mut ls) = (
+                        [0.0f64; 4],
+                        [0.0f64; 4],
+                        [0.0f64; 4],
+                        [0.0f64; 4],
+                        [0.0f64; 4],
+                        [0.0f64; 4],
+                    );
+                    for c in 0..4 {
+                        if bins[j + c] != bin {
+                            bin = bins[j + c];
+                            row = self.table.row(bin);
+                        }
+                        ca[c] = row.column.ca_sum;
+                        q_db[c] = row.link_fast.q_db;
+                        q_dc[c] = row.link_fast.q_dc;
+                        q_a[c] = row.link_fast.q_a;
+                        rate[c] = row.fast_rate;
+                        ls[c] = row.link_stiffness;
+                        if row.column.is_empty() {
+                            continue;
+                        }
+                        let r = if RAMP { ratios[j + c] } else { 1.0 };
+                        let k = j + c;
+                        let [d, h, e] = row.column.lanes_avx::<RAMP>(
+                            &mut f[k * na..k * na + span],
+                            dd_a[c],
+                            sds_a[c],
+                            inv_a[c],
+                            r,
+                            self.inv_c,
+                        );
+                        kv[0][c] = d;
+                        kv[1][c] = h;
+                        kv[2][c] = e;
+                    }
+                    let d = _mm256_add_pd(
+                        _mm256_mul_pd(_mm256_mul_pd(sds, dd), loadu4!(&ca)),
+                        arm::sum_lanes_of_four(kv[0]),
+                    );
+                    let h = arm::sum_lanes_of_four(kv[1]);
+                    if RAMP {
+                        let e = lanes_of!(arm::sum_lanes_of_four(kv[2]));
+                        for c in 0..4 {
+                            soft += weights[j + c] * e[c];
+                        }
+                    }
+                    let w_old = _mm256_loadu_pd(at(w, j));
+                    let fast_d = _mm256_add_pd(
+                        _mm256_mul_pd(_mm256_mul_pd(dd, w_old), loadu4!(&q_db)),
+                        _mm256_mul_pd(
+                            _mm256_mul_pd(_mm256_mul_pd(inv_s, w_old), w_old),
+                            loadu4!(&q_dc),
+                        ),
+                    );
+                    let d = _mm256_add_pd(d, fast_d);
+                    let w_new = _mm256_mul_pd(loadu4!(&rate), _mm256_mul_pd(s, dd));
+                    _mm256_storeu_pd(w.as_mut_ptr().add(j), w_new);
+                    let h = _mm256_add_pd(h, _mm256_mul_pd(w_new, loadu4!(&q_a)));
+                    _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
+                    for x in lanes_of!(d) {
+                        diss += x;
+                    }
+                    let hist_new =
+                        _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, loadu4!(&ls)), d_new));
+                    _mm256_storeu_pd(history.as_mut_ptr().add(j), hist_new);
+                    start += 4;
+                }
+            }
+        }
+        for j in start..nl {
             if bins[j] != bin {
                 bin = bins[j];
                 row = self.table.row(bin);

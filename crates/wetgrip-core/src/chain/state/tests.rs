@@ -3,13 +3,14 @@ use crate::chain::ChainSettings;
 use crate::material::Material;
 use crate::texture::synth::SplitMix64;
 
-/// A chain of 300 EREs at the default settings with arbitrary forces,
+/// A chain of 302 EREs (not a multiple of four: the passes' four-wide
+/// code leaves a tail) at the default settings with arbitrary forces,
 /// heights, compressions, lumped factors and temperature bins (the table has
 /// every bin it uses), and the generator that drew them, from `seed`.
 fn random_chain(seed: u64) -> (ChainModel, ArmTable, Chain, SplitMix64) {
     let material = Material::builtin();
     let s = ChainSettings {
-        elements: 300,
+        elements: 302,
         ..ChainSettings::default()
     };
     let model = ChainModel::new(&material, &s);
@@ -230,4 +231,84 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it() {
     assert_eq!(bits(&lazy2.f_link), bits(&lazy.f_link));
     assert_eq!(soft_l2.to_bits(), soft_l.to_bits());
     assert_eq!(out_l2.dissipation.to_bits(), out_l.dissipation.to_bits());
+}
+
+/// The arm passes' AVX code (four EREs at a time where the CPU has AVX and
+/// FMA) gives bitwise the numbers of their portable per-ERE code: every
+/// force, lumped factor, compression and its range, history term, total
+/// and dissipation, the rim force and the softening work; with a pending
+/// Kraus ramp and without, on arbitrary bins (rows change inside a group of
+/// four).
+#[test]
+fn the_passes_avx_code_is_bitwise_their_portable_code() {
+    use crate::chain::integrator::GenAlpha;
+    use crate::chain::passes::PORTABLE;
+    use crate::chain::step::{RimDrive, StepParams};
+    if !crate::chain::arm::simd_available() {
+        eprintln!("no AVX and FMA here: both runs take the portable code");
+    }
+    let (model, table, mut chain, mut rng) = random_chain(13);
+    let n = model.n;
+    chain.refresh_history(&model, &table);
+    chain.reset_range();
+    let scales: Vec<f64> = (0..n)
+        .map(|j| {
+            if j % 3 == 0 {
+                1.0
+            } else {
+                0.6 + 0.8 * rng.next_f64()
+            }
+        })
+        .collect();
+    let w = vec![-1.0; n];
+    let drive = RimDrive::Position(chain.rim - 1e-5);
+    let params = StepParams {
+        model: &model,
+        table: &table,
+        dt_s: 2e-6,
+        integrator: GenAlpha::new(0.8),
+        max_iterations: 50,
+        two_threads: false,
+    };
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for ramp in [false, true] {
+        let run = |portable: bool| {
+            let mut c = chain.clone();
+            let soft = if ramp {
+                c.ramp_rescale(&model, &scales)
+            } else {
+                0.0
+            };
+            PORTABLE.with(|p| p.set(portable));
+            let out = c.step(&params, &w, drive);
+            PORTABLE.with(|p| p.set(false));
+            (c, soft, out.unwrap())
+        };
+        let (a, soft_a, out_a) = run(false);
+        let (b, soft_b, out_b) = run(true);
+        for (x, y, what) in [
+            (&a.f_col, &b.f_col, "column forces"),
+            (&a.f_link, &b.f_link, "link forces"),
+            (&a.w_col, &b.w_col, "column lumps"),
+            (&a.w_link, &b.w_link, "link lumps"),
+            (&a.u, &b.u, "compressions"),
+            (&a.u_min, &b.u_min, "least compressions"),
+            (&a.u_max, &b.u_max, "greatest compressions"),
+            (&a.hc, &b.hc, "column history"),
+            (&a.hl, &b.hl, "link history"),
+            (&a.diss_col, &b.diss_col, "column dissipation"),
+            (&a.diss_link, &b.diss_link, "link dissipation"),
+            (&a.col_total, &b.col_total, "column totals"),
+        ] {
+            assert_eq!(bits(x), bits(y), "{what}, ramp {ramp}");
+        }
+        assert!(a.diss_col.iter().all(|&d| d > 0.0), "every column moved");
+        assert_eq!(a.rim_force.to_bits(), b.rim_force.to_bits());
+        assert_eq!(out_a.dissipation.to_bits(), out_b.dissipation.to_bits());
+        assert_eq!(out_a.softening.to_bits(), out_b.softening.to_bits());
+        assert_eq!(
+            (soft_a.to_bits(), ramp),
+            (soft_b.to_bits(), out_a.softening != 0.0)
+        );
+    }
 }
