@@ -126,7 +126,7 @@ impl Chain {
             &mut self.ws.rhs[..n],
             &self.ws.mass_rhs[..n],
         );
-        for j in 0..n {
+        let row = |j: usize| {
             let mut d = kc[j] + mass_diag;
             let mut b = -kc[j] * l0 - hc[j];
             if j > 0 {
@@ -140,8 +140,31 @@ impl Chain {
             if m > 0.0 {
                 b += mass_rhs[j];
             }
-            diag[j] = d;
-            rhs[j] = b;
+            (d, b)
+        };
+        // The end rows with their one link; the rows between, which have
+        // both, in a loop without branches (the compiler vectorises it),
+        // each the same additions in the same order.
+        for j in [0, n.saturating_sub(1)] {
+            if j < n {
+                (diag[j], rhs[j]) = row(j);
+            }
+        }
+        if n > 2 {
+            let (kc, hc, dg, rh) = (&kc[1..nl], &hc[1..nl], &mut diag[1..nl], &mut rhs[1..nl]);
+            let (kl_lo, kl_hi, hl_lo, hl_hi) = (&kl[..nl - 1], &kl[1..], &hl[..nl - 1], &hl[1..]);
+            if m > 0.0 {
+                let mr = &mass_rhs[1..nl];
+                for i in 0..nl - 1 {
+                    dg[i] = kc[i] + mass_diag + kl_lo[i] + kl_hi[i];
+                    rh[i] = -kc[i] * l0 - hc[i] - hl_lo[i] + hl_hi[i] + mr[i];
+                }
+            } else {
+                for i in 0..nl - 1 {
+                    dg[i] = kc[i] + mass_diag + kl_lo[i] + kl_hi[i];
+                    rh[i] = -kc[i] * l0 - hc[i] - hl_lo[i] + hl_hi[i];
+                }
+            }
         }
         // Four partial sums: a single one is a chain of dependent adds.
         let mut part = [0.0f64; 4];

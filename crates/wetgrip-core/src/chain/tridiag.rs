@@ -66,11 +66,38 @@ pub(super) fn forward(
     );
     let (w, active) = (&w[..n], &active[..n]);
     windows.clear();
-    let all = [0usize];
-    let (starts, local) = match changes {
-        Some(c) => (c, true),
-        None => (&all[..], false),
-    };
+    if changes.is_none() {
+        // Every row, without the windows' bookkeeping: the sweep every step
+        // starts with, the same operations in the same order.
+        let (mut cp_prev, mut pf_prev, mut qf_prev, mut kl_prev) = (0.0, 0.0, 0.0, 0.0);
+        let mut carry = n > 0 && dprev[0].is_nan();
+        for j in 0..n {
+            let cj = if active[j] { c_asp } else { 0.0 };
+            let d = diag[j] + cj;
+            let i = if carry || d.to_bits() != dprev[j].to_bits() {
+                let i = 1.0 / (d + kl_prev * cp_prev);
+                let c = if j + 1 < n { -kl[j] * i } else { 0.0 };
+                carry = c.to_bits() != cp[j].to_bits();
+                cp[j] = c;
+                inv[j] = i;
+                dprev[j] = d;
+                i
+            } else {
+                carry = false;
+                inv[j]
+            };
+            cp_prev = cp[j];
+            let b = kl_prev * i;
+            pf_prev = (rhs[j] + cj * w[j]) * i + b * pf_prev;
+            qf_prev = kc[j] * i + b * qf_prev;
+            pf[j] = pf_prev;
+            qf[j] = qf_prev;
+            kl_prev = if j + 1 < n { kl[j] } else { 0.0 };
+        }
+        windows.push((0, n));
+        return;
+    }
+    let starts = changes.unwrap_or_default();
     let mut next = 0;
     while next < starts.len() {
         let start = starts[next];
@@ -107,8 +134,7 @@ pub(super) fn forward(
             pf_prev = (rhs[j] + cj * w[j]) * i + b * pf_prev;
             qf_prev = kc[j] * i + b * qf_prev;
             let changed_here = starts.get(next.wrapping_sub(1)) == Some(&j);
-            if local
-                && !changed_here
+            if !changed_here
                 && !carry
                 && pf_prev.to_bits() == pf[j].to_bits()
                 && qf_prev.to_bits() == qf[j].to_bits()
