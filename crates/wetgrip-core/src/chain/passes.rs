@@ -155,7 +155,6 @@ impl ColumnPass<'_> {
             // (j + 4 <= n), unaligned.
             unsafe {
                 let (vrim, vl0) = (_mm256_set1_pd(rim), _mm256_set1_pd(l0));
-                let zero = _mm256_setzero_pd();
                 while start + 4 <= n {
                     let j = start;
                     let u_new = _mm256_add_pd(
@@ -166,68 +165,22 @@ impl ColumnPass<'_> {
                     let s = _mm256_loadu_pd(scale.as_ptr().add(j));
                     let inv_s = _mm256_loadu_pd(inv_scale.as_ptr().add(j));
                     let sds = _mm256_mul_pd(s, du);
-                    let (du_a, sds_a, inv_a) = (lanes_of!(du), lanes_of!(sds), lanes_of!(inv_s));
-                    let mut kv = [[zero; 4]; 3];
-                    let (mut ca, mut q_db, mut q_dc, mut q_a, mut rate, mut cs) = (
-                        [0.0f64; 4],
-                        [0.0f64; 4],
-                        [0.0f64; 4],
-                        [0.0f64; 4],
-                        [0.0f64; 4],
-                        [0.0f64; 4],
+                    let (d, h, cs) = four_blocks::<RAMP, false>(
+                        Four {
+                            table: self.table,
+                            bins,
+                            f,
+                            na,
+                            span,
+                            w,
+                            ramp: (ratios, weights),
+                            inv_c: self.inv_c,
+                        },
+                        (&mut bin, &mut row),
+                        j,
+                        [du, sds, inv_s, inv_s, sds],
+                        &mut soft,
                     );
-                    for c in 0..4 {
-                        if bins[j + c] != bin {
-                            bin = bins[j + c];
-                            row = self.table.row(bin);
-                        }
-                        ca[c] = row.column.ca_sum;
-                        q_db[c] = row.column_fast.q_db;
-                        q_dc[c] = row.column_fast.q_dc;
-                        q_a[c] = row.column_fast.q_a;
-                        rate[c] = row.fast_rate;
-                        cs[c] = row.column_stiffness;
-                        if row.column.is_empty() {
-                            continue;
-                        }
-                        let r = if RAMP { ratios[j + c] } else { 1.0 };
-                        let k = j + c;
-                        let [d, h, e] = row.column.lanes_avx::<RAMP>(
-                            &mut f[k * na..k * na + span],
-                            du_a[c],
-                            sds_a[c],
-                            inv_a[c],
-                            r,
-                            self.inv_c,
-                        );
-                        kv[0][c] = d;
-                        kv[1][c] = h;
-                        kv[2][c] = e;
-                    }
-                    // The kernel's s ds^2 sum c da + the lanes' sum.
-                    let d = _mm256_add_pd(
-                        _mm256_mul_pd(_mm256_mul_pd(sds, du), loadu4!(&ca)),
-                        arm::sum_lanes_of_four(kv[0]),
-                    );
-                    let h = arm::sum_lanes_of_four(kv[1]);
-                    if RAMP {
-                        let e = lanes_of!(arm::sum_lanes_of_four(kv[2]));
-                        for c in 0..4 {
-                            soft += weights[j + c] * e[c];
-                        }
-                    }
-                    let w_old = _mm256_loadu_pd(w.as_ptr().add(j));
-                    let fast_d = _mm256_add_pd(
-                        _mm256_mul_pd(_mm256_mul_pd(du, w_old), loadu4!(&q_db)),
-                        _mm256_mul_pd(
-                            _mm256_mul_pd(_mm256_mul_pd(inv_s, w_old), w_old),
-                            loadu4!(&q_dc),
-                        ),
-                    );
-                    let d = _mm256_add_pd(d, fast_d);
-                    let w_new = _mm256_mul_pd(loadu4!(&rate), sds);
-                    _mm256_storeu_pd(w.as_mut_ptr().add(j), w_new);
-                    let h = _mm256_add_pd(h, _mm256_mul_pd(w_new, loadu4!(&q_a)));
                     _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
                     for x in lanes_of!(d) {
                         diss += x;
@@ -396,7 +349,6 @@ impl LinkPass<'_> {
             // (j + 4 <= nl, and y, y_new have nl + 1), unaligned.
             unsafe {
                 let (vratio, vinv_ratio) = (_mm256_set1_pd(ratio), _mm256_set1_pd(inv_ratio));
-                let zero = _mm256_setzero_pd();
                 while start + 4 <= nl {
                     let j = start;
                     let at = |a: &[f64], k: usize| a.as_ptr().add(k);
@@ -412,67 +364,22 @@ impl LinkPass<'_> {
                     // The kernel's scale is s ratio, its inverse inv_s / ratio.
                     let sds = _mm256_mul_pd(_mm256_mul_pd(s, vratio), dd);
                     let inv_k = _mm256_mul_pd(inv_s, vinv_ratio);
-                    let (dd_a, sds_a, inv_a) = (lanes_of!(dd), lanes_of!(sds), lanes_of!(inv_k));
-                    let mut kv = [[zero; 4]; 3];
-                    let (mut ca, mut q_db, mut q_dc, mut q_a, mut rate, mut ls) = (
-                        [0.0f64; 4],
-                        [0.0f64; 4],
-                        [0.0f64; 4],
-                        [0.0f64; 4],
-                        [0.0f64; 4],
-                        [0.0f64; 4],
+                    let (d, h, ls) = four_blocks::<RAMP, true>(
+                        Four {
+                            table: self.table,
+                            bins,
+                            f,
+                            na,
+                            span,
+                            w,
+                            ramp: (ratios, weights),
+                            inv_c: self.inv_c,
+                        },
+                        (&mut bin, &mut row),
+                        j,
+                        [dd, sds, inv_k, inv_s, _mm256_mul_pd(s, dd)],
+                        &mut soft,
                     );
-                    for c in 0..4 {
-                        if bins[j + c] != bin {
-                            bin = bins[j + c];
-                            row = self.table.row(bin);
-                        }
-                        ca[c] = row.column.ca_sum;
-                        q_db[c] = row.link_fast.q_db;
-                        q_dc[c] = row.link_fast.q_dc;
-                        q_a[c] = row.link_fast.q_a;
-                        rate[c] = row.fast_rate;
-                        ls[c] = row.link_stiffness;
-                        if row.column.is_empty() {
-                            continue;
-                        }
-                        let r = if RAMP { ratios[j + c] } else { 1.0 };
-                        let k = j + c;
-                        let [d, h, e] = row.column.lanes_avx::<RAMP>(
-                            &mut f[k * na..k * na + span],
-                            dd_a[c],
-                            sds_a[c],
-                            inv_a[c],
-                            r,
-                            self.inv_c,
-                        );
-                        kv[0][c] = d;
-                        kv[1][c] = h;
-                        kv[2][c] = e;
-                    }
-                    let d = _mm256_add_pd(
-                        _mm256_mul_pd(_mm256_mul_pd(sds, dd), loadu4!(&ca)),
-                        arm::sum_lanes_of_four(kv[0]),
-                    );
-                    let h = arm::sum_lanes_of_four(kv[1]);
-                    if RAMP {
-                        let e = lanes_of!(arm::sum_lanes_of_four(kv[2]));
-                        for c in 0..4 {
-                            soft += weights[j + c] * e[c];
-                        }
-                    }
-                    let w_old = _mm256_loadu_pd(at(w, j));
-                    let fast_d = _mm256_add_pd(
-                        _mm256_mul_pd(_mm256_mul_pd(dd, w_old), loadu4!(&q_db)),
-                        _mm256_mul_pd(
-                            _mm256_mul_pd(_mm256_mul_pd(inv_s, w_old), w_old),
-                            loadu4!(&q_dc),
-                        ),
-                    );
-                    let d = _mm256_add_pd(d, fast_d);
-                    let w_new = _mm256_mul_pd(loadu4!(&rate), _mm256_mul_pd(s, dd));
-                    _mm256_storeu_pd(w.as_mut_ptr().add(j), w_new);
-                    let h = _mm256_add_pd(h, _mm256_mul_pd(w_new, loadu4!(&q_a)));
                     _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
                     for x in lanes_of!(d) {
                         diss += x;
@@ -520,5 +427,125 @@ impl LinkPass<'_> {
             history[j] = h - s * row.link_stiffness * d_new;
         }
         (diss, soft)
+    }
+}
+
+/// What [`four_blocks`] reads and writes besides the blocks' lanes.
+#[cfg(target_arch = "x86_64")]
+struct Four<'a, 't> {
+    table: &'t ArmTable,
+    bins: &'a [u32],
+    f: &'a mut [f64],
+    na: usize,
+    span: usize,
+    w: &'a mut [f64],
+    /// A pending ramp's ratios and softening weights (`RAMP` only).
+    ramp: (&'a [f64], &'a [f64]),
+    inv_c: &'a [f64],
+}
+
+/// Blocks j..j + 4 of the column pass (`LINK` false) or the link pass, in
+/// four lanes: each block's arms, then the four blocks' lane sums summed
+/// across lanes at once ([`arm::sum_lanes_of_four`]) and the lumped fast
+/// arms, each lane the per-block code's operations in its order. `x` is
+/// [ds, the kernel's s ds, its 1/s, the block's 1/s, the block's s ds] per
+/// lane (a link's kernel runs at its scale times `link_ratio`). The row
+/// cache `(bin, row)` is the pass's. Returns (dissipation J, history
+/// sum a f' N, the rows' stiffness sum c g N/m) per lane; adds the ramp's
+/// softening to `soft` block by block, and stores the new fast factors.
+///
+/// # Safety
+/// The CPU must have AVX and FMA, and j + 4 blocks must be in the arrays.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
+    b: Four<'_, 't>,
+    (bin, row): (&mut u32, &mut &'t super::arm::ArmRow),
+    j: usize,
+    x: [std::arch::x86_64::__m256d; 5],
+    soft: &mut f64,
+) -> (
+    std::arch::x86_64::__m256d,
+    std::arch::x86_64::__m256d,
+    [f64; 4],
+) {
+    use std::arch::x86_64::*;
+    let [ds, sds, inv_k, inv_s, s_ds] = x;
+    // SAFETY: passed on from the caller.
+    unsafe {
+        let (ds_a, sds_a, inv_a) = (lanes_of!(ds), lanes_of!(sds), lanes_of!(inv_k));
+        let zero = _mm256_setzero_pd();
+        let mut kv = [[zero; 4]; 3];
+        let (mut ca, mut q_db, mut q_dc, mut q_a, mut rate, mut stiff) = (
+            [0.0f64; 4],
+            [0.0f64; 4],
+            [0.0f64; 4],
+            [0.0f64; 4],
+            [0.0f64; 4],
+            [0.0f64; 4],
+        );
+        for c in 0..4 {
+            if b.bins[j + c] != *bin {
+                *bin = b.bins[j + c];
+                *row = b.table.row(*bin);
+            }
+            let lump = if LINK {
+                &row.link_fast
+            } else {
+                &row.column_fast
+            };
+            ca[c] = row.column.ca_sum;
+            q_db[c] = lump.q_db;
+            q_dc[c] = lump.q_dc;
+            q_a[c] = lump.q_a;
+            rate[c] = row.fast_rate;
+            stiff[c] = if LINK {
+                row.link_stiffness
+            } else {
+                row.column_stiffness
+            };
+            if row.column.is_empty() {
+                continue;
+            }
+            let r = if RAMP { b.ramp.0[j + c] } else { 1.0 };
+            let k = j + c;
+            let [d, h, e] = row.column.lanes_avx::<RAMP>(
+                &mut b.f[k * b.na..k * b.na + b.span],
+                ds_a[c],
+                sds_a[c],
+                inv_a[c],
+                r,
+                b.inv_c,
+            );
+            kv[0][c] = d;
+            kv[1][c] = h;
+            kv[2][c] = e;
+        }
+        // The kernel's s ds^2 sum c da + the lanes' sum.
+        let d = _mm256_add_pd(
+            _mm256_mul_pd(_mm256_mul_pd(sds, ds), loadu4!(&ca)),
+            arm::sum_lanes_of_four(kv[0]),
+        );
+        let h = arm::sum_lanes_of_four(kv[1]);
+        if RAMP {
+            let e = lanes_of!(arm::sum_lanes_of_four(kv[2]));
+            for c in 0..4 {
+                *soft += b.ramp.1[j + c] * e[c];
+            }
+        }
+        // The fast arms: old forces c_i tau_i W, new ones c_i tau_i W'.
+        let pw = b.w.as_mut_ptr().add(j);
+        let w_old = _mm256_loadu_pd(pw);
+        let fast_d = _mm256_add_pd(
+            _mm256_mul_pd(_mm256_mul_pd(ds, w_old), loadu4!(&q_db)),
+            _mm256_mul_pd(
+                _mm256_mul_pd(_mm256_mul_pd(inv_s, w_old), w_old),
+                loadu4!(&q_dc),
+            ),
+        );
+        let w_new = _mm256_mul_pd(loadu4!(&rate), s_ds);
+        _mm256_storeu_pd(pw, w_new);
+        let h = _mm256_add_pd(h, _mm256_mul_pd(w_new, loadu4!(&q_a)));
+        (_mm256_add_pd(d, fast_d), h, stiff)
     }
 }

@@ -66,30 +66,26 @@ pub(super) fn forward(
     );
     let (w, active) = (&w[..n], &active[..n]);
     windows.clear();
+    let mut e = Elim {
+        n,
+        c_asp,
+        diag,
+        rhs,
+        kc,
+        kl,
+        w,
+        active,
+        cp,
+        inv,
+        dprev,
+    };
     if changes.is_none() {
         // Every row, without the windows' bookkeeping: the sweep every step
         // starts with, the same operations in the same order.
         let (mut cp_prev, mut pf_prev, mut qf_prev, mut kl_prev) = (0.0, 0.0, 0.0, 0.0);
-        let mut carry = n > 0 && dprev[0].is_nan();
+        let mut carry = n > 0 && e.dprev[0].is_nan();
         for j in 0..n {
-            let cj = if active[j] { c_asp } else { 0.0 };
-            let d = diag[j] + cj;
-            let i = if carry || d.to_bits() != dprev[j].to_bits() {
-                let i = 1.0 / (d + kl_prev * cp_prev);
-                let c = if j + 1 < n { -kl[j] * i } else { 0.0 };
-                carry = c.to_bits() != cp[j].to_bits();
-                cp[j] = c;
-                inv[j] = i;
-                dprev[j] = d;
-                i
-            } else {
-                carry = false;
-                inv[j]
-            };
-            cp_prev = cp[j];
-            let b = kl_prev * i;
-            pf_prev = (rhs[j] + cj * w[j]) * i + b * pf_prev;
-            qf_prev = kc[j] * i + b * qf_prev;
+            (pf_prev, qf_prev) = e.row(j, kl_prev, &mut cp_prev, &mut carry, (pf_prev, qf_prev));
             pf[j] = pf_prev;
             qf[j] = qf_prev;
             kl_prev = if j + 1 < n { kl[j] } else { 0.0 };
@@ -104,35 +100,16 @@ pub(super) fn forward(
         let (mut cp_prev, mut pf_prev, mut qf_prev, mut kl_prev) = if start == 0 {
             (0.0, 0.0, 0.0, 0.0)
         } else {
-            (cp[start - 1], pf[start - 1], qf[start - 1], kl[start - 1])
+            (e.cp[start - 1], pf[start - 1], qf[start - 1], kl[start - 1])
         };
         // Whether the factor of the row above changed in this sweep.
-        let mut carry = start == 0 && dprev[0].is_nan();
+        let mut carry = start == 0 && e.dprev[0].is_nan();
         let mut end = n;
         for j in start..n {
             while next < starts.len() && starts[next] <= j {
                 next += 1;
             }
-            let cj = if active[j] { c_asp } else { 0.0 };
-            let d = diag[j] + cj;
-            let i = if carry || d.to_bits() != dprev[j].to_bits() {
-                let i = 1.0 / (d + kl_prev * cp_prev);
-                let c = if j + 1 < n { -kl[j] * i } else { 0.0 };
-                carry = c.to_bits() != cp[j].to_bits();
-                cp[j] = c;
-                inv[j] = i;
-                dprev[j] = d;
-                i
-            } else {
-                carry = false;
-                inv[j]
-            };
-            cp_prev = cp[j];
-            // kl_prev i is off the dependency chain: one multiply and one add
-            // per row on it instead of two multiplies and an add.
-            let b = kl_prev * i;
-            pf_prev = (rhs[j] + cj * w[j]) * i + b * pf_prev;
-            qf_prev = kc[j] * i + b * qf_prev;
+            (pf_prev, qf_prev) = e.row(j, kl_prev, &mut cp_prev, &mut carry, (pf_prev, qf_prev));
             let changed_here = starts.get(next.wrapping_sub(1)) == Some(&j);
             if !changed_here
                 && !carry
@@ -150,6 +127,60 @@ pub(super) fn forward(
         if end == n {
             break;
         }
+    }
+}
+
+/// The rows and pivots of [`forward`]'s elimination.
+struct Elim<'a> {
+    n: usize,
+    c_asp: f64,
+    diag: &'a [f64],
+    rhs: &'a [f64],
+    kc: &'a [f64],
+    kl: &'a [f64],
+    w: &'a [f64],
+    active: &'a [bool],
+    cp: &'a mut [f64],
+    inv: &'a mut [f64],
+    dprev: &'a mut [f64],
+}
+
+impl Elim<'_> {
+    /// Row j's pivot (reused where its diagonal and the factor above are
+    /// bitwise what the last solve saw; `carry`: the factor above changed
+    /// in this sweep) and its two eliminated right sides from the row
+    /// above's `(pf, qf)`.
+    #[inline(always)]
+    fn row(
+        &mut self,
+        j: usize,
+        kl_prev: f64,
+        cp_prev: &mut f64,
+        carry: &mut bool,
+        (pf, qf): (f64, f64),
+    ) -> (f64, f64) {
+        let cj = if self.active[j] { self.c_asp } else { 0.0 };
+        let d = self.diag[j] + cj;
+        let i = if *carry || d.to_bits() != self.dprev[j].to_bits() {
+            let i = 1.0 / (d + kl_prev * *cp_prev);
+            let c = if j + 1 < self.n { -self.kl[j] * i } else { 0.0 };
+            *carry = c.to_bits() != self.cp[j].to_bits();
+            self.cp[j] = c;
+            self.inv[j] = i;
+            self.dprev[j] = d;
+            i
+        } else {
+            *carry = false;
+            self.inv[j]
+        };
+        *cp_prev = self.cp[j];
+        // kl_prev i is off the dependency chain: one multiply and one add
+        // per row on it instead of two multiplies and an add.
+        let b = kl_prev * i;
+        (
+            (self.rhs[j] + cj * self.w[j]) * i + b * pf,
+            self.kc[j] * i + b * qf,
+        )
     }
 }
 
