@@ -258,20 +258,7 @@ impl ArmPass {
         if self.chunks.is_empty() {
             return (sds * ds * self.ca_sum, 0.0, 0.0);
         }
-        let f = &mut f[..LANES * self.chunks.len()];
-        let inv_c = if RAMP {
-            &inv_c[..LANES * self.chunks.len()]
-        } else {
-            &[]
-        };
-        let tail = self.arms % LANES;
-        let args = Lanes {
-            tail,
-            sds,
-            ds,
-            inv_s,
-            r,
-        };
+        let (f, inv_c, args) = self.lanes::<RAMP>(f, inv_c, ds, sds, inv_s, r);
         #[cfg(target_arch = "x86_64")]
         let [vd, vh, ve] = if SIMD {
             // SAFETY: the caller guarantees AVX and FMA.
@@ -461,12 +448,26 @@ impl ArmPass {
         inv_c: &[f64],
     ) -> [std::arch::x86_64::__m256d; 3] {
         debug_assert!(!self.chunks.is_empty());
-        let f = &mut f[..LANES * self.chunks.len()];
-        let inv_c = if RAMP {
-            &inv_c[..LANES * self.chunks.len()]
-        } else {
-            &[]
-        };
+        let (f, inv_c, args) = self.lanes::<RAMP>(f, inv_c, ds, sds, inv_s, r);
+        // SAFETY: passed on from the caller.
+        unsafe { chunks_avx_lanes::<RAMP>(f, &self.chunks, inv_c, args) }
+    }
+
+    /// A block's forces and (`RAMP`) energy weights cut to its whole
+    /// chunks, and the kernels' scalars.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn lanes<'f, 'c, const RAMP: bool>(
+        &self,
+        f: &'f mut [f64],
+        inv_c: &'c [f64],
+        ds: f64,
+        sds: f64,
+        inv_s: f64,
+        r: f64,
+    ) -> (&'f mut [f64], &'c [f64], Lanes) {
+        let span = LANES * self.chunks.len();
+        let inv_c = if RAMP { &inv_c[..span] } else { &[] };
         let args = Lanes {
             tail: self.arms % LANES,
             sds,
@@ -474,8 +475,7 @@ impl ArmPass {
             inv_s,
             r,
         };
-        // SAFETY: passed on from the caller.
-        unsafe { chunks_avx_lanes::<RAMP>(f, &self.chunks, inv_c, args) }
+        (&mut f[..span], inv_c, args)
     }
 
     /// Whether the block has no arm in state (every arm lumped).

@@ -445,7 +445,8 @@ struct Four<'a, 't> {
 }
 
 /// Blocks j..j + 4 of the column pass (`LINK` false) or the link pass, in
-/// four lanes: each block's arms, then the four blocks' lane sums summed
+/// four lanes, on a table whose rows have arms in state (every row of a
+/// table has as many, so the passes ask the first): each block's arms, then the four blocks' lane sums summed
 /// across lanes at once ([`arm::sum_lanes_of_four`]) and the lumped fast
 /// arms, each lane the per-block code's operations in its order. `x` is
 /// [ds, the kernel's s ds, its 1/s, the block's 1/s, the block's s ds] per
@@ -504,9 +505,6 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
             } else {
                 row.column_stiffness
             };
-            if row.column.is_empty() {
-                continue;
-            }
             let r = if RAMP { b.ramp.0[j + c] } else { 1.0 };
             let k = j + c;
             let [d, h, e] = row.column.lanes_avx::<RAMP>(

@@ -462,7 +462,6 @@ impl Chain {
         refresh: Option<&ArmTable>,
     ) -> f64 {
         debug_assert!(!self.ramp.pending, "a ramp is settled by a step first");
-        let mut prev_old = 0.0;
         let mut rf = 0.0;
         let mut soft = 0.0;
         for j in 0..self.n {
@@ -475,7 +474,7 @@ impl Chain {
             self.inv_scale[j] = 1.0 / self.scale[j];
             if j > 0 {
                 let l = j - 1;
-                soft += self.scale_link(model, l, 0.5 * (prev_old + old));
+                soft += self.scale_link(model, l);
                 if let Some(table) = refresh {
                     self.refresh_link(model, table, l);
                 }
@@ -486,7 +485,6 @@ impl Chain {
             if let Some(table) = refresh {
                 self.refresh_column(model, table, j);
             }
-            prev_old = old;
         }
         self.rim_force = rf;
         self.col_total_valid = true;
@@ -516,12 +514,12 @@ impl Chain {
         (1.0 - r) * e
     }
 
-    /// Moves link l to the mean scale of its two EREs (its scale was
-    /// `old_link`), scaling its forces at fixed stretch by the ratio r of
-    /// the scales; returns the softening work (1 - r) E_s of its springs, J.
+    /// Moves link l to the mean scale of its two EREs (their new scales
+    /// set), scaling its forces at fixed stretch by the ratio r of the
+    /// scales; returns the softening work (1 - r) E_s of its springs, J.
     #[inline]
-    fn scale_link(&mut self, model: &ChainModel, l: usize, old_link: f64) -> f64 {
-        let inv_old = self.inv_link_s[l];
+    fn scale_link(&mut self, model: &ChainModel, l: usize) -> f64 {
+        let (old_link, inv_old) = (self.link_s[l], self.inv_link_s[l]);
         self.link_s[l] = self.link_scale(l);
         self.inv_link_s[l] = 1.0 / self.link_s[l];
         let r = ratio(self.link_s[l], old_link, inv_old);
@@ -594,10 +592,10 @@ impl Chain {
         let (r_link, k_link) = (&mut p.r_link[..nl], &mut p.k_link[..nl]);
         let mut rf = 0.0;
         let mut soft = 0.0;
-        // Branch-free, and two divisions per ERE (the new scales'
-        // reciprocals) instead of five: this loop runs before every ramped
-        // step, and its divisions were most of its cost. A block whose
-        // scale stays gets r = 1 and weight 0, which change nothing.
+        // Branch-free, with two divisions per ERE (the new scales'
+        // reciprocals; the ratios multiply by the old ones kept in
+        // `inv_scale` and `inv_link_s`). A block whose scale stays gets
+        // r = 1 and weight 0, which change nothing.
         for j in 0..n {
             let (old, inv_old) = (scale[j], inv_scale[j]);
             let r = ratio(new_scale[j], old, inv_old);

@@ -145,8 +145,8 @@ impl Chain {
         // The end rows with their one link; the rows between, which have
         // both, in a loop without branches (the compiler vectorises it),
         // each the same additions in the same order.
-        for j in [0, n.saturating_sub(1)] {
-            if j < n {
+        if n > 0 {
+            for j in [0, n - 1] {
                 (diag[j], rhs[j]) = row(j);
             }
         }

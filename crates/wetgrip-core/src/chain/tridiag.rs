@@ -79,7 +79,7 @@ pub(super) fn forward(
         inv,
         dprev,
     };
-    if changes.is_none() {
+    let Some(starts) = changes else {
         // Every row, without the windows' bookkeeping: the sweep every step
         // starts with, the same operations in the same order.
         let (mut cp_prev, mut pf_prev, mut qf_prev, mut kl_prev) = (0.0, 0.0, 0.0, 0.0);
@@ -92,8 +92,7 @@ pub(super) fn forward(
         }
         windows.push((0, n));
         return;
-    }
-    let starts = changes.unwrap_or_default();
+    };
     let mut next = 0;
     while next < starts.len() {
         let start = starts[next];

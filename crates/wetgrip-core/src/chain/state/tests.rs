@@ -37,6 +37,36 @@ fn random_chain(seed: u64) -> (ChainModel, ArmTable, Chain, SplitMix64) {
     (model, table, chain, rng)
 }
 
+/// Kraus scales for a ramp step on `n` EREs: every `stay_every`-th keeps
+/// scale 1, the others are drawn from 0.6-1.4.
+fn ramp_scales(rng: &mut SplitMix64, n: usize, stay_every: usize) -> Vec<f64> {
+    (0..n)
+        .map(|j| {
+            if j % stay_every == 0 {
+                1.0
+            } else {
+                0.6 + 0.8 * rng.next_f64()
+            }
+        })
+        .collect()
+}
+
+/// The step of the ramp tests: 2 us, quasi-static (the chains have no mass).
+fn step_params<'a>(
+    model: &'a ChainModel,
+    table: &'a ArmTable,
+    two_threads: bool,
+) -> crate::chain::step::StepParams<'a> {
+    crate::chain::step::StepParams {
+        model,
+        table,
+        dt_s: 2e-6,
+        integrator: crate::chain::integrator::GenAlpha::new(0.8),
+        max_iterations: 50,
+        two_threads,
+    }
+}
+
 /// The penetration module's fused rescale and refresh gives bitwise
 /// what [`Chain::rescale`] (without booking) and then
 /// [`Chain::refresh_history`] give, on a chain with arbitrary forces,
@@ -164,8 +194,7 @@ fn ramp_rescale_equals_rescale_and_refresh() {
 /// part plus the step's) to 1e-12; on one thread and two alike, bitwise.
 #[test]
 fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it() {
-    use crate::chain::integrator::GenAlpha;
-    use crate::chain::step::{RimDrive, StepParams};
+    use crate::chain::step::RimDrive;
     let (model, table, mut chain, mut rng) = random_chain(9);
     let n = model.n;
     chain.refresh_history(&model, &table);
@@ -175,15 +204,7 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it() {
             assert!((x - y).abs() <= tol * scale, "{what} {i}: {x} vs {y}");
         }
     };
-    let scales: Vec<f64> = (0..n)
-        .map(|j| {
-            if j % 4 == 0 {
-                1.0
-            } else {
-                0.6 + 0.8 * rng.next_f64()
-            }
-        })
-        .collect();
+    let scales = ramp_scales(&mut rng, n, 4);
     // The road far below: no contact, the rim held where it is.
     let w = vec![-1.0; n];
     let drive = RimDrive::Position(chain.rim);
@@ -191,14 +212,7 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it() {
         // Settled before the step: the scaling made in a pass of its own.
         let soft = c.ramp_rescale(&model, &scales);
         let soft = if lazy { soft } else { soft + c.settle_ramp() };
-        let params = StepParams {
-            model: &model,
-            table: &table,
-            dt_s: 2e-6,
-            integrator: GenAlpha::new(0.8),
-            max_iterations: 50,
-            two_threads,
-        };
+        let params = step_params(&model, &table, two_threads);
         let out = c.step(&params, &w, drive).unwrap();
         assert!(!c.ramp.pending);
         (c, soft + out.softening, out)
@@ -241,9 +255,8 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it() {
 /// four).
 #[test]
 fn the_passes_avx_code_is_bitwise_their_portable_code() {
-    use crate::chain::integrator::GenAlpha;
     use crate::chain::passes::PORTABLE;
-    use crate::chain::step::{RimDrive, StepParams};
+    use crate::chain::step::RimDrive;
     if !crate::chain::arm::simd_available() {
         eprintln!("no AVX and FMA here: both runs take the portable code");
     }
@@ -251,25 +264,10 @@ fn the_passes_avx_code_is_bitwise_their_portable_code() {
     let n = model.n;
     chain.refresh_history(&model, &table);
     chain.reset_range();
-    let scales: Vec<f64> = (0..n)
-        .map(|j| {
-            if j % 3 == 0 {
-                1.0
-            } else {
-                0.6 + 0.8 * rng.next_f64()
-            }
-        })
-        .collect();
+    let scales = ramp_scales(&mut rng, n, 3);
     let w = vec![-1.0; n];
     let drive = RimDrive::Position(chain.rim - 1e-5);
-    let params = StepParams {
-        model: &model,
-        table: &table,
-        dt_s: 2e-6,
-        integrator: GenAlpha::new(0.8),
-        max_iterations: 50,
-        two_threads: false,
-    };
+    let params = step_params(&model, &table, false);
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     for ramp in [false, true] {
         let run = |portable: bool| {
@@ -306,9 +304,11 @@ fn the_passes_avx_code_is_bitwise_their_portable_code() {
         assert_eq!(a.rim_force.to_bits(), b.rim_force.to_bits());
         assert_eq!(out_a.dissipation.to_bits(), out_b.dissipation.to_bits());
         assert_eq!(out_a.softening.to_bits(), out_b.softening.to_bits());
+        assert_eq!(soft_a.to_bits(), soft_b.to_bits());
         assert_eq!(
-            (soft_a.to_bits(), ramp),
-            (soft_b.to_bits(), out_a.softening != 0.0)
+            out_a.softening != 0.0,
+            ramp,
+            "a pending ramp's arm softening"
         );
     }
 }
