@@ -81,8 +81,10 @@ fn main() {
     chain.set_road(&model, &w);
     let t_load = settings.contact_length_m() / v;
     let dt_p = t_load / settings.penetration_steps as f64;
-    let mut table = ArmTable::new(&model, 293.15, dt_p, usize::MAX);
-    chain.relayout(&model, table.fast());
+    // The slow arms the production run lumps at this velocity.
+    let slow = model.slow_arms_for(293.15, t_load + settings.slide_m / v, model.arms());
+    let mut table = ArmTable::with_slow(&model, 293.15, dt_p, usize::MAX, slow);
+    chain.relayout(&model, &table);
     table.ensure(0, &model);
     chain.refresh_history(&model, &table);
     for k in 1..=settings.penetration_steps {
@@ -103,8 +105,8 @@ fn main() {
             .unwrap();
     }
     let dt = shift / v;
-    let mut table = ArmTable::new(&model, 293.15, dt, chain.fast());
-    chain.relayout(&model, table.fast());
+    let mut table = ArmTable::with_slow(&model, 293.15, dt, chain.fast(), chain.slow());
+    chain.relayout(&model, &table);
     table.ensure(0, &model);
     chain.refresh_history(&model, &table);
     let friction = StepParams {
@@ -128,7 +130,9 @@ fn main() {
     }
     let per_step = t.elapsed().as_secs_f64() / steps as f64;
     println!(
-        "structured step, N = {n}, {arms} arms: {:.3} ms per step, {:.2} ns per ERE per arm per step (columns and links), {:.2} active-set solves per step",
+        "structured step, N = {n}, {arms} arms ({} lumped as pure dampers, {} as slow): {:.3} ms per step, {:.2} ns per ERE per arm per step (columns and links), {:.2} active-set solves per step",
+        chain.fast(),
+        chain.slow(),
         per_step * 1e3,
         per_step / (n * arms) as f64 * 1e9,
         iterations as f64 / steps as f64

@@ -98,17 +98,182 @@ pub struct ArmRow {
     /// a_T / dt, 1/s: a fast arm's force after a step with stretch
     /// increment ds at strain scale s is c_i tau_ref_i W, W = (a_T / dt) s ds.
     pub fast_rate: f64,
+    /// Half the reduced step, (dt / a_T) / 2, s: the slow arms' integral
+    /// G = int u dxi grows by it times (u + u') (see [`SlowSums`]).
+    pub slow_half_h: f64,
+    /// A column's coefficient of its new compression in the next step's
+    /// history term at unit strain scale, N/m: `column_stiffness` less the
+    /// slow arms' (sum c_i - sum (c_i / tau_ref_i) h / 2), plus their
+    /// (sum c_i / tau_ref_i) h / 2; the same as `column_stiffness` without
+    /// slow arms.
+    pub column_memory: f64,
+    /// The same for a link, N/m.
+    pub link_memory: f64,
 }
 
 /// The value below which exp(-dt/tau) makes an arm a pure damper.
 ///
 /// Such an arm forgets its force within the step: its new force is
-/// a f + c g s ds with a f below 1e-20 of the force the step's stretch gives,
-/// and g = (1 - a) tau / dt. Dropping terms of that relative size leaves
+/// a f + c g s ds with a f at most 1e-6 of the arm's force (a pure damper's
+/// f is c tau ds / dt, so f / (c g ds) stays near 1 from step to step), and
+/// g = (1 - a) tau / dt. Dropping terms of that relative size leaves
 /// f = c tau_ref (a_T / dt) s ds, the same shape c_i tau_ref_i for every
 /// fast arm: one value W per column or link carries them all, whatever
 /// the temperature bin or step size. They need no state of their own.
-pub const FAST_A: f64 = 1e-20;
+/// (The bound was 1e-20 before; 1e-6 lumps one more arm at most velocities
+/// of the paper defaults and moved mu, mu_work and depth there by 1e-11.)
+pub const FAST_A: f64 = 1e-6;
+
+/// The reduced time since the chain was at rest, as a fraction of an arm's
+/// reference relaxation time, up to which the chain lumps the arm as slow.
+///
+/// In reduced time xi (dxi = dt / a_T, so heating is exact), an arm that
+/// starts at rest has `u - z = sum_k (-1/tau)^k G_k`, G_0 = u and
+/// G_k = int G_(k-1) dxi: an alternating series whose terms shrink by xi /
+/// tau. The lump keeps k = 0 and 1, so its force `c (u - G_1 / tau)` is off
+/// by at most `(xi / tau)^2 / 2` of c max|u|: 4.5e-6 at this bound. Every
+/// slow arm of a column then shares its one state G_1 (see [`SlowSums`]).
+pub const SLOW_XI: f64 = 3e-3;
+
+/// The sums over a column's (or link's) slow arms that carry them all:
+/// `b[k] = sum c_i tau_ref_i^-k`. With G the integral of the compression
+/// (or stretch) u over reduced time since rest, arm i's force is
+/// `s c_i (u - G / tau_ref_i)` ([`SLOW_XI`] bounds what that leaves out).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SlowSums {
+    /// sum c_i tau_ref_i^-k for k = 0..3: N/m, N/(m s), N/(m s^2), N/(m s^3).
+    pub b: [f64; 4],
+    /// 2 b[2].
+    pub b2x2: f64,
+}
+
+/// Gauss-Legendre nodes and weights on [0, 1]: (theta, theta^2 / 2, weight),
+/// exact for polynomials of degree 5.
+const GAUSS3: [(f64, f64, f64); 3] = {
+    // sqrt(15) / 10 (sqrt is not const).
+    const R: f64 = 0.387_298_334_620_741_7;
+    const A: f64 = 0.5 - R;
+    const B: f64 = 0.5 + R;
+    [
+        (A, 0.5 * A * A, 5.0 / 18.0),
+        (0.5, 0.125, 8.0 / 18.0),
+        (B, 0.5 * B * B, 5.0 / 18.0),
+    ]
+};
+
+impl SlowSums {
+    /// The sums `b` (see [`ChainModel::slow_sums`](super::model::ChainModel::slow_sums)).
+    pub fn new(b: [f64; 4]) -> SlowSums {
+        SlowSums {
+            b,
+            b2x2: 2.0 * b[2],
+        }
+    }
+
+    /// The slow arms' total force at strain scale `s`, compression `u` (m)
+    /// and integral `g` (m s), N.
+    #[inline]
+    pub fn force(&self, s: f64, u: f64, g: f64) -> f64 {
+        s * (self.b[0] * u - self.b[1] * g)
+    }
+
+    /// The energy of the slow arms' springs, sum f_i^2 / (2 s c_i), J.
+    #[inline]
+    pub fn energy(&self, s: f64, u: f64, g: f64) -> f64 {
+        0.5 * s * (u * (self.b[0] * u - 2.0 * self.b[1] * g) + self.b[2] * (g * g))
+    }
+
+    /// G after a step: `g0 + (h / 2)(u0 + u1)`, exact for u linear in the step.
+    #[inline]
+    pub fn advance(half_h: f64, g0: f64, u0: f64, u1: f64) -> f64 {
+        g0 + half_h * (u0 + u1)
+    }
+
+    /// The slow arms' dissipation over a step (J) in which u goes linearly
+    /// from `u0` to `u1` (m) and G starts at `g0`, reduced step `2 half_h`:
+    /// `s h int_0^1 sum (c_i / tau_i)(u - G / tau_i)^2 dtheta`, each arm's
+    /// f^2 / (s c_i tau_i) with the lumped force, so never negative. The
+    /// integrand is of degree 4 in theta: three Gauss points are exact.
+    #[inline]
+    pub fn dissipation(&self, s: f64, half_h: f64, u0: f64, u1: f64, g0: f64) -> f64 {
+        let h = 2.0 * half_h;
+        let du = u1 - u0;
+        let mut acc = 0.0;
+        for (t, t2, wk) in GAUSS3 {
+            let u = u0 + t * du;
+            let g = g0 + h * (t * u0 + t2 * du);
+            let q = u * (self.b[1] * u - self.b2x2 * g) + self.b[3] * (g * g);
+            acc += wk * q;
+        }
+        let d = (s * h) * acc;
+        // Not f64::max: its choice between -0 and +0 is not the AVX one's.
+        if d > 0.0 {
+            d
+        } else {
+            0.0
+        }
+    }
+
+    /// [`SlowSums::dissipation`] in four lanes, bitwise its numbers (the
+    /// same operations in the same order, no fused multiply-add).
+    ///
+    /// # Safety
+    /// The CPU must have AVX.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub(crate) unsafe fn dissipation_avx(
+        &self,
+        s: std::arch::x86_64::__m256d,
+        half_h: std::arch::x86_64::__m256d,
+        u0: std::arch::x86_64::__m256d,
+        u1: std::arch::x86_64::__m256d,
+        g0: std::arch::x86_64::__m256d,
+    ) -> std::arch::x86_64::__m256d {
+        use std::arch::x86_64::*;
+        // SAFETY: AVX is present (the caller's contract).
+        unsafe {
+            let h = _mm256_mul_pd(_mm256_set1_pd(2.0), half_h);
+            let du = _mm256_sub_pd(u1, u0);
+            let (b1, b2x2, b3) = (
+                _mm256_set1_pd(self.b[1]),
+                _mm256_set1_pd(self.b2x2),
+                _mm256_set1_pd(self.b[3]),
+            );
+            let mut acc = _mm256_setzero_pd();
+            for (t, t2, wk) in GAUSS3 {
+                let (t, t2) = (_mm256_set1_pd(t), _mm256_set1_pd(t2));
+                let u = _mm256_add_pd(u0, _mm256_mul_pd(t, du));
+                let inner = _mm256_add_pd(_mm256_mul_pd(t, u0), _mm256_mul_pd(t2, du));
+                let g = _mm256_add_pd(g0, _mm256_mul_pd(h, inner));
+                let lin = _mm256_sub_pd(_mm256_mul_pd(b1, u), _mm256_mul_pd(b2x2, g));
+                let q = _mm256_add_pd(
+                    _mm256_mul_pd(u, lin),
+                    _mm256_mul_pd(b3, _mm256_mul_pd(g, g)),
+                );
+                acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_set1_pd(wk), q));
+            }
+            let d = _mm256_mul_pd(_mm256_mul_pd(s, h), acc);
+            _mm256_max_pd(d, _mm256_setzero_pd())
+        }
+    }
+
+    /// [`SlowSums::advance`] in four lanes, bitwise its numbers.
+    ///
+    /// # Safety
+    /// The CPU must have AVX.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub(crate) unsafe fn advance_avx(
+        half_h: std::arch::x86_64::__m256d,
+        g0: std::arch::x86_64::__m256d,
+        u0: std::arch::x86_64::__m256d,
+        u1: std::arch::x86_64::__m256d,
+    ) -> std::arch::x86_64::__m256d {
+        use std::arch::x86_64::*;
+        // SAFETY: AVX is present (the caller's contract).
+        unsafe { _mm256_add_pd(g0, _mm256_mul_pd(half_h, _mm256_add_pd(u0, u1))) }
+    }
+}
 
 /// The sums over the fast arms (forces c_i tau_ref_i W) that the step, the
 /// history and the dissipation need, for one temperature bin.

@@ -108,8 +108,8 @@ pub(super) fn run(
     let dt = s.slide_m / (n_s as f64 * c.velocity_m_s);
     // The friction step is the shorter: its pure dampers are among the
     // penetration's, whose lumped forces carry over.
-    let mut table = ArmTable::new(model, c.temperature_k, dt, chain.fast);
-    chain.relayout(model, table.fast());
+    let mut table = ArmTable::with_slow(model, c.temperature_k, dt, chain.fast, chain.slow);
+    chain.relayout(model, &table);
     for j in 0..n {
         table.ensure(chain.bin_col[j], model);
     }
@@ -142,6 +142,7 @@ pub(super) fn run(
         if v.control.cancelled() {
             return Err(ChainError::Cancelled);
         }
+        v.keep_slow_lump(&mut chain, &mut table);
         if ramping {
             let steps_in = (ends[windows.len()] - book.start_step) as f64;
             let part = (step - book.start_step) as f64 / steps_in;

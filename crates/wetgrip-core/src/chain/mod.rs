@@ -97,6 +97,11 @@ pub struct ChainSettings {
     pub max_active_set_iterations: usize,
     /// Most points of the stored deformed shape (2,000; `usize::MAX` keeps every ERE).
     pub shape_points: usize,
+    /// Lump the arms too slow to move in the run (on): every arm whose
+    /// reference relaxation time exceeds the reduced time since rest by
+    /// 1 / [`arm::SLOW_XI`], its force then off by at most 4.5e-6 of
+    /// c_i max|u| (the arms get their state back as heating shortens them).
+    pub lump_slow_arms: bool,
 }
 
 impl Default for ChainSettings {
@@ -123,6 +128,7 @@ impl Default for ChainSettings {
             periodic: false,
             max_active_set_iterations: 100,
             shape_points: run::SHAPE_POINTS,
+            lump_slow_arms: true,
         }
     }
 }

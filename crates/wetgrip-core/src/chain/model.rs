@@ -1,6 +1,6 @@
 //! The constants of the ERE chain (MODEL.md 3), per unit width b = 1 m.
 
-use super::arm::{ArmStep, FAST_A};
+use super::arm::{ArmStep, FAST_A, SLOW_XI};
 use super::ChainSettings;
 use crate::material::Material;
 
@@ -111,6 +111,43 @@ impl ChainModel {
         let (kc, ec) = sums(&self.c_arm);
         let (kl, el) = sums(&self.ck_arm);
         [kc, ec, kl, el]
+    }
+
+    /// The number of arms, slowest first, that [`SLOW_XI`] lets the chain
+    /// lump for a reduced time of `xi_s` (s at the reference temperature):
+    /// xi <= SLOW_XI tau_ref, at most `limit`.
+    pub fn slow_arms(&self, xi_s: f64, limit: usize) -> usize {
+        self.tau_ref_s
+            .iter()
+            .rev()
+            .take_while(|&&tau| xi_s <= SLOW_XI * tau)
+            .count()
+            .min(limit)
+    }
+
+    /// [`ChainModel::slow_arms`] for a run of `duration_s` (s) at `t0_k` (K)
+    /// that never heats: the lump a run starts with (heating only shortens
+    /// the relaxation times, and the chain then gives arms back their state).
+    pub fn slow_arms_for(&self, t0_k: f64, duration_s: f64, limit: usize) -> usize {
+        self.slow_arms(duration_s / self.material.wlf_shift(t0_k), limit)
+    }
+
+    /// sum c_i tau_ref_i^-k, k = 0..3, over the last `slow` arms: the column
+    /// springs' (N/m, N/(m s), N/(m s^2), N/(m s^3)), then the link springs'.
+    pub fn slow_sums(&self, slow: usize) -> [[f64; 4]; 2] {
+        let start = self.arms() - slow;
+        let sums = |c: &[f64]| {
+            let mut b = [0.0f64; 4];
+            for (c, tau) in c[start..].iter().zip(&self.tau_ref_s[start..]) {
+                let mut x = *c;
+                for bk in &mut b {
+                    *bk += x;
+                    x /= tau;
+                }
+            }
+            b
+        };
+        [sums(&self.c_arm), sums(&self.ck_arm)]
     }
 
     /// Highest node frequency with glassy stiffnesses, rad/s (MODEL.md 3):

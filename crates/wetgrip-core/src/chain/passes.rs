@@ -3,7 +3,7 @@
 //! terms, fused in one pass over the arm state (the step's main memory
 //! traffic). Columns and links are independent and may run on two threads.
 
-use super::arm;
+use super::arm::{self, SlowSums};
 use super::model::ChainModel;
 use super::table::ArmTable;
 
@@ -68,6 +68,10 @@ pub(super) struct ColumnPass<'a> {
     pub(super) ramp: Option<(&'a [f64], &'a [f64])>,
     /// 1 / c_i per arm lane (the ramp's energy weights).
     pub(super) inv_c: &'a [f64],
+    /// Each column's slow-arm integral G, m s.
+    pub(super) g: &'a mut [f64],
+    /// The slow arms' sums, when the chain lumps any.
+    pub(super) slow: Option<SlowSums>,
 }
 
 /// What the column pass sums over the columns, in order.
@@ -127,6 +131,7 @@ impl ColumnPass<'_> {
         let (u, w) = (&mut self.u[..n], &mut self.w[..n]);
         let (diss_out, totals) = (&mut self.diss[..n], &mut self.totals[..n]);
         let (stiffness, history) = (&self.stiffness[..n], &mut self.history[..n]);
+        let (g, slow) = (&mut self.g[..n], self.slow);
         let (ratios, weights) = self.ramp.unwrap_or((&[], &[]));
         let (ratios, weights) = if RAMP {
             (&ratios[..n], &weights[..n])
@@ -165,7 +170,7 @@ impl ColumnPass<'_> {
                     let s = _mm256_loadu_pd(scale.as_ptr().add(j));
                     let inv_s = _mm256_loadu_pd(inv_scale.as_ptr().add(j));
                     let sds = _mm256_mul_pd(s, du);
-                    let (d, h, cs) = four_blocks::<RAMP, false>(
+                    let (d, h, [cs, hh]) = four_blocks::<RAMP, false>(
                         Four {
                             table: self.table,
                             bins,
@@ -181,6 +186,18 @@ impl ColumnPass<'_> {
                         [du, sds, inv_s, inv_s, sds],
                         &mut soft,
                     );
+                    let mut hist_new =
+                        _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, loadu4!(&cs)), u_new));
+                    let mut d = d;
+                    if let Some(sl) = &slow {
+                        let (hh, pg) = (loadu4!(&hh), g.as_mut_ptr().add(j));
+                        let (u0, g0) = (_mm256_loadu_pd(u.as_ptr().add(j)), _mm256_loadu_pd(pg));
+                        d = _mm256_add_pd(d, sl.dissipation_avx(s, hh, u0, u_new, g0));
+                        let g1 = SlowSums::advance_avx(hh, g0, u0, u_new);
+                        _mm256_storeu_pd(pg, g1);
+                        let sb1 = _mm256_mul_pd(s, _mm256_set1_pd(sl.b[1]));
+                        hist_new = _mm256_sub_pd(hist_new, _mm256_mul_pd(sb1, g1));
+                    }
                     _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
                     for x in lanes_of!(d) {
                         diss += x;
@@ -200,8 +217,6 @@ impl ColumnPass<'_> {
                     for x in lanes_of!(total) {
                         force += x;
                     }
-                    let hist_new =
-                        _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, loadu4!(&cs)), u_new));
                     _mm256_storeu_pd(hist, hist_new);
                     start += 4;
                 }
@@ -233,10 +248,19 @@ impl ColumnPass<'_> {
             }
             // The fast arms: old forces c_i tau_i W, new ones c_i tau_i W'.
             let (lump, w_old) = (&row.column_fast, w[j]);
-            let d = d + (du * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
+            let mut d = d + (du * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
             let w_new = row.fast_rate * (s * du);
             w[j] = w_new;
             let h = h + w_new * lump.q_a;
+            let mut hist = h - s * row.column_memory * u_new;
+            if let Some(sl) = &slow {
+                // The slow arms: G over the step, their dissipation and history.
+                let (g0, u0, hh) = (g[j], u[j], row.slow_half_h);
+                d += sl.dissipation(s, hh, u0, u_new, g0);
+                let g1 = SlowSums::advance(hh, g0, u0, u_new);
+                g[j] = g1;
+                hist -= s * sl.b[1] * g1;
+            }
             diss_out[j] = d;
             diss += d;
             u[j] = u_new;
@@ -248,7 +272,7 @@ impl ColumnPass<'_> {
             let total = stiffness[j] * u_new + history[j];
             totals[j] = total;
             force += total;
-            history[j] = h - s * row.column_stiffness * u_new;
+            history[j] = hist;
         }
         ColumnSums {
             dissipation: diss,
@@ -277,6 +301,10 @@ pub(super) struct LinkPass<'a> {
     pub(super) ramp: Option<(&'a [f64], &'a [f64])>,
     /// 1 / c_i per arm lane of the column springs (the ramp's energy weights).
     pub(super) inv_c: &'a [f64],
+    /// Each link's slow-arm integral G, m s.
+    pub(super) g: &'a mut [f64],
+    /// The slow arms' sums of the link springs, when the chain lumps any.
+    pub(super) slow: Option<SlowSums>,
 }
 
 impl LinkPass<'_> {
@@ -330,6 +358,7 @@ impl LinkPass<'_> {
             &mut self.diss[..nl],
             &mut self.history[..nl],
         );
+        let (g, slow) = (&mut self.g[..nl], self.slow);
         let (ratios, weights) = self.ramp.unwrap_or((&[], &[]));
         let (ratios, weights) = if RAMP {
             (&ratios[..nl], &weights[..nl])
@@ -364,7 +393,7 @@ impl LinkPass<'_> {
                     // The kernel's scale is s ratio, its inverse inv_s / ratio.
                     let sds = _mm256_mul_pd(_mm256_mul_pd(s, vratio), dd);
                     let inv_k = _mm256_mul_pd(inv_s, vinv_ratio);
-                    let (d, h, ls) = four_blocks::<RAMP, true>(
+                    let (d, h, [ls, hh]) = four_blocks::<RAMP, true>(
                         Four {
                             table: self.table,
                             bins,
@@ -380,12 +409,22 @@ impl LinkPass<'_> {
                         [dd, sds, inv_k, inv_s, _mm256_mul_pd(s, dd)],
                         &mut soft,
                     );
+                    let mut hist_new =
+                        _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, loadu4!(&ls)), d_new));
+                    let mut d = d;
+                    if let Some(sl) = &slow {
+                        let (hh, pg) = (loadu4!(&hh), g.as_mut_ptr().add(j));
+                        let g0 = _mm256_loadu_pd(pg);
+                        d = _mm256_add_pd(d, sl.dissipation_avx(s, hh, d_old, d_new, g0));
+                        let g1 = SlowSums::advance_avx(hh, g0, d_old, d_new);
+                        _mm256_storeu_pd(pg, g1);
+                        let sb1 = _mm256_mul_pd(s, _mm256_set1_pd(sl.b[1]));
+                        hist_new = _mm256_sub_pd(hist_new, _mm256_mul_pd(sb1, g1));
+                    }
                     _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
                     for x in lanes_of!(d) {
                         diss += x;
                     }
-                    let hist_new =
-                        _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, loadu4!(&ls)), d_new));
                     _mm256_storeu_pd(history.as_mut_ptr().add(j), hist_new);
                     start += 4;
                 }
@@ -418,13 +457,21 @@ impl LinkPass<'_> {
                 soft += weights[j] * e;
             }
             let (lump, w_old) = (&row.link_fast, w[j]);
-            let d = d + (dd * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
+            let mut d = d + (dd * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
             let w_new = row.fast_rate * (s * dd);
             w[j] = w_new;
             let h = h + w_new * lump.q_a;
+            let mut hist = h - s * row.link_memory * d_new;
+            if let Some(sl) = &slow {
+                let (g0, hh) = (g[j], row.slow_half_h);
+                d += sl.dissipation(s, hh, d_old, d_new, g0);
+                let g1 = SlowSums::advance(hh, g0, d_old, d_new);
+                g[j] = g1;
+                hist -= s * sl.b[1] * g1;
+            }
             diss_out[j] = d;
             diss += d;
-            history[j] = h - s * row.link_stiffness * d_new;
+            history[j] = hist;
         }
         (diss, soft)
     }
@@ -452,7 +499,8 @@ struct Four<'a, 't> {
 /// [ds, the kernel's s ds, its 1/s, the block's 1/s, the block's s ds] per
 /// lane (a link's kernel runs at its scale times `link_ratio`). The row
 /// cache `(bin, row)` is the pass's. Returns (dissipation J, history
-/// sum a f' N, the rows' stiffness sum c g N/m) per lane; adds the ramp's
+/// sum a f' N, [the rows' history coefficients of the new stretch N/m, their
+/// half reduced steps s]) per lane; adds the ramp's
 /// softening to `soft` block by block, and stores the new fast factors.
 ///
 /// # Safety
@@ -468,7 +516,7 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
 ) -> (
     std::arch::x86_64::__m256d,
     std::arch::x86_64::__m256d,
-    [f64; 4],
+    [[f64; 4]; 2],
 ) {
     use std::arch::x86_64::*;
     let [ds, sds, inv_k, inv_s, s_ds] = x;
@@ -477,7 +525,8 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
         let (ds_a, sds_a, inv_a) = (lanes_of!(ds), lanes_of!(sds), lanes_of!(inv_k));
         let zero = _mm256_setzero_pd();
         let mut kv = [[zero; 4]; 3];
-        let (mut ca, mut q_db, mut q_dc, mut q_a, mut rate, mut stiff) = (
+        let (mut ca, mut q_db, mut q_dc, mut q_a, mut rate, mut memory, mut half_h) = (
+            [0.0f64; 4],
             [0.0f64; 4],
             [0.0f64; 4],
             [0.0f64; 4],
@@ -500,11 +549,12 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
             q_dc[c] = lump.q_dc;
             q_a[c] = lump.q_a;
             rate[c] = row.fast_rate;
-            stiff[c] = if LINK {
-                row.link_stiffness
+            memory[c] = if LINK {
+                row.link_memory
             } else {
-                row.column_stiffness
+                row.column_memory
             };
+            half_h[c] = row.slow_half_h;
             let r = if RAMP { b.ramp.0[j + c] } else { 1.0 };
             let k = j + c;
             let [d, h, e] = row.column.lanes_avx::<RAMP>(
@@ -544,6 +594,6 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
         let w_new = _mm256_mul_pd(loadu4!(&rate), s_ds);
         _mm256_storeu_pd(pw, w_new);
         let h = _mm256_add_pd(h, _mm256_mul_pd(w_new, loadu4!(&q_a)));
-        (_mm256_add_pd(d, fast_d), h, stiff)
+        (_mm256_add_pd(d, fast_d), h, [memory, half_h])
     }
 }

@@ -25,8 +25,15 @@ pub(super) fn run(
         .loading_time_s
         .unwrap_or(s.contact_length_m() / c.velocity_m_s);
     let dt_p = t_load / pen_steps as f64;
-    let mut table = ArmTable::new(model, c.temperature_k, dt_p, usize::MAX);
-    chain.relayout(model, table.fast());
+    // The slow arms a run that never heats may lump from rest to its end.
+    let slow = if s.lump_slow_arms {
+        let duration = t_load + s.slide_m / c.velocity_m_s;
+        model.slow_arms_for(c.temperature_k, duration, model.arms())
+    } else {
+        0
+    };
+    let mut table = ArmTable::with_slow(model, c.temperature_k, dt_p, usize::MAX, slow);
+    chain.relayout(model, &table);
     table.ensure(0, model);
     chain.refresh_history(model, &table);
     let mut scales = vec![1.0; n];
@@ -44,6 +51,7 @@ pub(super) fn run(
         if v.control.cancelled() {
             return Err(ChainError::Cancelled);
         }
+        v.keep_slow_lump(&mut chain, &mut table);
         if v.strain {
             // s' follows the strain before every load step's solve.
             strain_scales(model, &chain, &mut scales);

@@ -412,6 +412,32 @@ impl Velocity<'_> {
     }
 }
 
+impl Velocity<'_> {
+    /// Gives the chain's slow arms (fastest first) their state back where
+    /// the next step would take the reduced time past [`super::arm::SLOW_XI`]
+    /// of their relaxation time, moving the chain and `table` to the new
+    /// layout (rare: at most once per arm and run).
+    pub(super) fn keep_slow_lump(&self, chain: &mut Chain, table: &mut ArmTable) {
+        if chain.slow() == 0 {
+            return;
+        }
+        let model = &self.model;
+        // The step adds the hottest bin's reduced step (Chain::step).
+        let next = chain.reduced_time_s() + 2.0 * table.row(chain.bin_hot).slow_half_h;
+        let slow = model.slow_arms(next, chain.slow());
+        if slow == chain.slow() {
+            return;
+        }
+        let bins: Vec<u32> = table.bins().collect();
+        *table = ArmTable::with_slow(model, table.t0_k(), table.dt_s(), chain.fast(), slow);
+        for b in bins {
+            table.ensure(b, model);
+        }
+        chain.relayout(model, table);
+        chain.refresh_history(model, table);
+    }
+}
+
 /// A test's look at every step of a run on its thread: the chain before
 /// and after the step, the model and the step's table.
 #[cfg(test)]
@@ -625,7 +651,14 @@ pub fn run_velocities(
                 ..s.clone()
             },
         );
-        let arms = model.arms() - model.fast_arms(temperature_k, dt);
+        let t_load = s.loading_time_s.unwrap_or(s.contact_length_m() / v);
+        let fast = model.fast_arms(temperature_k, dt);
+        let slow = if s.lump_slow_arms {
+            model.slow_arms_for(temperature_k, t_load + s.slide_m / v, model.arms() - fast)
+        } else {
+            0
+        };
+        let arms = model.arms() - fast - slow;
         (pen + fr) as f64 * (arms as f64 + 8.0)
     };
     let mut order: Vec<usize> = (0..nv).collect();

@@ -6,7 +6,7 @@
 // The chain's arrays are index-parallel.
 #![allow(clippy::needless_range_loop)]
 
-use super::arm::LANES;
+use super::arm::{SlowSums, LANES};
 use super::model::ChainModel;
 use super::table::ArmTable;
 use super::tridiag::SUM_BLOCK;
@@ -21,8 +21,12 @@ pub struct Chain {
     /// Arms lumped as pure dampers (fastest first; see [`arm::FAST_A`]):
     /// their forces are c_i tau_ref_i times `w_col` or `w_link`.
     pub(super) fast: usize,
-    /// Stride of the arm blocks in `f_col` and `f_link`: the arms after the
-    /// fast ones, no padding (the arm state is the step's main memory traffic).
+    /// Arms lumped as slow (slowest last; see [`super::arm::SLOW_XI`]): their
+    /// forces are s c_i (u - G / tau_ref_i) with G in `g_col` or `g_link`.
+    pub(super) slow: usize,
+    /// Stride of the arm blocks in `f_col` and `f_link`: the arms between
+    /// the fast and the slow ones, no padding (the arm state is the step's
+    /// main memory traffic).
     pub(super) stride: usize,
     /// The arm kernel's block span (`na` in whole chunks of four).
     pub(super) span: usize,
@@ -48,6 +52,18 @@ pub struct Chain {
     pub(super) w_link: Vec<f64>,
     /// `ChainModel::fast_sums` of the fast arms.
     pub(super) fast_sums: [f64; 4],
+    /// Each column's integral of its compression over reduced time since
+    /// rest, G = int u dxi, m s (slow arms only).
+    pub(super) g_col: Vec<f64>,
+    /// Each link's integral of its stretch likewise, m s.
+    pub(super) g_link: Vec<f64>,
+    /// The slow arms' sums, of the column springs and of the link springs.
+    pub(super) slow_sums: [SlowSums; 2],
+    /// Reduced time since rest, s: at least every column's and link's (each
+    /// step adds the hottest bin's), what [`super::arm::SLOW_XI`] bounds.
+    pub(super) xi: f64,
+    /// The hottest arm-table bin of any column or link.
+    pub(super) bin_hot: u32,
     /// Node velocities, m/s (inertia only).
     pub(super) vel: Vec<f64>,
     /// Node accelerations, m/s^2 (inertia only).
@@ -144,6 +160,17 @@ impl Chain {
         self.fast
     }
 
+    /// Arms lumped as slow.
+    pub fn slow(&self) -> usize {
+        self.slow
+    }
+
+    /// Reduced time since rest that the slow lump has run, s (see
+    /// [`super::arm::SLOW_XI`]).
+    pub fn reduced_time_s(&self) -> f64 {
+        self.xi
+    }
+
     /// The contact active set, one flag per node.
     pub fn active(&self) -> &[bool] {
         &self.active
@@ -163,11 +190,17 @@ impl Chain {
             n,
             na,
             fast: 0,
+            slow: 0,
             stride,
             span,
             w_col: vec![0.0; n],
             w_link: vec![0.0; nl],
             fast_sums: [0.0; 4],
+            g_col: vec![0.0; n],
+            g_link: vec![0.0; nl],
+            slow_sums: [SlowSums::default(); 2],
+            xi: 0.0,
+            bin_hot: 0,
             y: vec![y0_m; n],
             u: vec![0.0; n],
             rim: rim_m,
@@ -219,7 +252,7 @@ impl Chain {
                 windows: Vec::with_capacity(n),
                 has_previous: false,
             },
-            inv_c: padded_inv_c(model, 0, span),
+            inv_c: padded_inv_c(model, 0, 0, span),
             col_total: vec![0.0; n],
             col_total_valid: false,
             ramp: PendingRamp {
@@ -236,6 +269,8 @@ impl Chain {
     pub fn column_arm_force(&self, model: &ChainModel, j: usize, i: usize) -> f64 {
         if i < self.fast {
             model.c_arm[i] * model.tau_ref_s[i] * self.w_col[j]
+        } else if i >= self.na - self.slow {
+            self.scale[j] * model.c_arm[i] * (self.u[j] - self.g_col[j] / model.tau_ref_s[i])
         } else {
             self.f_col[j * self.stride + i - self.fast]
         }
@@ -245,6 +280,9 @@ impl Chain {
     pub fn link_arm_force(&self, model: &ChainModel, j: usize, i: usize) -> f64 {
         if i < self.fast {
             model.ck_arm[i] * model.tau_ref_s[i] * self.w_link[j]
+        } else if i >= self.na - self.slow {
+            let tau = model.tau_ref_s[i];
+            self.link_s[j] * model.ck_arm[i] * (self.stretch(j) - self.g_link[j] / tau)
         } else {
             self.f_link[j * self.stride + i - self.fast]
         }
@@ -272,42 +310,53 @@ impl Chain {
         self.track_range = true;
     }
 
-    /// Moves to a table that lumps `fast` arms (its [`ArmTable::fast`]).
-    /// Arms that stop being lumped get their forces back as state; arms can
-    /// start being lumped only while the chain is relaxed (no arm force),
-    /// since a lump holds forces of one fixed shape.
-    pub fn relayout(&mut self, model: &ChainModel, fast: usize) {
+    /// Moves to the layout of `table`: its fast arms lumped as pure
+    /// dampers, its slow ones as slow arms. Arms that stop being lumped get
+    /// their forces back as state; arms can start being lumped only at rest
+    /// (no arm force, no compression: a fast lump holds forces of one fixed
+    /// shape, and a slow one's series starts from rest).
+    pub fn relayout(&mut self, model: &ChainModel, table: &ArmTable) {
         debug_assert!(!self.ramp.pending, "a ramp is settled by a step first");
-        if fast == self.fast {
+        let (fast, slow) = (table.fast(), table.slow());
+        if fast == self.fast && slow == self.slow {
             return;
         }
-        let relaxed = self.f_col.iter().chain(&self.f_link).all(|&f| f == 0.0)
-            && self.w_col.iter().chain(&self.w_link).all(|&w| w == 0.0);
-        assert!(
-            fast < self.fast || relaxed,
-            "arms can start being lumped only on a relaxed chain"
-        );
         let (na, nl) = (self.na, self.n.saturating_sub(1));
+        let at_rest = self.f_col.iter().chain(&self.f_link).all(|&f| f == 0.0)
+            && self.w_col.iter().chain(&self.w_link).all(|&w| w == 0.0)
+            && self.u.iter().all(|&u| u == 0.0)
+            && (0..nl).all(|j| self.stretch(j) == 0.0);
+        assert!(
+            (fast <= self.fast && slow <= self.slow) || at_rest,
+            "arms can start being lumped only at rest"
+        );
         let col = self.column_arm_forces(model);
         let link = self.link_arm_forces(model);
-        let stride = na - fast;
+        let stride = na - fast - slow;
         let span = stride.div_ceil(LANES) * LANES;
         let pad = span - stride;
         self.f_col = vec![0.0; self.n * stride + pad];
         self.f_link = vec![0.0; nl * stride + pad];
         for j in 0..self.n {
             self.f_col[j * stride..(j + 1) * stride]
-                .copy_from_slice(&col[j * na + fast..(j + 1) * na]);
+                .copy_from_slice(&col[j * na + fast..(j + 1) * na - slow]);
         }
         for j in 0..nl {
             self.f_link[j * stride..(j + 1) * stride]
-                .copy_from_slice(&link[j * na + fast..(j + 1) * na]);
+                .copy_from_slice(&link[j * na + fast..(j + 1) * na - slow]);
+        }
+        if slow == 0 || at_rest {
+            self.g_col.fill(0.0);
+            self.g_link.fill(0.0);
+            self.xi = 0.0;
         }
         self.fast = fast;
+        self.slow = slow;
         self.stride = stride;
         self.span = span;
         self.fast_sums = model.fast_sums(fast);
-        self.inv_c = padded_inv_c(model, fast, span);
+        self.slow_sums = model.slow_sums(slow).map(SlowSums::new);
+        self.inv_c = padded_inv_c(model, fast, slow, span);
         self.col_total_valid = false;
     }
 
@@ -341,7 +390,8 @@ impl Chain {
         let s = self.scale[j];
         let f = &self.f_col[j * self.stride..(j + 1) * self.stride];
         let h = row.column.dot_a(f) + self.w_col[j] * row.column_fast.q_a;
-        self.hc[j] = h - s * row.column_stiffness * self.u[j];
+        let b1 = self.slow_sums[0].b[1];
+        self.hc[j] = h - s * row.column_memory * self.u[j] - s * b1 * self.g_col[j];
         self.kc[j] = s * (model.c0 + row.column_stiffness);
     }
 
@@ -351,7 +401,8 @@ impl Chain {
         let s = self.link_scale(j);
         let g = &self.f_link[j * self.stride..(j + 1) * self.stride];
         let h = row.column.dot_a(g) + self.w_link[j] * row.link_fast.q_a;
-        self.hl[j] = h - s * row.link_stiffness * self.stretch(j);
+        let b1 = self.slow_sums[1].b[1];
+        self.hl[j] = h - s * row.link_memory * self.stretch(j) - s * b1 * self.g_link[j];
         self.kl[j] = s * (model.ck0 + row.link_stiffness);
     }
 
@@ -372,7 +423,8 @@ impl Chain {
             .iter()
             .sum::<f64>()
             + self.w_col[j] * self.fast_sums[0];
-        self.scale[j] * model.c0 * self.u[j] + f
+        let (s, u) = (self.scale[j], self.u[j]);
+        s * model.c0 * u + f + self.slow_sums[0].force(s, u, self.g_col[j])
     }
 
     /// Net internal force per node, f_col - (g_j - g_(j-1)) - f_contact (inertia's history).
@@ -382,13 +434,16 @@ impl Chain {
         for j in 0..n {
             let f: f64 = self.f_col[j * lanes..(j + 1) * lanes].iter().sum::<f64>()
                 + self.w_col[j] * self.fast_sums[0];
-            self.f_int[j] = self.scale[j] * model.c0 * self.u[j] + f - self.fc[j];
+            let (s, u) = (self.scale[j], self.u[j]);
+            let slow = self.slow_sums[0].force(s, u, self.g_col[j]);
+            self.f_int[j] = s * model.c0 * u + f + slow - self.fc[j];
         }
         for j in 0..n.saturating_sub(1) {
             let s = self.link_scale(j);
             let g: f64 = self.f_link[j * lanes..(j + 1) * lanes].iter().sum::<f64>()
                 + self.w_link[j] * self.fast_sums[2]
-                + s * model.ck0 * self.stretch(j);
+                + s * model.ck0 * self.stretch(j)
+                + self.slow_sums[1].force(s, self.stretch(j), self.g_link[j]);
             self.f_int[j] -= g;
             self.f_int[j + 1] += g;
         }
@@ -410,6 +465,7 @@ impl Chain {
             }
             // Fast arms: sum (c_i tau_i W)^2 / (2 s c_i).
             e += 0.5 * self.w_col[j] * self.w_col[j] * self.fast_sums[1] / s;
+            e += self.slow_sums[0].energy(s, self.u[j], self.g_col[j]);
             let pen = self.w[j] - self.y[j];
             if self.active[j] {
                 e += 0.5 * model.c_asp * pen * pen;
@@ -432,6 +488,7 @@ impl Chain {
                 e += 0.5 * g * g / (s * c);
             }
             e += 0.5 * self.w_link[j] * self.w_link[j] * self.fast_sums[3] / s;
+            e += self.slow_sums[1].energy(s, d, self.g_link[j]);
         }
         e
     }
@@ -509,7 +566,8 @@ impl Chain {
         }
         let w = self.w_col[j];
         let e = 0.5 * old * model.c0 * self.u[j] * self.u[j]
-            + 0.5 * (arms + w * w * self.fast_sums[1]) / old;
+            + 0.5 * (arms + w * w * self.fast_sums[1]) / old
+            + self.slow_sums[0].energy(old, self.u[j], self.g_col[j]);
         self.w_col[j] *= r;
         (1.0 - r) * e
     }
@@ -540,7 +598,8 @@ impl Chain {
             let (d, w) = (self.stretch(l), self.w_link[l]);
             // The link springs are link_ratio times the column's.
             let e = 0.5 * old_link * model.ck0 * d * d
-                + 0.5 * (arms / model.link_ratio + w * w * self.fast_sums[3]) / old_link;
+                + 0.5 * (arms / model.link_ratio + w * w * self.fast_sums[3]) / old_link
+                + self.slow_sums[1].energy(old_link, d, self.g_link[l]);
             (1.0 - r) * e
         } else {
             0.0
@@ -578,6 +637,8 @@ impl Chain {
         let (links, half_inv_ratio) = (model.has_links(), 0.5 / model.link_ratio);
         let new_scale = &new_scale[..n];
         let (u, y) = (&self.u[..n], &self.y[..n]);
+        let (g_col, g_link) = (&self.g_col[..n], &self.g_link[..nl]);
+        let [slow_col, slow_link] = self.slow_sums;
         let (scale, inv_scale) = (&mut self.scale[..n], &mut self.inv_scale[..n]);
         let (link_s, inv_link_s) = (&mut self.link_s[..nl], &mut self.inv_link_s[..nl]);
         let (w_col, hc, kc) = (&mut self.w_col[..n], &mut self.hc[..n], &mut self.kc[..n]);
@@ -600,7 +661,9 @@ impl Chain {
             let (old, inv_old) = (scale[j], inv_scale[j]);
             let r = ratio(new_scale[j], old, inv_old);
             let (uj, w) = (u[j], w_col[j]);
-            let e = 0.5 * old * c0 * uj * uj + 0.5 * (w * w * fs1) * inv_old;
+            let e = 0.5 * old * c0 * uj * uj
+                + 0.5 * (w * w * fs1) * inv_old
+                + slow_col.energy(old, uj, g_col[j]);
             soft += (1.0 - r) * e;
             r_col[j] = r;
             k_col[j] = (1.0 - r) * 0.5 * inv_old;
@@ -618,7 +681,9 @@ impl Chain {
                 let r = ratio(link_s[l], old_link, inv_old_link);
                 if links {
                     let (d, w) = (y[j] - y[l], w_link[l]);
-                    let e = 0.5 * old_link * ck0 * d * d + 0.5 * (w * w * fs3) * inv_old_link;
+                    let e = 0.5 * old_link * ck0 * d * d
+                        + 0.5 * (w * w * fs3) * inv_old_link
+                        + slow_link.energy(old_link, d, g_link[l]);
                     soft += (1.0 - r) * e;
                     k_link[l] = (1.0 - r) * half_inv_ratio * inv_old_link;
                 } else {
@@ -700,10 +765,10 @@ fn ratio(new: f64, old: f64, inv_old: f64) -> f64 {
     }
 }
 
-/// 1 / c_i of the column arms after the first `fast`, `span` long with
-/// zeros past them.
-fn padded_inv_c(model: &ChainModel, fast: usize, span: usize) -> Vec<f64> {
-    let mut v = model.inv_c_arm[fast..].to_vec();
+/// 1 / c_i of the column arms after the first `fast` and before the last
+/// `slow`, `span` long with zeros past them.
+fn padded_inv_c(model: &ChainModel, fast: usize, slow: usize, span: usize) -> Vec<f64> {
+    let mut v = model.inv_c_arm[fast..model.arms() - slow].to_vec();
     v.resize(span, 0.0);
     v
 }

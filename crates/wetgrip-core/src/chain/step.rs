@@ -90,8 +90,8 @@ impl Chain {
         } = *params;
         let ga = integrator;
         assert_eq!(
-            table.fast(),
-            self.fast,
+            (table.fast(), table.slow()),
+            (self.fast, self.slow),
             "the chain is laid out for its table"
         );
         let n = self.n;
@@ -320,6 +320,8 @@ impl Chain {
                 .pending
                 .then_some((&self.ramp.r_col[..], &self.ramp.k_col[..])),
             inv_c: &self.inv_c,
+            g: &mut self.g_col,
+            slow: (self.slow > 0).then_some(self.slow_sums[0]),
         };
         let links = LinkPass {
             model,
@@ -340,6 +342,8 @@ impl Chain {
                 .pending
                 .then_some((&self.ramp.r_link[..], &self.ramp.k_link[..])),
             inv_c: &self.inv_c,
+            g: &mut self.g_link,
+            slow: (self.slow > 0).then_some(self.slow_sums[1]),
         };
         let (col, (diss_link, soft_link)) = if two_threads {
             std::thread::scope(|sc| {
@@ -352,6 +356,10 @@ impl Chain {
         };
         self.ramp.pending = false;
         self.col_total_valid = true;
+        if self.slow > 0 {
+            // The hottest bin's reduced step: no column or link went further.
+            self.xi += 2.0 * table.row(self.bin_hot).slow_half_h;
+        }
         let (dissipation, rim_force) = (col.dissipation + diss_link, col.rim_force);
         let softening = col.softening + soft_link;
 

@@ -14,6 +14,7 @@ pub struct ArmTable {
     inv_bin_k: f64,
     dt_s: f64,
     fast: usize,
+    slow: usize,
     rows: Vec<Option<ArmRow>>,
 }
 
@@ -26,14 +27,29 @@ impl ArmTable {
     pub const BIN_K: f64 = 0.2;
 
     /// An empty table for step `dt_s` (s) from `t0_k` (K) up, lumping the
-    /// arms that are pure dampers at `t0_k`, at most `max_fast` of them.
+    /// arms that are pure dampers at `t0_k`, at most `max_fast` of them, and
+    /// no slow arm.
     pub fn new(model: &ChainModel, t0_k: f64, dt_s: f64, max_fast: usize) -> ArmTable {
+        Self::with_slow(model, t0_k, dt_s, max_fast, 0)
+    }
+
+    /// [`ArmTable::new`] lumping also the `slow` slowest arms (see
+    /// [`super::arm::SlowSums`]; fewer if the fast ones leave fewer).
+    pub fn with_slow(
+        model: &ChainModel,
+        t0_k: f64,
+        dt_s: f64,
+        max_fast: usize,
+        slow: usize,
+    ) -> ArmTable {
+        let fast = model.fast_arms(t0_k, dt_s).min(max_fast);
         ArmTable {
             t0_k,
             bin_k: Self::BIN_K,
             inv_bin_k: 1.0 / Self::BIN_K,
             dt_s,
-            fast: model.fast_arms(t0_k, dt_s).min(max_fast),
+            fast,
+            slow: slow.min(model.arms() - fast),
             rows: Vec::new(),
         }
     }
@@ -41,6 +57,21 @@ impl ArmTable {
     /// How many arms (fastest first) the rows lump as pure dampers.
     pub fn fast(&self) -> usize {
         self.fast
+    }
+
+    /// How many arms (slowest first) the rows lump as slow.
+    pub fn slow(&self) -> usize {
+        self.slow
+    }
+
+    /// The start temperature, K.
+    pub fn t0_k(&self) -> f64 {
+        self.t0_k
+    }
+
+    /// Every bin a row has been made for.
+    pub fn bins(&self) -> impl Iterator<Item = u32> + '_ {
+        (0..self.rows.len() as u32).filter(|&b| self.rows[b as usize].is_some())
     }
 
     /// The step this table is for, s.
@@ -70,7 +101,7 @@ impl ArmTable {
         }
         if self.rows[b].is_none() {
             let t = self.bin_temperature_k(bin);
-            self.rows[b] = Some(model.arm_row(t, self.dt_s, self.fast));
+            self.rows[b] = Some(model.arm_row(t, self.dt_s, self.fast, self.slow));
         }
     }
 
@@ -85,23 +116,49 @@ impl ArmTable {
 
 impl ChainModel {
     /// Arm coefficients at temperature `t_k` (K) for step `dt_s` (s), the
-    /// first `fast` arms lumped as pure dampers (see [`super::arm::FastLump`]).
-    pub fn arm_row(&self, t_k: f64, dt_s: f64, fast: usize) -> ArmRow {
+    /// first `fast` arms lumped as pure dampers (see [`super::arm::FastLump`])
+    /// and the last `slow` as slow ones (see [`super::arm::SlowSums`]).
+    pub fn arm_row(&self, t_k: f64, dt_s: f64, fast: usize, slow: usize) -> ArmRow {
         let shift = self.material.wlf_shift(t_k);
         let arms: Vec<ArmStep> = self
             .tau_ref_s
             .iter()
             .map(|tau| ArmStep::new(tau * shift, dt_s))
             .collect();
-        let column_stiffness = arms.iter().zip(&self.c_arm).map(|(a, c)| c * a.g).sum();
-        let link_stiffness = arms.iter().zip(&self.ck_arm).map(|(a, c)| c * a.g).sum();
-        let ca = |c: &[f64]| arms.iter().zip(c).map(|(s, c)| c * s.da).sum::<f64>();
-        let column = ArmPass::new(&arms[fast..], &self.c_arm[fast..], ca(&self.c_arm));
+        let end = self.arms() - slow;
+        let half_h = 0.5 * (dt_s / shift);
+        let [col, link] = self.slow_sums(slow);
+        // The exact arms' c g; the slow lump's force at the step's end is
+        // s (b0 u' - b1 (G + h (u + u') / 2)): stiffness b0 - b1 h / 2, and
+        // the history's coefficient of u (next step) b1 h / 2.
+        let exact = |c: &[f64]| arms[..end].iter().zip(c).map(|(a, c)| c * a.g).sum::<f64>();
+        let (kc, kl) = (exact(&self.c_arm), exact(&self.ck_arm));
+        let column_stiffness = kc + (col[0] - col[1] * half_h);
+        let link_stiffness = kl + (link[0] - link[1] * half_h);
+        let ca = |c: &[f64]| {
+            arms[..end]
+                .iter()
+                .zip(c)
+                .map(|(s, c)| c * s.da)
+                .sum::<f64>()
+        };
+        let column = ArmPass::new(&arms[fast..end], &self.c_arm[fast..end], ca(&self.c_arm));
         let lump = |c: &[f64]| FastLump::new(&arms[..fast], &c[..fast], &self.tau_ref_s[..fast]);
         ArmRow {
             column_fast: lump(&self.c_arm),
             link_fast: lump(&self.ck_arm),
             fast_rate: shift / dt_s,
+            slow_half_h: half_h,
+            column_memory: if slow > 0 {
+                kc + col[1] * half_h
+            } else {
+                column_stiffness
+            },
+            link_memory: if slow > 0 {
+                kl + link[1] * half_h
+            } else {
+                link_stiffness
+            },
             arms,
             column_stiffness,
             link_stiffness,

@@ -123,13 +123,13 @@ fn single_ere_harmonic_dissipation_matches_loss_modulus() {
     };
     // Press to u0 and let every arm relax there.
     let relax = ArmTable::new(&model, T20, 1e12, usize::MAX);
-    chain.relayout(&model, relax.fast());
+    chain.relayout(&model, &relax);
     let mut relax = relax;
     relax.ensure(0, &model);
     chain.refresh_history(&model, &relax);
     step(&mut chain, &relax, 1e12, u0);
     let mut table = ArmTable::new(&model, T20, dt, chain.fast());
-    chain.relayout(&model, table.fast());
+    chain.relayout(&model, &table);
     table.ensure(0, &model);
     chain.refresh_history(&model, &table);
     let lumped = chain.fast();
@@ -248,7 +248,7 @@ fn structured_matches_full(inertia: bool) {
     let ga = GenAlpha::new(0.8);
     let dt = if inertia { 1e-6 } else { 1e-5 };
     let mut table = ArmTable::new(&model, T20, dt, usize::MAX);
-    chain.relayout(&model, table.fast());
+    chain.relayout(&model, &table);
     assert_eq!(chain.fast, 2, "the two fastest arms are lumped");
     table.ensure(0, &model);
     // Spread temperatures and strain scales so that every coefficient path is used.
@@ -326,12 +326,23 @@ fn structured_step_equals_full_sparse_system_with_inertia() {
     structured_matches_full(true);
 }
 
+thread_local! {
+    /// The most slow arms a chain lumped at a step [`every_arm_dissipates`] saw.
+    static SLOW_SEEN: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
 /// Checks one step of a run arm by arm: each column and link arm's exact
 /// dissipation over the step (MODEL.md 3, from its force before and its
 /// stretch's change, at the step's strain scale and temperature bin) is
 /// >= 0, and they sum to what the step's fused kernel reported.
 fn every_arm_dissipates(before: &Chain, after: &Chain, model: &ChainModel, table: &ArmTable) {
     let na = model.arms();
+    let first_slow = na - before.slow();
+    SLOW_SEEN.with(|c| c.set(c.get().max(before.slow())));
+    // A slow arm's dissipation is the lump's (arm::SlowSums), of it alone.
+    let slow_arm = |c: f64, tau: f64| {
+        super::arm::SlowSums::new([c, c / tau, c / tau / tau, c / tau / tau / tau])
+    };
     let close = |sum: f64, got: f64, what: &str| {
         assert!(
             (sum - got).abs() <= 1e-9 * sum.abs() + 1e-30,
@@ -344,7 +355,17 @@ fn every_arm_dissipates(before: &Chain, after: &Chain, model: &ChainModel, table
         let mut sum = 0.0;
         for i in 0..na {
             let c = model.c_arm[i] * before.scale[j];
-            let d = row.arms[i].dissipation(c, before.column_arm_force(model, j, i), du);
+            let d = if i >= first_slow {
+                slow_arm(model.c_arm[i], model.tau_ref_s[i]).dissipation(
+                    before.scale[j],
+                    row.slow_half_h,
+                    before.u[j],
+                    after.u[j],
+                    before.g_col[j],
+                )
+            } else {
+                row.arms[i].dissipation(c, before.column_arm_force(model, j, i), du)
+            };
             assert!(d >= 0.0, "column {j} arm {i}: D = {d:e} J");
             sum += d;
         }
@@ -360,7 +381,17 @@ fn every_arm_dissipates(before: &Chain, after: &Chain, model: &ChainModel, table
         let mut sum = 0.0;
         for i in 0..na {
             let c = model.ck_arm[i] * s;
-            let d = row.arms[i].dissipation(c, before.link_arm_force(model, l, i), dd);
+            let d = if i >= first_slow {
+                slow_arm(model.ck_arm[i], model.tau_ref_s[i]).dissipation(
+                    s,
+                    row.slow_half_h,
+                    before.stretch(l),
+                    after.stretch(l),
+                    before.g_link[l],
+                )
+            } else {
+                row.arms[i].dissipation(c, before.link_arm_force(model, l, i), dd)
+            };
             assert!(d >= 0.0, "link {l} arm {i}: D = {d:e} J");
             sum += d;
         }
@@ -381,11 +412,141 @@ fn dissipation_never_negative_in_a_run() {
         ..ChainSettings::default()
     };
     super::run::STEP_HOOK.with(|h| h.set(Some(every_arm_dissipates)));
+    SLOW_SEEN.with(|c| c.set(0));
     let r = run(&captif_station_0(), &Material::builtin(), &s, 3.0);
     super::run::STEP_HOOK.with(|h| h.set(None));
+    assert!(SLOW_SEEN.with(|c| c.get()) > 0, "slow arms lumped");
     assert!(r.friction.mu > 0.0);
     assert!(r.friction.temperature_rise_max_k > 0.0, "thermal on");
     assert!(r.friction.storage_factor_mean < 1.0, "strain on");
+}
+
+/// The most and the fewest slow arms a chain lumped at a step of a run.
+fn record_slow(before: &Chain, _: &Chain, _: &ChainModel, _: &ArmTable) {
+    SLOW_SEEN.with(|c| c.set(c.get().max(before.slow())));
+    SLOW_LEAST.with(|c| c.set(c.get().min(before.slow())));
+}
+
+thread_local! {
+    static SLOW_LEAST: std::cell::Cell<usize> = const { std::cell::Cell::new(usize::MAX) };
+}
+
+/// The slow-arm lump (arm::SLOW_XI) against the exact arms through the
+/// production modules: CAPTIF station 0, thermal and strain on, at 0.1 m/s
+/// (cool: the lump holds to the end) and 30 m/s (flash heating shortens
+/// the relaxation times, and the chain gives arms back their state on the
+/// way). The lump's force is off by at most (xi / tau)^2 / 2 = 4.5e-6 of
+/// each slow arm's c_i max|u|, and the slow arms hold less than half of
+/// the springs (sum E_i of tau >= 10 s is 2.2 MPa against E0 = 3 MPa): every
+/// figure and every window agrees to 1e-5 (their residuals to 1e-5 of the
+/// window's turnover).
+#[test]
+fn the_slow_lump_matches_the_exact_arms() {
+    let m = Material::builtin();
+    let lumped = ChainSettings {
+        elements: 300,
+        spacing_m: 10e-6,
+        slide_m: 1e-3,
+        windows: 6,
+        ..ChainSettings::default()
+    };
+    let exact = ChainSettings {
+        lump_slow_arms: false,
+        ..lumped.clone()
+    };
+    let p = captif_station_0();
+    for v in [0.1, 30.0] {
+        super::run::STEP_HOOK.with(|h| h.set(Some(record_slow)));
+        SLOW_SEEN.with(|c| c.set(0));
+        SLOW_LEAST.with(|c| c.set(usize::MAX));
+        let a = run(&p, &m, &lumped, v);
+        let (most, least) = (SLOW_SEEN.with(|c| c.get()), SLOW_LEAST.with(|c| c.get()));
+        SLOW_SEEN.with(|c| c.set(0));
+        let b = run(&p, &m, &exact, v);
+        assert_eq!(
+            SLOW_SEEN.with(|c| c.get()),
+            0,
+            "the exact run lumps no slow arm"
+        );
+        super::run::STEP_HOOK.with(|h| h.set(None));
+        assert!(most >= 6, "{v} m/s: {most} slow arms lumped");
+        if v > 1.0 {
+            assert!(
+                least < most,
+                "{v} m/s: heating gave arms back ({most} -> {least})"
+            );
+        } else {
+            assert_eq!(least, most, "{v} m/s: the lump holds");
+        }
+        let mut worst = 0.0f64;
+        let mut close = |x: f64, y: f64, scale: f64, what: &str| {
+            let rel = (x - y).abs() / scale;
+            worst = worst.max(rel);
+            assert!(rel <= 1e-5, "{v} m/s, {what}: {x} lumped vs {y} exact");
+        };
+        let (pa, pb) = (&a.penetration, &b.penetration);
+        close(pa.depth_m, pb.depth_m, pb.depth_m, "depth");
+        close(
+            pa.mean_separation_m,
+            pb.mean_separation_m,
+            pb.mean_separation_m,
+            "separation",
+        );
+        close(pa.contact_ratio, pb.contact_ratio, 1.0, "contact ratio");
+        let (fa, fb) = (&a.friction, &b.friction);
+        for (x, y, what) in [
+            (fa.mu, fb.mu, "mu"),
+            (fa.mu_work, fb.mu_work, "mu_work"),
+            (
+                fa.dissipated_energy_j,
+                fb.dissipated_energy_j,
+                "dissipation",
+            ),
+            (
+                fa.temperature_rise_max_k,
+                fb.temperature_rise_max_k,
+                "temperature rise",
+            ),
+            (
+                fa.storage_factor_mean,
+                fb.storage_factor_mean,
+                "storage factor",
+            ),
+        ] {
+            close(x, y, y.abs(), what);
+        }
+        for (k, (wa, wb)) in fa.windows.iter().zip(&fb.windows).enumerate() {
+            close(
+                wa.mu_energy,
+                wb.mu_energy,
+                wb.mu_energy.abs(),
+                &format!("window {k} mu"),
+            );
+            close(
+                wa.mu_work,
+                wb.mu_work,
+                wb.mu_work.abs(),
+                &format!("window {k} mu_work"),
+            );
+            let t = wb.turnover_j;
+            close(
+                wa.residual_j,
+                wb.residual_j,
+                t,
+                &format!("window {k} residual"),
+            );
+            close(
+                wa.stored_change_j,
+                wb.stored_change_j,
+                t,
+                &format!("window {k} stored"),
+            );
+        }
+        eprintln!(
+            "{v} m/s: {most} -> {least} slow arms lumped; mu {:.7} vs {:.7} exact, worst relative difference {worst:.2e}",
+            fa.mu, fb.mu
+        );
+    }
 }
 
 #[test]

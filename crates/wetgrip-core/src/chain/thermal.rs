@@ -60,6 +60,7 @@ impl Thermal {
         let relax = (-dt / self.tau_s).exp();
         let inv_capacity = 1.0 / self.heat_capacity;
         let n = chain.n;
+        let mut hot = 0;
         // One pass: link j - 1 takes its bin once both its ends are heated.
         for j in 0..n {
             let left = if j > 0 { chain.diss_link[j - 1] } else { 0.0 };
@@ -75,6 +76,7 @@ impl Thermal {
                 chain.bin_col[j] = bin;
                 chain.refresh_column(model, table, j);
             }
+            hot = hot.max(bin);
             if j > 0 {
                 let bin = table.bin_of(0.5 * (chain.temp[j - 1] + chain.temp[j]));
                 if bin != chain.bin_link[j - 1] {
@@ -82,8 +84,10 @@ impl Thermal {
                     chain.bin_link[j - 1] = bin;
                     chain.refresh_link(model, table, j - 1);
                 }
+                hot = hot.max(bin);
             }
         }
+        chain.bin_hot = hot;
         Ok(())
     }
 }

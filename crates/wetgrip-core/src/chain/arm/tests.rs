@@ -51,7 +51,7 @@ fn pass_kernel_equals_the_arm_by_arm_update() {
     let model =
         crate::chain::model::ChainModel::new(&material, &crate::chain::ChainSettings::default());
     let mut rng = crate::texture::synth::SplitMix64::new(8);
-    let row = model.arm_row(300.0, 1.65e-6, 0);
+    let row = model.arm_row(300.0, 1.65e-6, 0, 0);
     // Links: the column coefficients at strain scale s times the ratio.
     let pass = &row.column;
     for (c, k) in [(&model.c_arm, 1.0), (&model.ck_arm, model.link_ratio)] {
@@ -89,7 +89,7 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
         crate::chain::model::ChainModel::new(&material, &crate::chain::ChainSettings::default());
     let mut rng = crate::texture::synth::SplitMix64::new(3);
     for (dt, t_k) in [(1.65e-6, 293.15), (5.5e-8, 310.0), (5e-4, 280.0)] {
-        let row = model.arm_row(t_k, dt, 0);
+        let row = model.arm_row(t_k, dt, 0, 0);
         // Links run the column coefficients at strain scale s times
         // link_ratio: both kinds of scale.
         let pass = &row.column;
@@ -130,7 +130,7 @@ fn the_ramp_kernel_is_the_kernel_on_the_scaled_forces() {
         crate::chain::model::ChainModel::new(&material, &crate::chain::ChainSettings::default());
     let mut rng = crate::texture::synth::SplitMix64::new(11);
     for (dt, t_k, fast) in [(1.65e-6, 293.15, 0), (5.5e-8, 310.0, 3), (5e-4, 280.0, 5)] {
-        let row = model.arm_row(t_k, dt, fast);
+        let row = model.arm_row(t_k, dt, fast, 0);
         let pass = &row.column;
         let mut inv_c = model.inv_c_arm[fast..].to_vec();
         inv_c.resize(pass.span(), 0.0);
@@ -194,6 +194,153 @@ fn dissipation_is_never_negative() {
                 d >= 0.0,
                 "tau/dt = 1e{e}: D = {d} for c {c}, f {f}, ds {ds}"
             );
+        }
+    }
+}
+
+/// Three slow arms (tau_ref 10, 100 and 1000 s) driven from rest by a
+/// random piecewise-linear compression over reduced time up to SLOW_XI of
+/// the fastest one's tau, in 300 steps: each arm's lumped force
+/// c (u - G / tau) stays within the bound (xi / tau)^2 / 2 c max|u| of the
+/// exact exponential update's, the lump's energy within what that bound
+/// gives the springs' energies, and its dissipation within 2 xi / tau of the
+/// exact arms' (the lump's dissipation is f (u - G / tau) / tau where the
+/// exact arm's is f (u - z) / tau).
+#[test]
+fn the_slow_lump_is_the_exact_arm_within_its_bound() {
+    let taus: [f64; 3] = [10.0, 100.0, 1000.0];
+    let cs = [5.8e5, 4.8e5, 3.75e5];
+    let b = |k: i32| {
+        cs.iter()
+            .zip(&taus)
+            .map(|(c, t)| c / t.powi(k))
+            .sum::<f64>()
+    };
+    let lump = SlowSums::new([b(0), b(1), b(2), b(3)]);
+    let mut rng = crate::texture::synth::SplitMix64::new(17);
+    let steps = 300;
+    let xi_end = SLOW_XI * taus[0];
+    let h = xi_end / steps as f64;
+    let arms: Vec<ArmStep> = taus.iter().map(|t| ArmStep::new(*t, h)).collect();
+    let (mut f, mut g, mut u, mut u_max) = ([0.0f64; 3], 0.0, 0.0, 0.0f64);
+    let (mut d_exact, mut d_lump) = (0.0, 0.0);
+    let mut worst = 0.0f64;
+    for k in 1..=steps {
+        let u_new = 1e-3 * (0.2 + rng.next_f64());
+        let du = u_new - u;
+        for i in 0..3 {
+            d_exact += arms[i].dissipation(cs[i], f[i], du);
+            f[i] = arms[i].a * f[i] + cs[i] * arms[i].g * du;
+        }
+        d_lump += lump.dissipation(1.0, 0.5 * h, u, u_new, g);
+        g = SlowSums::advance(0.5 * h, g, u, u_new);
+        u = u_new;
+        u_max = u_max.max(u.abs());
+        let xi = k as f64 * h;
+        for i in 0..3 {
+            let lumped = cs[i] * (u - g / taus[i]);
+            let bound = 0.5 * (xi / taus[i]).powi(2) * cs[i] * u_max;
+            let err = (lumped - f[i]).abs();
+            assert!(
+                err <= bound * (1.0 + 1e-9) + 1e-15 * cs[i] * u_max,
+                "step {k}, tau {}: error {err:e} N above the bound {bound:e} N",
+                taus[i]
+            );
+            worst = worst.max(err / bound);
+        }
+    }
+    let e_exact: f64 = f.iter().zip(&cs).map(|(f, c)| 0.5 * f * f / c).sum();
+    let e_lump = lump.energy(1.0, u, g);
+    let e_rel = (e_lump - e_exact).abs() / e_exact;
+    // |f_l^2 - f_e^2| / 2c <= (force bound)(|f_l| + |f_e|) / 2c, per arm.
+    let e_bound: f64 = (0..3)
+        .map(|i| {
+            let lumped = cs[i] * (u - g / taus[i]);
+            let bound = 0.5 * (xi_end / taus[i]).powi(2) * cs[i] * u_max;
+            bound * (lumped.abs() + f[i].abs()) / (2.0 * cs[i])
+        })
+        .sum();
+    let d_rel = (d_lump - d_exact).abs() / d_exact;
+    eprintln!(
+        "slow lump at xi / tau <= {SLOW_XI}: worst force error {worst:.3} of its bound; energy {e_rel:.2e}, dissipation {d_rel:.2e} relative"
+    );
+    assert!(worst > 0.05, "the bound is not vacuous");
+    assert!(
+        (e_lump - e_exact).abs() <= e_bound * (1.0 + 1e-9),
+        "energy {e_lump} vs {e_exact}, bound {e_bound:e}"
+    );
+    assert!(d_rel <= 2.0 * SLOW_XI, "dissipation {d_lump} vs {d_exact}");
+}
+
+/// The lump's sums are its arms': force and energy those of the arms'
+/// forces s c_i (u - G / tau_i) (to 1e-13), dissipation a fine quadrature
+/// of sum s (c_i / tau_i)(u - G / tau_i)^2 over the step with u linear and
+/// G its integral (to 1e-10), never negative; the AVX code bitwise the
+/// portable one.
+#[test]
+fn slow_sums_are_their_arms() {
+    let taus: [f64; 4] = [10.0, 1e3, 1e5, 1e8];
+    let cs = [5.8e5, 3.75e5, 1.88e5, 2.0e4];
+    let b = |k: i32| {
+        cs.iter()
+            .zip(&taus)
+            .map(|(c, t)| c / t.powi(k))
+            .sum::<f64>()
+    };
+    let lump = SlowSums::new([b(0), b(1), b(2), b(3)]);
+    let mut rng = crate::texture::synth::SplitMix64::new(23);
+    for _ in 0..200 {
+        let s = 0.5 + rng.next_f64();
+        let (u0, u1) = ((rng.next_f64() - 0.3) * 1e-3, (rng.next_f64() - 0.3) * 1e-3);
+        let g0 = (rng.next_f64() - 0.5) * 1e-4;
+        let half_h = 0.5 * 10f64.powf(-8.0 + 6.0 * rng.next_f64());
+        let f = |u: f64, g: f64, i: usize| s * cs[i] * (u - g / taus[i]);
+        let force: f64 = (0..4).map(|i| f(u0, g0, i)).sum();
+        let energy: f64 = (0..4)
+            .map(|i| f(u0, g0, i).powi(2) / (2.0 * s * cs[i]))
+            .sum();
+        let scale_f: f64 = (0..4).map(|i| f(u0, g0, i).abs()).sum();
+        assert!((lump.force(s, u0, g0) - force).abs() <= 1e-13 * scale_f);
+        assert!((lump.energy(s, u0, g0) - energy).abs() <= 1e-13 * energy);
+        let m = 2000;
+        let h = 2.0 * half_h;
+        let mut q = 0.0;
+        for k in 0..m {
+            let t = (k as f64 + 0.5) / m as f64;
+            let u = u0 + t * (u1 - u0);
+            let g = g0 + h * (u0 * t + 0.5 * (u1 - u0) * t * t);
+            q += (0..4)
+                .map(|i| f(u, g, i).powi(2) / (s * cs[i] * taus[i]))
+                .sum::<f64>();
+        }
+        let want = q * h / m as f64;
+        let got = lump.dissipation(s, half_h, u0, u1, g0);
+        assert!(got >= 0.0);
+        assert!((got - want).abs() <= 1e-6 * want, "{got:e} vs {want:e}");
+        assert_eq!(
+            SlowSums::advance(half_h, g0, u0, u1),
+            g0 + half_h * (u0 + u1)
+        );
+        #[cfg(target_arch = "x86_64")]
+        if simd_available() {
+            use std::arch::x86_64::*;
+            // SAFETY: AVX was detected; the loads and stores are of whole arrays.
+            let lanes = unsafe {
+                let v = |x: f64| _mm256_set1_pd(x);
+                let d = lump.dissipation_avx(v(s), v(half_h), v(u0), v(u1), v(g0));
+                let g = SlowSums::advance_avx(v(half_h), v(g0), v(u0), v(u1));
+                let (mut a, mut b) = ([0.0f64; 4], [0.0f64; 4]);
+                _mm256_storeu_pd(a.as_mut_ptr(), d);
+                _mm256_storeu_pd(b.as_mut_ptr(), g);
+                (a, b)
+            };
+            for l in 0..4 {
+                assert_eq!(lanes.0[l].to_bits(), got.to_bits());
+                assert_eq!(
+                    lanes.1[l].to_bits(),
+                    SlowSums::advance(half_h, g0, u0, u1).to_bits()
+                );
+            }
         }
     }
 }

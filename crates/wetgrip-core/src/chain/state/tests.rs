@@ -4,10 +4,11 @@ use crate::material::Material;
 use crate::texture::synth::SplitMix64;
 
 /// A chain of 302 EREs (not a multiple of four: the passes' four-wide
-/// code leaves a tail) at the default settings with arbitrary forces,
-/// heights, compressions, lumped factors and temperature bins (the table has
-/// every bin it uses), and the generator that drew them, from `seed`.
-fn random_chain(seed: u64) -> (ChainModel, ArmTable, Chain, SplitMix64) {
+/// code leaves a tail) at the default settings, its `slow` slowest arms
+/// lumped, with arbitrary forces, heights, compressions, lumped factors,
+/// slow integrals and temperature bins (the table has every bin it uses),
+/// and the generator that drew them, from `seed`.
+fn random_chain(seed: u64, slow: usize) -> (ChainModel, ArmTable, Chain, SplitMix64) {
     let material = Material::builtin();
     let s = ChainSettings {
         elements: 302,
@@ -15,9 +16,10 @@ fn random_chain(seed: u64) -> (ChainModel, ArmTable, Chain, SplitMix64) {
     };
     let model = ChainModel::new(&material, &s);
     let n = model.n;
-    let mut table = ArmTable::new(&model, 293.15, 1e-6, usize::MAX);
+    let mut table = ArmTable::with_slow(&model, 293.15, 1e-6, usize::MAX, slow);
     let mut chain = Chain::new(&model, 0.0, 293.15);
-    chain.relayout(&model, table.fast());
+    chain.relayout(&model, &table);
+    assert_eq!(chain.slow(), slow);
     let mut rng = SplitMix64::new(seed);
     for f in chain.f_col.iter_mut().chain(chain.f_link.iter_mut()) {
         *f = (rng.next_f64() - 0.5) * 10.0;
@@ -26,11 +28,17 @@ fn random_chain(seed: u64) -> (ChainModel, ArmTable, Chain, SplitMix64) {
         chain.y[j] = (rng.next_f64() - 0.5) * 1e-4;
         chain.u[j] = rng.next_f64() * 1e-4;
         chain.w_col[j] = rng.next_f64() * 1e-3;
+        if slow > 0 {
+            chain.g_col[j] = (rng.next_f64() - 0.3) * 1e-6;
+        }
         chain.bin_col[j] = (rng.next_f64() * 20.0) as u32;
         table.ensure(chain.bin_col[j], &model);
     }
     for j in 0..n - 1 {
         chain.w_link[j] = rng.next_f64() * 1e-3;
+        if slow > 0 {
+            chain.g_link[j] = (rng.next_f64() - 0.3) * 1e-7;
+        }
         chain.bin_link[j] = (rng.next_f64() * 20.0) as u32;
         table.ensure(chain.bin_link[j], &model);
     }
@@ -75,7 +83,13 @@ fn step_params<'a>(
 /// of its two EREs' mean scales.
 #[test]
 fn fused_rescale_and_refresh_equals_the_two_passes() {
-    let (model, table, mut chain, mut rng) = random_chain(21);
+    for slow in [0, 6] {
+        fused_rescale_and_refresh_equals_the_two_passes_with(slow);
+    }
+}
+
+fn fused_rescale_and_refresh_equals_the_two_passes_with(slow: usize) {
+    let (model, table, mut chain, mut rng) = random_chain(21, slow);
     let n = model.n;
     for round in 0..3 {
         // Some scales unchanged (r = 1 skips the scaling), most not.
@@ -98,7 +112,7 @@ fn fused_rescale_and_refresh_equals_the_two_passes() {
         two.rescale(&model, &scales);
         two.refresh_history(&model, &table);
         let _ = chain.rescale_and_refresh(&model, &table, &scales);
-        for (i, (a, b)) in chain.f_col.iter().zip(&f_col).enumerate() {
+        for (i, (a, b)) in chain.f_col[..n * lanes].iter().zip(&f_col).enumerate() {
             let want = b * col_ratio[i / lanes];
             assert!((a - want).abs() <= 1e-14 * want.abs(), "column force {i}");
         }
@@ -136,10 +150,16 @@ fn fused_rescale_and_refresh_equals_the_two_passes() {
 /// step's passes do), gives the forces and scales of [`Chain::rescale`]
 /// bitwise, its softening work to 1e-12, and history terms, stiffnesses
 /// and the rim force of a refresh from scratch ([`Chain::refresh_history`])
-/// to 1e-12.
+/// to 1e-12; with slow arms lumped and without.
 #[test]
 fn ramp_rescale_equals_rescale_and_refresh() {
-    let (model, table, mut chain, mut rng) = random_chain(5);
+    for slow in [0, 6] {
+        ramp_rescale_equals_rescale_and_refresh_with(slow);
+    }
+}
+
+fn ramp_rescale_equals_rescale_and_refresh_with(slow: usize) {
+    let (model, table, mut chain, mut rng) = random_chain(5, slow);
     assert!(chain.fast() > 0, "lumped arms are scaled too");
     let n = model.n;
     chain.refresh_history(&model, &table);
@@ -191,11 +211,18 @@ fn ramp_rescale_equals_rescale_and_refresh() {
 /// A ramp left to the next step (the friction module's path) and a ramp
 /// made before it give the same step: forces, heights, history terms,
 /// rim force and dissipation to 1e-11, and the softening work (the ramp's
-/// part plus the step's) to 1e-12; on one thread and two alike, bitwise.
+/// part plus the step's) to 1e-12; on one thread and two alike, bitwise;
+/// with slow arms lumped and without.
 #[test]
 fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it() {
+    for slow in [0, 6] {
+        a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow);
+    }
+}
+
+fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow: usize) {
     use crate::chain::step::RimDrive;
-    let (model, table, mut chain, mut rng) = random_chain(9);
+    let (model, table, mut chain, mut rng) = random_chain(9, slow);
     let n = model.n;
     chain.refresh_history(&model, &table);
     let close = |a: &[f64], b: &[f64], tol: f64, what: &str| {
@@ -251,16 +278,22 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it() {
 /// FMA) gives bitwise the numbers of their portable per-ERE code: every
 /// force, lumped factor, compression and its range, history term, total
 /// and dissipation, the rim force and the softening work; with a pending
-/// Kraus ramp and without, on arbitrary bins (rows change inside a group of
-/// four).
+/// Kraus ramp and without, with slow arms lumped (their integrals too) and
+/// without, on arbitrary bins (rows change inside a group of four).
 #[test]
 fn the_passes_avx_code_is_bitwise_their_portable_code() {
-    use crate::chain::passes::PORTABLE;
-    use crate::chain::step::RimDrive;
     if !crate::chain::arm::simd_available() {
         eprintln!("no AVX and FMA here: both runs take the portable code");
     }
-    let (model, table, mut chain, mut rng) = random_chain(13);
+    for slow in [0, 6] {
+        the_passes_avx_code_is_bitwise_their_portable_code_with(slow);
+    }
+}
+
+fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize) {
+    use crate::chain::passes::PORTABLE;
+    use crate::chain::step::RimDrive;
+    let (model, table, mut chain, mut rng) = random_chain(13, slow);
     let n = model.n;
     chain.refresh_history(&model, &table);
     chain.reset_range();
@@ -297,10 +330,13 @@ fn the_passes_avx_code_is_bitwise_their_portable_code() {
             (&a.diss_col, &b.diss_col, "column dissipation"),
             (&a.diss_link, &b.diss_link, "link dissipation"),
             (&a.col_total, &b.col_total, "column totals"),
+            (&a.g_col, &b.g_col, "column slow integrals"),
+            (&a.g_link, &b.g_link, "link slow integrals"),
         ] {
             assert_eq!(bits(x), bits(y), "{what}, ramp {ramp}");
         }
         assert!(a.diss_col.iter().all(|&d| d > 0.0), "every column moved");
+        assert_eq!(a.g_col.iter().any(|&g| g != 0.0), slow > 0);
         assert_eq!(a.rim_force.to_bits(), b.rim_force.to_bits());
         assert_eq!(out_a.dissipation.to_bits(), out_b.dissipation.to_bits());
         assert_eq!(out_a.softening.to_bits(), out_b.softening.to_bits());

@@ -40,7 +40,7 @@ fn local_resolves_equal_a_solve_from_scratch() {
     let mut chain = Chain::new(&model, w_max, 293.15);
     chain.set_road(&model, &w);
     let mut table = ArmTable::new(&model, 293.15, 1e-6, usize::MAX);
-    chain.relayout(&model, table.fast());
+    chain.relayout(&model, &table);
     table.ensure(0, &model);
     chain.refresh_history(&model, &table);
     let ga = GenAlpha::new(0.8);
