@@ -144,12 +144,16 @@ pub(super) struct Workspace {
     pub(super) mass_rhs: Vec<f64>,
     pub(super) inv: Vec<f64>,
     pub(super) dprev: Vec<f64>,
+    pub(super) theta: Vec<[f64; 2]>,
     pub(super) pf: Vec<f64>,
     pub(super) qf: Vec<f64>,
     pub(super) kp_block: Vec<f64>,
     pub(super) kq_block: Vec<f64>,
     pub(super) dirty_block: Vec<bool>,
     pub(super) changes: Vec<usize>,
+    /// The columns (`false`) and links (`true`) whose temperature bin moved
+    /// at the last temperature update (room for every one).
+    pub(super) moved: Vec<(bool, u32)>,
     pub(super) windows: Vec<(usize, usize)>,
     pub(super) has_previous: bool,
 }
@@ -242,6 +246,7 @@ impl Chain {
                 inv: vec![0.0; n],
                 // NaN never equals a diagonal: the first solve factorises every row.
                 dprev: vec![f64::NAN; n],
+                theta: vec![[0.0; 2]; n],
                 pf: vec![0.0; n],
                 qf: vec![0.0; n],
                 kp_block: vec![0.0; n.div_ceil(SUM_BLOCK)],
@@ -249,6 +254,7 @@ impl Chain {
                 dirty_block: vec![false; n.div_ceil(SUM_BLOCK)],
                 // Room for every row up front: the step never allocates.
                 changes: Vec::with_capacity(n),
+                moved: Vec::with_capacity(2 * n),
                 windows: Vec::with_capacity(n),
                 has_previous: false,
             },
@@ -629,73 +635,15 @@ impl Chain {
             }
             self.col_total_valid = true;
         }
-        // Every array sliced to its length up front: the loop is O(1) per
-        // ERE and its index checks would be a good part of it.
-        let (n, nl) = (self.n, self.n.saturating_sub(1));
-        let (c0, ck0) = (model.c0, model.ck0);
-        let (fs1, fs3) = (self.fast_sums[1], self.fast_sums[3]);
-        let (links, half_inv_ratio) = (model.has_links(), 0.5 / model.link_ratio);
-        let new_scale = &new_scale[..n];
-        let (u, y) = (&self.u[..n], &self.y[..n]);
-        let (g_col, g_link) = (&self.g_col[..n], &self.g_link[..nl]);
-        let [slow_col, slow_link] = self.slow_sums;
-        let (scale, inv_scale) = (&mut self.scale[..n], &mut self.inv_scale[..n]);
-        let (link_s, inv_link_s) = (&mut self.link_s[..nl], &mut self.inv_link_s[..nl]);
-        let (w_col, hc, kc) = (&mut self.w_col[..n], &mut self.hc[..n], &mut self.kc[..n]);
-        let total = &mut self.col_total[..n];
-        let (w_link, hl, kl) = (
-            &mut self.w_link[..nl],
-            &mut self.hl[..nl],
-            &mut self.kl[..nl],
-        );
-        let p = &mut self.ramp;
-        let (r_col, k_col) = (&mut p.r_col[..n], &mut p.k_col[..n]);
-        let (r_link, k_link) = (&mut p.r_link[..nl], &mut p.k_link[..nl]);
-        let mut rf = 0.0;
-        let mut soft = 0.0;
-        // Branch-free, with two divisions per ERE (the new scales'
-        // reciprocals; the ratios multiply by the old ones kept in
-        // `inv_scale` and `inv_link_s`). A block whose scale stays gets
-        // r = 1 and weight 0, which change nothing.
-        for j in 0..n {
-            let (old, inv_old) = (scale[j], inv_scale[j]);
-            let r = ratio(new_scale[j], old, inv_old);
-            let (uj, w) = (u[j], w_col[j]);
-            let e = 0.5 * old * c0 * uj * uj
-                + 0.5 * (w * w * fs1) * inv_old
-                + slow_col.energy(old, uj, g_col[j]);
-            soft += (1.0 - r) * e;
-            r_col[j] = r;
-            k_col[j] = (1.0 - r) * 0.5 * inv_old;
-            w_col[j] *= r;
-            hc[j] *= r;
-            kc[j] *= r;
-            total[j] *= r;
-            scale[j] = new_scale[j];
-            inv_scale[j] = 1.0 / scale[j];
-            if j > 0 {
-                let l = j - 1;
-                let (old_link, inv_old_link) = (link_s[l], inv_link_s[l]);
-                link_s[l] = 0.5 * (scale[l] + scale[j]);
-                inv_link_s[l] = 1.0 / link_s[l];
-                let r = ratio(link_s[l], old_link, inv_old_link);
-                if links {
-                    let (d, w) = (y[j] - y[l], w_link[l]);
-                    let e = 0.5 * old_link * ck0 * d * d
-                        + 0.5 * (w * w * fs3) * inv_old_link
-                        + slow_link.energy(old_link, d, g_link[l]);
-                    soft += (1.0 - r) * e;
-                    k_link[l] = (1.0 - r) * half_inv_ratio * inv_old_link;
-                } else {
-                    k_link[l] = 0.0;
-                }
-                r_link[l] = r;
-                w_link[l] *= r;
-                hl[l] *= r;
-                kl[l] *= r;
-            }
-            rf += total[j];
-        }
+        #[cfg(target_arch = "x86_64")]
+        let (soft, rf) = if super::arm::simd_available() {
+            // SAFETY: AVX is present.
+            unsafe { self.ramp_lanes_avx(model, new_scale) }
+        } else {
+            self.ramp_lanes(model, new_scale)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let (soft, rf) = self.ramp_lanes(model, new_scale);
         self.rim_force = rf;
         self.ramp.pending = true;
         if model.mass_kg > 0.0 {
@@ -704,6 +652,143 @@ impl Chain {
             return soft + arms;
         }
         soft
+    }
+
+    /// [`Chain::ramp_lanes`] compiled for AVX (its numbers are the same:
+    /// no fused multiply-add, only wider registers).
+    ///
+    /// # Safety
+    /// The CPU must have AVX.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    unsafe fn ramp_lanes_avx(&mut self, model: &ChainModel, new_scale: &[f64]) -> (f64, f64) {
+        self.ramp_lanes(model, new_scale)
+    }
+
+    /// The O(1) work of [`Chain::ramp_rescale`]: (the softening work of the
+    /// equilibrium springs and lumped arms J, the rim force N). Columns,
+    /// then links (each link's EREs have their new scales by then), four
+    /// at a time in lanes with a partial sum per lane, so the compiler
+    /// vectorises them; branch-free, two divisions per column and link (the
+    /// new scales' reciprocals: each ratio multiplies by the old one kept in
+    /// `inv_scale` or `inv_link_s`). A block whose scale stays gets r = 1 and
+    /// weight 0, which change nothing.
+    #[inline(always)]
+    fn ramp_lanes(&mut self, model: &ChainModel, new_scale: &[f64]) -> (f64, f64) {
+        let (n, nl) = (self.n, self.n.saturating_sub(1));
+        let (c0, ck0) = (model.c0, model.ck0);
+        let (fs1, fs3) = (self.fast_sums[1], self.fast_sums[3]);
+        let (links, half_inv_ratio) = (model.has_links(), 0.5 / model.link_ratio);
+        let [slow_col, slow_link] = self.slow_sums;
+        let (mut soft, mut rf) = ([0.0f64; LANES], [0.0f64; LANES]);
+        {
+            // Every array cut to whole groups of four up front: no index
+            // check inside a group.
+            let (ns, sc, isc) = (
+                &new_scale[..n],
+                &mut self.scale[..n],
+                &mut self.inv_scale[..n],
+            );
+            let (u, g, w) = (&self.u[..n], &self.g_col[..n], &mut self.w_col[..n]);
+            let (hc, kc, total) = (
+                &mut self.hc[..n],
+                &mut self.kc[..n],
+                &mut self.col_total[..n],
+            );
+            let (rr, kk) = (&mut self.ramp.r_col[..n], &mut self.ramp.k_col[..n]);
+            // A macro, not a closure: a closure is not inlined into the
+            // AVX build (nor vectorised there). Over four EREs it works on
+            // slices of four, so no index is checked in the group.
+            macro_rules! col {
+                ($ns:expr, $sc:expr, $isc:expr, $u:expr, $g:expr, $w:expr, $hc:expr,
+                 $kc:expr, $total:expr, $rr:expr, $kk:expr, $j:expr, $l:expr) => {{
+                    let (j, l): (usize, usize) = ($j, $l);
+                    let (old, inv_old) = ($sc[j], $isc[j]);
+                    let r = ratio($ns[j], old, inv_old);
+                    let (uj, wj) = ($u[j], $w[j]);
+                    let e = 0.5 * old * c0 * uj * uj
+                        + 0.5 * (wj * wj * fs1) * inv_old
+                        + slow_col.energy(old, uj, $g[j]);
+                    soft[l] += (1.0 - r) * e;
+                    $rr[j] = r;
+                    $kk[j] = (1.0 - r) * 0.5 * inv_old;
+                    $w[j] = wj * r;
+                    $hc[j] *= r;
+                    $kc[j] *= r;
+                    $total[j] *= r;
+                    rf[l] += $total[j];
+                    $sc[j] = $ns[j];
+                    $isc[j] = 1.0 / $ns[j];
+                }};
+            }
+            let whole = n - n % LANES;
+            for j in (0..whole).step_by(LANES) {
+                let q = j..j + LANES;
+                let (ns4, sc4, isc4) = (&ns[q.clone()], &mut sc[q.clone()], &mut isc[q.clone()]);
+                let (u4, g4, w4) = (&u[q.clone()], &g[q.clone()], &mut w[q.clone()]);
+                let (hc4, kc4, t4) = (
+                    &mut hc[q.clone()],
+                    &mut kc[q.clone()],
+                    &mut total[q.clone()],
+                );
+                let (rr4, kk4) = (&mut rr[q.clone()], &mut kk[q]);
+                for l in 0..LANES {
+                    col!(ns4, sc4, isc4, u4, g4, w4, hc4, kc4, t4, rr4, kk4, l, l);
+                }
+            }
+            for j in whole..n {
+                col!(ns, sc, isc, u, g, w, hc, kc, total, rr, kk, j, j - whole);
+            }
+        }
+        {
+            let sc = &self.scale[..n];
+            let (ls, ils) = (&mut self.link_s[..nl], &mut self.inv_link_s[..nl]);
+            let (y, g, w) = (&self.y[..n], &self.g_link[..nl], &mut self.w_link[..nl]);
+            let (hl, kl) = (&mut self.hl[..nl], &mut self.kl[..nl]);
+            let (rr, kk) = (&mut self.ramp.r_link[..nl], &mut self.ramp.k_link[..nl]);
+            macro_rules! link {
+                ($sc:expr, $ls:expr, $ils:expr, $y:expr, $g:expr, $w:expr, $hl:expr,
+                 $kl:expr, $rr:expr, $kk:expr, $l:expr, $lane:expr) => {{
+                    let (l, lane): (usize, usize) = ($l, $lane);
+                    let (old, inv_old) = ($ls[l], $ils[l]);
+                    let new = 0.5 * ($sc[l] + $sc[l + 1]);
+                    let r = ratio(new, old, inv_old);
+                    let (d, wl) = ($y[l + 1] - $y[l], $w[l]);
+                    if links {
+                        let e = 0.5 * old * ck0 * d * d
+                            + 0.5 * (wl * wl * fs3) * inv_old
+                            + slow_link.energy(old, d, $g[l]);
+                        soft[lane] += (1.0 - r) * e;
+                        $kk[l] = (1.0 - r) * half_inv_ratio * inv_old;
+                    } else {
+                        $kk[l] = 0.0;
+                    }
+                    $rr[l] = r;
+                    $w[l] = wl * r;
+                    $hl[l] *= r;
+                    $kl[l] *= r;
+                    $ls[l] = new;
+                    $ils[l] = 1.0 / new;
+                }};
+            }
+            let whole = nl - nl % LANES;
+            for l in (0..whole).step_by(LANES) {
+                let q = l..l + LANES;
+                // The link's two EREs: one more scale and height.
+                let (sc5, y5) = (&sc[l..l + LANES + 1], &y[l..l + LANES + 1]);
+                let (ls4, ils4, g4) = (&mut ls[q.clone()], &mut ils[q.clone()], &g[q.clone()]);
+                let (w4, hl4, kl4) = (&mut w[q.clone()], &mut hl[q.clone()], &mut kl[q.clone()]);
+                let (rr4, kk4) = (&mut rr[q.clone()], &mut kk[q]);
+                for lane in 0..LANES {
+                    link!(sc5, ls4, ils4, y5, g4, w4, hl4, kl4, rr4, kk4, lane, lane);
+                }
+            }
+            for l in whole..nl {
+                link!(sc, ls, ils, y, g, w, hl, kl, rr, kk, l, l - whole);
+            }
+        }
+        let sum = |v: [f64; LANES]| (v[0] + v[1]) + (v[2] + v[3]);
+        (sum(soft), sum(rf))
     }
 
     /// Applies a pending ramp's scaling to the arm forces now, as the next

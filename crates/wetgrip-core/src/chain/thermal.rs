@@ -45,8 +45,8 @@ impl Thermal {
     /// Heats each ERE by its share of the step's dissipation, relaxes it
     /// toward T0, and moves columns and links whose temperature bin changed
     /// onto their new arm coefficients. An ERE hotter than the rubber's
-    /// range (or not finite) stops the update with its temperature, before
-    /// any table row is made for it.
+    /// range (or not finite) stops the update with the first such
+    /// temperature, before any bin moves or table row is made for it.
     pub(super) fn apply(
         &self,
         chain: &mut Chain,
@@ -59,35 +59,74 @@ impl Thermal {
         }
         let relax = (-dt / self.tau_s).exp();
         let inv_capacity = 1.0 / self.heat_capacity;
-        let n = chain.n;
-        let mut hot = 0;
-        // One pass: link j - 1 takes its bin once both its ends are heated.
-        for j in 0..n {
-            let left = if j > 0 { chain.diss_link[j - 1] } else { 0.0 };
-            let right = if j + 1 < n { chain.diss_link[j] } else { 0.0 };
-            let heat = chain.diss_col[j] + 0.5 * (left + right);
-            chain.temp[j] = self.t0_k + (chain.temp[j] - self.t0_k) * relax + heat * inv_capacity;
-            if chain.temp[j] > self.t_max_k || chain.temp[j].is_nan() {
-                return Err(TooHot(chain.temp[j]));
+        let (n, nl) = (chain.n, chain.n.saturating_sub(1));
+        let t0 = self.t0_k;
+        // Sliced up front, without a branch per ERE: the temperatures, then
+        // the bins (a column's and the link to its left, once both its ends
+        // are heated), the moves collected and refreshed after.
+        let (temp, diss_col, diss_link) = (
+            &mut chain.temp[..n],
+            &chain.diss_col[..n],
+            &chain.diss_link[..nl],
+        );
+        let t_max = self.t_max_k;
+        let mut in_range = true;
+        let mut heat = |t: &mut f64, d: f64, left: f64, right: f64| {
+            let heat = d + 0.5 * (left + right);
+            *t = t0 + (*t - t0) * relax + heat * inv_capacity;
+            // Not finite fails too.
+            in_range &= *t <= t_max;
+        };
+        // The chain's ends have one link; the EREs between, two, in a loop
+        // without branches (the compiler vectorises it).
+        if n > 0 {
+            let right = if nl > 0 { diss_link[0] } else { 0.0 };
+            heat(&mut temp[0], diss_col[0], 0.0, right);
+        }
+        if n > 1 {
+            let (t, d) = (&mut temp[1..nl], &diss_col[1..nl]);
+            let (lo, hi) = (&diss_link[..nl - 1], &diss_link[1..]);
+            for i in 0..nl - 1 {
+                heat(&mut t[i], d[i], lo[i], hi[i]);
             }
-            let bin = table.bin_of(chain.temp[j]);
-            if bin != chain.bin_col[j] {
-                table.ensure(bin, model);
-                chain.bin_col[j] = bin;
-                chain.refresh_column(model, table, j);
+            heat(&mut temp[nl], diss_col[nl], diss_link[nl - 1], 0.0);
+        }
+        if !in_range {
+            let first = temp.iter().find(|t| t.is_nan() || **t > t_max);
+            return Err(TooHot(first.copied().unwrap_or(f64::NAN)));
+        }
+        let (bin_col, bin_link) = (&mut chain.bin_col[..n], &mut chain.bin_link[..nl]);
+        let moved = &mut chain.ws.moved;
+        moved.clear();
+        let mut hot = 0;
+        for j in 0..n {
+            let bin = table.bin_of(temp[j]);
+            if bin != bin_col[j] {
+                bin_col[j] = bin;
+                moved.push((false, j as u32));
             }
             hot = hot.max(bin);
-            if j > 0 {
-                let bin = table.bin_of(0.5 * (chain.temp[j - 1] + chain.temp[j]));
-                if bin != chain.bin_link[j - 1] {
-                    table.ensure(bin, model);
-                    chain.bin_link[j - 1] = bin;
-                    chain.refresh_link(model, table, j - 1);
-                }
-                hot = hot.max(bin);
+        }
+        for j in 0..nl {
+            let bin = table.bin_of(0.5 * (temp[j] + temp[j + 1]));
+            if bin != bin_link[j] {
+                bin_link[j] = bin;
+                moved.push((true, j as u32));
             }
         }
         chain.bin_hot = hot;
+        // No row is made above the rubber's range: every temperature is in it.
+        for k in 0..chain.ws.moved.len() {
+            let (link, j) = chain.ws.moved[k];
+            let j = j as usize;
+            if link {
+                table.ensure(chain.bin_link[j], model);
+                chain.refresh_link(model, table, j);
+            } else {
+                table.ensure(chain.bin_col[j], model);
+                chain.refresh_column(model, table, j);
+            }
+        }
         Ok(())
     }
 }

@@ -40,6 +40,7 @@ struct Solver {
     cp: Vec<f64>,
     inv: Vec<f64>,
     dprev: Vec<f64>,
+    theta: Vec<[f64; 2]>,
     pf: Vec<f64>,
     qf: Vec<f64>,
     p: Vec<f64>,
@@ -57,6 +58,7 @@ impl Solver {
             cp: vec![0.0; n],
             inv: vec![0.0; n],
             dprev: vec![f64::NAN; n],
+            theta: vec![[0.0; 2]; n],
             pf: vec![0.0; n],
             qf: vec![0.0; n],
             p: vec![0.0; n],
@@ -84,6 +86,7 @@ impl Solver {
                 cp: &mut self.cp,
                 inv: &mut self.inv,
                 dprev: &mut self.dprev,
+                theta: &mut self.theta,
                 pf: &mut self.pf,
                 qf: &mut self.qf,
             },
@@ -145,6 +148,34 @@ fn sweeps_solve_the_tridiagonal_systems() {
     let want_kq: f64 = (0..n).map(|j| sys.kc[j] * (s.q[j] - 1.0)).sum();
     assert!((kp - want_kp).abs() <= 1e-12 * want_kp.abs().max(1.0));
     assert!((kq - want_kq).abs() <= 1e-12 * want_kq.abs().max(1.0));
+}
+
+/// The pivots' recurrence of minors neither overflows nor loses accuracy
+/// on a long chain with the step's stiffnesses (diagonals near 1e9 N/m,
+/// links near 4e8, a contact spring of 1e7: each minor grows by about 1e9
+/// a row, past f64's range within 35 rows without the normalisation).
+#[test]
+fn sweeps_solve_a_long_stiff_chain() {
+    let n = 30_000;
+    let mut sys = system(n, 5);
+    for v in sys
+        .kc
+        .iter_mut()
+        .chain(sys.kl.iter_mut())
+        .chain(sys.diag.iter_mut())
+    {
+        *v *= 4e7;
+    }
+    let mut s = Solver::new(n);
+    s.solve(&sys, None);
+    let (ap, aq) = (apply(&sys, &s.p), apply(&sys, &s.q));
+    for j in 0..n {
+        let b = sys.rhs[j] + if sys.active[j] { C_ASP * sys.w[j] } else { 0.0 };
+        let scale = sys.diag[j] * (s.p[j].abs() + 1e-30);
+        assert!((ap[j] - b).abs() <= 1e-12 * (scale + b.abs()), "p row {j}");
+        assert!((aq[j] - sys.kc[j]).abs() <= 1e-12 * sys.kc[j], "q row {j}");
+    }
+    assert!(s.p.iter().chain(&s.q).all(|x| x.is_finite()));
 }
 
 /// After contact flips at a few rows, the windowed re-solve gives bitwise
