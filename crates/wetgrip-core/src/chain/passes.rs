@@ -18,14 +18,6 @@ macro_rules! lanes_of {
     }};
 }
 
-/// An array of four as an AVX register.
-#[cfg(target_arch = "x86_64")]
-macro_rules! loadu4 {
-    ($a:expr) => {
-        std::arch::x86_64::_mm256_loadu_pd(($a).as_ptr())
-    };
-}
-
 /// Whether the passes run their AVX code (the tests can ask for the
 /// portable code, to compare the two).
 #[inline]
@@ -186,11 +178,10 @@ impl ColumnPass<'_> {
                         [du, sds, inv_s, inv_s, sds],
                         &mut soft,
                     );
-                    let mut hist_new =
-                        _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, loadu4!(&cs)), u_new));
+                    let mut hist_new = _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, cs), u_new));
                     let mut d = d;
                     if let Some(sl) = &slow {
-                        let (hh, pg) = (loadu4!(&hh), g.as_mut_ptr().add(j));
+                        let pg = g.as_mut_ptr().add(j);
                         let (u0, g0) = (_mm256_loadu_pd(u.as_ptr().add(j)), _mm256_loadu_pd(pg));
                         d = _mm256_add_pd(d, sl.dissipation_avx(s, hh, u0, u_new, g0));
                         let g1 = SlowSums::advance_avx(hh, g0, u0, u_new);
@@ -409,11 +400,10 @@ impl LinkPass<'_> {
                         [dd, sds, inv_k, inv_s, _mm256_mul_pd(s, dd)],
                         &mut soft,
                     );
-                    let mut hist_new =
-                        _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, loadu4!(&ls)), d_new));
+                    let mut hist_new = _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, ls), d_new));
                     let mut d = d;
                     if let Some(sl) = &slow {
-                        let (hh, pg) = (loadu4!(&hh), g.as_mut_ptr().add(j));
+                        let pg = g.as_mut_ptr().add(j);
                         let g0 = _mm256_loadu_pd(pg);
                         d = _mm256_add_pd(d, sl.dissipation_avx(s, hh, d_old, d_new, g0));
                         let g1 = SlowSums::advance_avx(hh, g0, d_old, d_new);
@@ -516,7 +506,7 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
 ) -> (
     std::arch::x86_64::__m256d,
     std::arch::x86_64::__m256d,
-    [[f64; 4]; 2],
+    [std::arch::x86_64::__m256d; 2],
 ) {
     use std::arch::x86_64::*;
     let [ds, sds, inv_k, inv_s, s_ds] = x;
@@ -525,36 +515,13 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
         let (ds_a, sds_a, inv_a) = (lanes_of!(ds), lanes_of!(sds), lanes_of!(inv_k));
         let zero = _mm256_setzero_pd();
         let mut kv = [[zero; 4]; 3];
-        let (mut ca, mut q_db, mut q_dc, mut q_a, mut rate, mut memory, mut half_h) = (
-            [0.0f64; 4],
-            [0.0f64; 4],
-            [0.0f64; 4],
-            [0.0f64; 4],
-            [0.0f64; 4],
-            [0.0f64; 4],
-            [0.0f64; 4],
-        );
+        let mut rows = [*row; 4];
         for c in 0..4 {
             if b.bins[j + c] != *bin {
                 *bin = b.bins[j + c];
                 *row = b.table.row(*bin);
             }
-            let lump = if LINK {
-                &row.link_fast
-            } else {
-                &row.column_fast
-            };
-            ca[c] = row.column.ca_sum;
-            q_db[c] = lump.q_db;
-            q_dc[c] = lump.q_dc;
-            q_a[c] = lump.q_a;
-            rate[c] = row.fast_rate;
-            memory[c] = if LINK {
-                row.link_memory
-            } else {
-                row.column_memory
-            };
-            half_h[c] = row.slow_half_h;
+            rows[c] = *row;
             let r = if RAMP { b.ramp.0[j + c] } else { 1.0 };
             let k = j + c;
             let [d, h, e] = row.column.lanes_avx::<RAMP>(
@@ -569,9 +536,49 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
             kv[1][c] = h;
             kv[2][c] = e;
         }
+        // Each row's scalars in its lane, built in registers (scalar stores
+        // read back as one vector would wait for the stores to retire); one
+        // broadcast where the four blocks share their row, as they mostly do.
+        let same = std::ptr::eq(rows[0], rows[1])
+            && std::ptr::eq(rows[0], rows[2])
+            && std::ptr::eq(rows[0], rows[3]);
+        macro_rules! per_lane {
+            ($($field:tt)+) => {
+                if same {
+                    _mm256_set1_pd(rows[0].$($field)+)
+                } else {
+                    _mm256_set_pd(
+                        rows[3].$($field)+,
+                        rows[2].$($field)+,
+                        rows[1].$($field)+,
+                        rows[0].$($field)+,
+                    )
+                }
+            };
+        }
+        let ca = per_lane!(column.ca_sum);
+        let (q_db, q_dc, q_a) = if LINK {
+            (
+                per_lane!(link_fast.q_db),
+                per_lane!(link_fast.q_dc),
+                per_lane!(link_fast.q_a),
+            )
+        } else {
+            (
+                per_lane!(column_fast.q_db),
+                per_lane!(column_fast.q_dc),
+                per_lane!(column_fast.q_a),
+            )
+        };
+        let memory = if LINK {
+            per_lane!(link_memory)
+        } else {
+            per_lane!(column_memory)
+        };
+        let (rate, half_h) = (per_lane!(fast_rate), per_lane!(slow_half_h));
         // The kernel's s ds^2 sum c da + the lanes' sum.
         let d = _mm256_add_pd(
-            _mm256_mul_pd(_mm256_mul_pd(sds, ds), loadu4!(&ca)),
+            _mm256_mul_pd(_mm256_mul_pd(sds, ds), ca),
             arm::sum_lanes_of_four(kv[0]),
         );
         let h = arm::sum_lanes_of_four(kv[1]);
@@ -585,15 +592,12 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
         let pw = b.w.as_mut_ptr().add(j);
         let w_old = _mm256_loadu_pd(pw);
         let fast_d = _mm256_add_pd(
-            _mm256_mul_pd(_mm256_mul_pd(ds, w_old), loadu4!(&q_db)),
-            _mm256_mul_pd(
-                _mm256_mul_pd(_mm256_mul_pd(inv_s, w_old), w_old),
-                loadu4!(&q_dc),
-            ),
+            _mm256_mul_pd(_mm256_mul_pd(ds, w_old), q_db),
+            _mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(inv_s, w_old), w_old), q_dc),
         );
-        let w_new = _mm256_mul_pd(loadu4!(&rate), s_ds);
+        let w_new = _mm256_mul_pd(rate, s_ds);
         _mm256_storeu_pd(pw, w_new);
-        let h = _mm256_add_pd(h, _mm256_mul_pd(w_new, loadu4!(&q_a)));
+        let h = _mm256_add_pd(h, _mm256_mul_pd(w_new, q_a));
         (_mm256_add_pd(d, fast_d), h, [memory, half_h])
     }
 }
