@@ -81,8 +81,9 @@ fn main() {
     chain.set_road(&model, &w);
     let t_load = settings.contact_length_m() / v;
     let dt_p = t_load / settings.penetration_steps as f64;
-    // The slow arms the production run lumps at this velocity.
-    let slow = model.slow_arms_for(293.15, t_load + settings.slide_m / v, model.arms());
+    // The slow arms the production run lumps at this velocity (the 400
+    // steps below stay within their bound: no arm needs its state back).
+    let slow = model.slow_arms_for(293.15, settings.run_duration_s(v), model.arms());
     let mut table = ArmTable::with_slow(&model, 293.15, dt_p, usize::MAX, slow);
     chain.relayout(&model, &table);
     table.ensure(0, &model);

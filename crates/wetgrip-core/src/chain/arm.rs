@@ -81,12 +81,14 @@ impl ArmStep {
 pub struct ArmRow {
     /// Per-term coefficients.
     pub arms: Vec<ArmStep>,
-    /// sum_i c_i g_i of a column at unit strain scale, N/m.
+    /// The arms' algorithmic stiffness of a column at unit strain scale,
+    /// N/m: c_i g_i of the stateful arms, c_i tau_i / dt of the pure
+    /// dampers, and the slow lump's b0 - b1 h / 2 (see [`SlowSums`]).
     pub column_stiffness: f64,
-    /// sum_i c_ki g_i of a link at unit strain scale, N/m.
+    /// The same for a link (its springs c_ki), N/m.
     pub link_stiffness: f64,
-    /// Pass coefficients of the arms after the table's fast ones, for the
-    /// column springs; a link's springs are `ChainModel::link_ratio` times
+    /// Pass coefficients of the stateful arms (between the table's fast and
+    /// slow ones), for the column springs; a link's springs are `ChainModel::link_ratio` times
     /// these, so the link pass runs on them with its strain scale times that
     /// ratio (one copy of the coefficients per bin: half the memory a hot
     /// run's rows take).
@@ -113,15 +115,17 @@ pub struct ArmRow {
 
 /// The value below which exp(-dt/tau) makes an arm a pure damper.
 ///
-/// Such an arm forgets its force within the step: its new force is
-/// a f + c g s ds with a f at most 1e-6 of the arm's force (a pure damper's
-/// f is c tau ds / dt, so f / (c g ds) stays near 1 from step to step), and
-/// g = (1 - a) tau / dt. Dropping terms of that relative size leaves
-/// f = c tau_ref (a_T / dt) s ds, the same shape c_i tau_ref_i for every
-/// fast arm: one value W per column or link carries them all, whatever
-/// the temperature bin or step size. They need no state of their own.
-/// (The bound was 1e-20 before; 1e-6 lumps one more arm at most velocities
-/// of the paper defaults and moved mu, mu_work and depth there by 1e-11.)
+/// Such an arm forgets its force within the step: its exact new force is
+/// a f + c g s ds with g = (1 - a) tau / dt. The lump drops a: f' =
+/// c tau_ref (a_T / dt) s ds, the same shape c_i tau_ref_i for every fast
+/// arm, so one value W per column or link carries them all, whatever the
+/// temperature bin or step size, and they need no state of their own. Its
+/// force is off the exact update's by a (f - c tau s ds / dt), at most
+/// 1e-6 of |f| + |f'|; the step solves with the lump's own law (stiffness
+/// c tau / dt, no memory), so the solve, the stored forces and the
+/// energies agree. At 1e-6 (rather than the 1e-20 it was) it lumps one
+/// more arm at most velocities of the paper defaults, which moved mu,
+/// mu_work and depth there by 1e-11.
 pub const FAST_A: f64 = 1e-6;
 
 /// The reduced time since the chain was at rest, as a fraction of an arm's
@@ -194,6 +198,10 @@ impl SlowSums {
     /// `s h int_0^1 sum (c_i / tau_i)(u - G / tau_i)^2 dtheta`, each arm's
     /// f^2 / (s c_i tau_i) with the lumped force, so never negative. The
     /// integrand is of degree 4 in theta: three Gauss points are exact.
+    /// (The lump's own power balance would have f u / tau where this has
+    /// f (u - G / tau) / tau, the exact arm's: the difference, xi / tau of
+    /// the slow arms' dissipation, shows in the energy residual.) NaN stays
+    /// NaN, for the step's check.
     #[inline]
     pub fn dissipation(&self, s: f64, half_h: f64, u0: f64, u1: f64, g0: f64) -> f64 {
         let h = 2.0 * half_h;
@@ -206,11 +214,12 @@ impl SlowSums {
             acc += wk * q;
         }
         let d = (s * h) * acc;
-        // Not f64::max: its choice between -0 and +0 is not the AVX one's.
-        if d > 0.0 {
-            d
-        } else {
+        // Not f64::max: its choice between -0 and +0 is not the AVX one's,
+        // and it would hide a NaN.
+        if d < 0.0 {
             0.0
+        } else {
+            d
         }
     }
 
@@ -253,7 +262,8 @@ impl SlowSums {
                 acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_set1_pd(wk), q));
             }
             let d = _mm256_mul_pd(_mm256_mul_pd(s, h), acc);
-            _mm256_max_pd(d, _mm256_setzero_pd())
+            // The second operand on NaN and on zeros of either sign: d.
+            _mm256_max_pd(_mm256_setzero_pd(), d)
         }
     }
 
@@ -283,8 +293,6 @@ pub struct FastLump {
     pub q_db: f64,
     /// sum dc_i c_i tau_i^2, N s^2/m: times W^2 / s, the f^2 dc / c term.
     pub q_dc: f64,
-    /// sum a_i c_i tau_i, N s/m: times the new W, the history sum a f.
-    pub q_a: f64,
 }
 
 impl FastLump {
@@ -295,7 +303,6 @@ impl FastLump {
         for ((st, c), t) in arms.iter().zip(c).zip(tau_ref) {
             l.q_db += st.db * c * t;
             l.q_dc += st.dc * c * t * t;
-            l.q_a += st.a * c * t;
         }
         l
     }
@@ -311,14 +318,15 @@ impl FastLump {
 pub struct ArmPass {
     /// Per chunk: exp(-dt/tau), c g (N/m), (1 - a)^2 / x, (1 - a^2) / (2 c) (m/N).
     pub chunks: Vec<[[f64; 4]; 4]>,
-    /// sum_i c_i phi(x_i) / x_i^2, N/m.
+    /// sum_i c_i phi(x_i) / x_i^2 over the pass's arms and the pure
+    /// dampers (not the slow arms: their lump has its own), N/m.
     pub ca_sum: f64,
     arms: usize,
 }
 
 impl ArmPass {
     /// Folds the step coefficients with springs `c` (N/m, all > 0);
-    /// `ca_sum` is sum c da over every arm of the block, lumped ones too.
+    /// `ca_sum` is sum c da over the arms and the block's pure dampers.
     pub fn new(arms: &[ArmStep], c: &[f64], ca_sum: f64) -> ArmPass {
         let mut chunks = vec![[[0.0; 4]; 4]; arms.len().div_ceil(4)];
         for (i, (st, c)) in arms.iter().zip(c).enumerate() {

@@ -134,6 +134,15 @@ impl Default for ChainSettings {
 }
 
 impl ChainSettings {
+    /// The time one velocity's run lasts, s: the penetration's loading
+    /// (L / v unless set) and the slide S / v.
+    pub fn run_duration_s(&self, velocity_m_s: f64) -> f64 {
+        let t_load = self
+            .loading_time_s
+            .unwrap_or(self.contact_length_m() / velocity_m_s);
+        t_load + self.slide_m / velocity_m_s
+    }
+
     /// Contact length L = N dx, m.
     pub fn contact_length_m(&self) -> f64 {
         self.elements as f64 * self.spacing_m

@@ -162,7 +162,7 @@ impl ColumnPass<'_> {
                     let s = _mm256_loadu_pd(scale.as_ptr().add(j));
                     let inv_s = _mm256_loadu_pd(inv_scale.as_ptr().add(j));
                     let sds = _mm256_mul_pd(s, du);
-                    let (d, h, [cs, hh]) = four_blocks::<RAMP, false>(
+                    let (d, h, [memory, hh]) = four_blocks::<RAMP, false>(
                         Four {
                             table: self.table,
                             bins,
@@ -178,7 +178,8 @@ impl ColumnPass<'_> {
                         [du, sds, inv_s, inv_s, sds],
                         &mut soft,
                     );
-                    let mut hist_new = _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, cs), u_new));
+                    let mut hist_new =
+                        _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, memory), u_new));
                     let mut d = d;
                     if let Some(sl) = &slow {
                         let pg = g.as_mut_ptr().add(j);
@@ -240,9 +241,7 @@ impl ColumnPass<'_> {
             // The fast arms: old forces c_i tau_i W, new ones c_i tau_i W'.
             let (lump, w_old) = (&row.column_fast, w[j]);
             let mut d = d + (du * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
-            let w_new = row.fast_rate * (s * du);
-            w[j] = w_new;
-            let h = h + w_new * lump.q_a;
+            w[j] = row.fast_rate * (s * du);
             let mut hist = h - s * row.column_memory * u_new;
             if let Some(sl) = &slow {
                 // The slow arms: G over the step, their dissipation and history.
@@ -384,7 +383,7 @@ impl LinkPass<'_> {
                     // The kernel's scale is s ratio, its inverse inv_s / ratio.
                     let sds = _mm256_mul_pd(_mm256_mul_pd(s, vratio), dd);
                     let inv_k = _mm256_mul_pd(inv_s, vinv_ratio);
-                    let (d, h, [ls, hh]) = four_blocks::<RAMP, true>(
+                    let (d, h, [memory, hh]) = four_blocks::<RAMP, true>(
                         Four {
                             table: self.table,
                             bins,
@@ -400,7 +399,8 @@ impl LinkPass<'_> {
                         [dd, sds, inv_k, inv_s, _mm256_mul_pd(s, dd)],
                         &mut soft,
                     );
-                    let mut hist_new = _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, ls), d_new));
+                    let mut hist_new =
+                        _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, memory), d_new));
                     let mut d = d;
                     if let Some(sl) = &slow {
                         let pg = g.as_mut_ptr().add(j);
@@ -448,9 +448,7 @@ impl LinkPass<'_> {
             }
             let (lump, w_old) = (&row.link_fast, w[j]);
             let mut d = d + (dd * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
-            let w_new = row.fast_rate * (s * dd);
-            w[j] = w_new;
-            let h = h + w_new * lump.q_a;
+            w[j] = row.fast_rate * (s * dd);
             let mut hist = h - s * row.link_memory * d_new;
             if let Some(sl) = &slow {
                 let (g0, hh) = (g[j], row.slow_half_h);
@@ -557,18 +555,10 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
             };
         }
         let ca = per_lane!(column.ca_sum);
-        let (q_db, q_dc, q_a) = if LINK {
-            (
-                per_lane!(link_fast.q_db),
-                per_lane!(link_fast.q_dc),
-                per_lane!(link_fast.q_a),
-            )
+        let (q_db, q_dc) = if LINK {
+            (per_lane!(link_fast.q_db), per_lane!(link_fast.q_dc))
         } else {
-            (
-                per_lane!(column_fast.q_db),
-                per_lane!(column_fast.q_dc),
-                per_lane!(column_fast.q_a),
-            )
+            (per_lane!(column_fast.q_db), per_lane!(column_fast.q_dc))
         };
         let memory = if LINK {
             per_lane!(link_memory)
@@ -597,7 +587,6 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
         );
         let w_new = _mm256_mul_pd(rate, s_ds);
         _mm256_storeu_pd(pw, w_new);
-        let h = _mm256_add_pd(h, _mm256_mul_pd(w_new, q_a));
         (_mm256_add_pd(d, fast_d), h, [memory, half_h])
     }
 }

@@ -27,8 +27,11 @@ pub(super) fn run(
     let dt_p = t_load / pen_steps as f64;
     // The slow arms a run that never heats may lump from rest to its end.
     let slow = if s.lump_slow_arms {
-        let duration = t_load + s.slide_m / c.velocity_m_s;
-        model.slow_arms_for(c.temperature_k, duration, model.arms())
+        model.slow_arms_for(
+            c.temperature_k,
+            s.run_duration_s(c.velocity_m_s),
+            model.arms(),
+        )
     } else {
         0
     };

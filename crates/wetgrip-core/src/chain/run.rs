@@ -651,10 +651,9 @@ pub fn run_velocities(
                 ..s.clone()
             },
         );
-        let t_load = s.loading_time_s.unwrap_or(s.contact_length_m() / v);
         let fast = model.fast_arms(temperature_k, dt);
         let slow = if s.lump_slow_arms {
-            model.slow_arms_for(temperature_k, t_load + s.slide_m / v, model.arms() - fast)
+            model.slow_arms_for(temperature_k, s.run_duration_s(v), model.arms() - fast)
         } else {
             0
         };

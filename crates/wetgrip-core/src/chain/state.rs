@@ -28,7 +28,7 @@ pub struct Chain {
     /// the fast and the slow ones, no padding (the arm state is the step's
     /// main memory traffic).
     pub(super) stride: usize,
-    /// The arm kernel's block span (`na` in whole chunks of four).
+    /// The arm kernel's block span (`stride` in whole chunks of four).
     pub(super) span: usize,
     /// Node heights y_j, m.
     pub(super) y: Vec<f64>,
@@ -41,8 +41,8 @@ pub struct Chain {
     /// Greatest column compression since [`Chain::reset_range`], m.
     pub(super) u_max: Vec<f64>,
     pub(super) track_range: bool,
-    /// Column arm forces f_ij of the arms after the fast ones, N, row-major
-    /// by ERE, `stride` per ERE.
+    /// Column arm forces f_ij of the stateful arms (between the fast and the
+    /// slow ones), N, row-major by ERE, `stride` per ERE.
     pub(super) f_col: Vec<f64>,
     /// Link arm forces g_ij likewise, N, row-major by link (n - 1 links).
     pub(super) f_link: Vec<f64>,
@@ -100,8 +100,8 @@ pub struct Chain {
     pub(super) kl: Vec<f64>,
     /// The step's scratch and what it keeps between steps.
     pub(super) ws: Workspace,
-    /// 1 / c_i of the column arms after the fast ones, 1/(N/m), `span` long
-    /// with zeros past them: the ramp kernel's energy weights.
+    /// 1 / c_i of the stateful column arms, 1/(N/m), `span` long with zeros
+    /// past them: the ramp kernel's energy weights.
     pub(super) inv_c: Vec<f64>,
     /// Each column's total force after the last step (or rescale), N:
     /// what a ramp scales the rim force from without reading the arms.
@@ -320,7 +320,8 @@ impl Chain {
     /// dampers, its slow ones as slow arms. Arms that stop being lumped get
     /// their forces back as state; arms can start being lumped only at rest
     /// (no arm force, no compression: a fast lump holds forces of one fixed
-    /// shape, and a slow one's series starts from rest).
+    /// shape, and a slow one's series starts from rest). The history terms
+    /// are to be refreshed for `table` afterwards.
     pub fn relayout(&mut self, model: &ChainModel, table: &ArmTable) {
         debug_assert!(!self.ramp.pending, "a ramp is settled by a step first");
         let (fast, slow) = (table.fast(), table.slow());
@@ -330,6 +331,7 @@ impl Chain {
         let (na, nl) = (self.na, self.n.saturating_sub(1));
         let at_rest = self.f_col.iter().chain(&self.f_link).all(|&f| f == 0.0)
             && self.w_col.iter().chain(&self.w_link).all(|&w| w == 0.0)
+            && self.g_col.iter().chain(&self.g_link).all(|&g| g == 0.0)
             && self.u.iter().all(|&u| u == 0.0)
             && (0..nl).all(|j| self.stretch(j) == 0.0);
         assert!(
@@ -395,7 +397,8 @@ impl Chain {
         let row = table.row(self.bin_col[j]);
         let s = self.scale[j];
         let f = &self.f_col[j * self.stride..(j + 1) * self.stride];
-        let h = row.column.dot_a(f) + self.w_col[j] * row.column_fast.q_a;
+        // The pure dampers keep no memory.
+        let h = row.column.dot_a(f);
         let b1 = self.slow_sums[0].b[1];
         self.hc[j] = h - s * row.column_memory * self.u[j] - s * b1 * self.g_col[j];
         self.kc[j] = s * (model.c0 + row.column_stiffness);
@@ -406,7 +409,7 @@ impl Chain {
         let row = table.row(self.bin_link[j]);
         let s = self.link_scale(j);
         let g = &self.f_link[j * self.stride..(j + 1) * self.stride];
-        let h = row.column.dot_a(g) + self.w_link[j] * row.link_fast.q_a;
+        let h = row.column.dot_a(g);
         let b1 = self.slow_sums[1].b[1];
         self.hl[j] = h - s * row.link_memory * self.stretch(j) - s * b1 * self.g_link[j];
         self.kl[j] = s * (model.ck0 + row.link_stiffness);
@@ -465,7 +468,7 @@ impl Chain {
             e += 0.5 * s * model.c0 * self.u[j] * self.u[j];
             for (f, c) in self.f_col[j * lanes..(j + 1) * lanes]
                 .iter()
-                .zip(&model.c_arm[self.fast..])
+                .zip(&model.c_arm[self.fast..self.na - self.slow])
             {
                 e += 0.5 * f * f / (s * c);
             }
@@ -489,7 +492,7 @@ impl Chain {
             e += 0.5 * s * model.ck0 * d * d;
             for (g, c) in self.f_link[j * lanes..(j + 1) * lanes]
                 .iter()
-                .zip(&model.ck_arm[self.fast..])
+                .zip(&model.ck_arm[self.fast..self.na - self.slow])
             {
                 e += 0.5 * g * g / (s * c);
             }
@@ -564,7 +567,7 @@ impl Chain {
     #[inline]
     fn scale_column(&mut self, model: &ChainModel, j: usize, old: f64, r: f64) -> f64 {
         let lanes = self.stride;
-        let inv_c = &model.inv_c_arm[self.fast..];
+        let inv_c = &self.inv_c[..self.stride];
         let mut arms = 0.0;
         for (f, ic) in self.f_col[j * lanes..(j + 1) * lanes].iter_mut().zip(inv_c) {
             arms += *f * *f * ic;
@@ -591,7 +594,7 @@ impl Chain {
             return 0.0;
         }
         let lanes = self.stride;
-        let inv_c = &model.inv_c_arm[self.fast..];
+        let inv_c = &self.inv_c[..self.stride];
         let mut arms = 0.0;
         for (g, ic) in self.f_link[l * lanes..(l + 1) * lanes]
             .iter_mut()

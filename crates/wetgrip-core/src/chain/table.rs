@@ -128,10 +128,23 @@ impl ChainModel {
         let end = self.arms() - slow;
         let half_h = 0.5 * (dt_s / shift);
         let [col, link] = self.slow_sums(slow);
-        // The exact arms' c g; the slow lump's force at the step's end is
-        // s (b0 u' - b1 (G + h (u + u') / 2)): stiffness b0 - b1 h / 2, and
-        // the history's coefficient of u (next step) b1 h / 2.
-        let exact = |c: &[f64]| arms[..end].iter().zip(c).map(|(a, c)| c * a.g).sum::<f64>();
+        // The stateful arms' c g and the pure dampers' c tau / dt (the law
+        // their lump follows, so the solve and the stored forces agree); the
+        // slow lump's force at the step's end is s (b0 u' - b1 (G + h (u +
+        // u') / 2)): stiffness b0 - b1 h / 2, and the history's coefficient
+        // of u (next step) b1 h / 2.
+        let rate = shift / dt_s;
+        let exact = |c: &[f64]| {
+            (0..end)
+                .map(|i| {
+                    if i < fast {
+                        c[i] * self.tau_ref_s[i] * rate
+                    } else {
+                        c[i] * arms[i].g
+                    }
+                })
+                .sum::<f64>()
+        };
         let (kc, kl) = (exact(&self.c_arm), exact(&self.ck_arm));
         let column_stiffness = kc + (col[0] - col[1] * half_h);
         let link_stiffness = kl + (link[0] - link[1] * half_h);
@@ -147,7 +160,7 @@ impl ChainModel {
         ArmRow {
             column_fast: lump(&self.c_arm),
             link_fast: lump(&self.ck_arm),
-            fast_rate: shift / dt_s,
+            fast_rate: rate,
             slow_half_h: half_h,
             column_memory: if slow > 0 {
                 kc + col[1] * half_h

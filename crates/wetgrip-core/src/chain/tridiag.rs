@@ -38,7 +38,9 @@ pub(super) struct Sweep<'a> {
 /// pair is divided by theta_j, so it cannot overflow, and a perturbation
 /// that has died out in the pivots leaves the pair bitwise as before.
 ///
-/// The pivots depend only on the diagonal: where a row's diagonal and the
+/// The pivots depend on the diagonal and the links, and a link enters the
+/// diagonals of both its rows (a change of it that leaves them bitwise the
+/// same would be lost in their rounding): where a row's diagonal and the
 /// recurrence's state from the row above are bitwise what the last solve
 /// saw, its pivot inverse and factor are reused, so the recurrence runs
 /// only where the contact set or the stiffnesses changed (and until its

@@ -275,8 +275,9 @@ fn the_slow_lump_is_the_exact_arm_within_its_bound() {
 /// The lump's sums are its arms': force and energy those of the arms'
 /// forces s c_i (u - G / tau_i) (to 1e-13), dissipation a fine quadrature
 /// of sum s (c_i / tau_i)(u - G / tau_i)^2 over the step with u linear and
-/// G its integral (to 1e-10), never negative; the AVX code bitwise the
-/// portable one.
+/// G its integral (to 1e-6, the 2,000-point midpoint rule's own error),
+/// never negative; the AVX code bitwise the portable one, each lane on its
+/// own inputs.
 #[test]
 fn slow_sums_are_their_arms() {
     let taus: [f64; 4] = [10.0, 1e3, 1e5, 1e8];
@@ -324,22 +325,34 @@ fn slow_sums_are_their_arms() {
         #[cfg(target_arch = "x86_64")]
         if simd_available() {
             use std::arch::x86_64::*;
+            // Each lane its own inputs: lane l's scaled by 1 + l / 8, 1 - l / 5.
+            let lane = |x: f64, l: usize, k: f64| x * (1.0 + k * l as f64);
+            let ins: Vec<[f64; 5]> = (0..4)
+                .map(|l| {
+                    [
+                        lane(s, l, 0.125),
+                        lane(half_h, l, 0.5),
+                        lane(u0, l, -0.2),
+                        lane(u1, l, 0.125),
+                        lane(g0, l, -0.3),
+                    ]
+                })
+                .collect();
             // SAFETY: AVX was detected; the loads and stores are of whole arrays.
             let lanes = unsafe {
-                let v = |x: f64| _mm256_set1_pd(x);
-                let d = lump.dissipation_avx(v(s), v(half_h), v(u0), v(u1), v(g0));
-                let g = SlowSums::advance_avx(v(half_h), v(g0), v(u0), v(u1));
+                let v = |k: usize| _mm256_set_pd(ins[3][k], ins[2][k], ins[1][k], ins[0][k]);
+                let d = lump.dissipation_avx(v(0), v(1), v(2), v(3), v(4));
+                let g = SlowSums::advance_avx(v(1), v(4), v(2), v(3));
                 let (mut a, mut b) = ([0.0f64; 4], [0.0f64; 4]);
                 _mm256_storeu_pd(a.as_mut_ptr(), d);
                 _mm256_storeu_pd(b.as_mut_ptr(), g);
                 (a, b)
             };
-            for l in 0..4 {
-                assert_eq!(lanes.0[l].to_bits(), got.to_bits());
-                assert_eq!(
-                    lanes.1[l].to_bits(),
-                    SlowSums::advance(half_h, g0, u0, u1).to_bits()
-                );
+            for (l, [s, hh, u0, u1, g0]) in ins.iter().copied().enumerate() {
+                let d = lump.dissipation(s, hh, u0, u1, g0);
+                assert_eq!(lanes.0[l].to_bits(), d.to_bits(), "lane {l}");
+                let g = SlowSums::advance(hh, g0, u0, u1);
+                assert_eq!(lanes.1[l].to_bits(), g.to_bits(), "lane {l}");
             }
         }
     }

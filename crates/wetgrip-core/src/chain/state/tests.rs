@@ -336,7 +336,10 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize) {
             assert_eq!(bits(x), bits(y), "{what}, ramp {ramp}");
         }
         assert!(a.diss_col.iter().all(|&d| d > 0.0), "every column moved");
-        assert_eq!(a.g_col.iter().any(|&g| g != 0.0), slow > 0);
+        // The step moved every slow integral (and there are none without).
+        let moved = |x: &[f64], y: &[f64]| x.iter().zip(y).all(|(p, q)| p != q);
+        assert_eq!(moved(&a.g_col, &chain.g_col), slow > 0);
+        assert_eq!(moved(&a.g_link, &chain.g_link), slow > 0);
         assert_eq!(a.rim_force.to_bits(), b.rim_force.to_bits());
         assert_eq!(out_a.dissipation.to_bits(), out_b.dissipation.to_bits());
         assert_eq!(out_a.softening.to_bits(), out_b.softening.to_bits());
@@ -347,4 +350,70 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize) {
             "a pending ramp's arm softening"
         );
     }
+}
+
+/// Giving slow arms their state back (`Chain::relayout` to a table that
+/// lumps fewer) keeps every arm force bitwise, and each column's force,
+/// the stored energy and the history terms (refreshed) to 1e-12.
+#[test]
+fn giving_slow_arms_back_keeps_forces_and_energy() {
+    let (model, table, mut chain, _) = random_chain(31, 6);
+    chain.refresh_history(&model, &table);
+    let before = chain.clone();
+    let mut fewer = ArmTable::with_slow(&model, 293.15, 1e-6, usize::MAX, 2);
+    for b in table.bins() {
+        fewer.ensure(b, &model);
+    }
+    chain.relayout(&model, &fewer);
+    chain.refresh_history(&model, &fewer);
+    assert_eq!((chain.slow(), chain.stride), (2, before.stride + 4));
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(
+        bits(&chain.column_arm_forces(&model)),
+        bits(&before.column_arm_forces(&model))
+    );
+    assert_eq!(
+        bits(&chain.link_arm_forces(&model)),
+        bits(&before.link_arm_forces(&model))
+    );
+    let close = |x: f64, y: f64, what: &str| {
+        assert!((x - y).abs() <= 1e-12 * y.abs(), "{what}: {x} vs {y}");
+    };
+    close(
+        chain.stored_energy(&model),
+        before.stored_energy(&model),
+        "energy",
+    );
+    for j in 0..model.n {
+        close(
+            chain.column_force(&model, j),
+            before.column_force(&model, j),
+            "column force",
+        );
+        // The history refers to the state, not to how it is kept: the next
+        // step sees the same system.
+        close(chain.hc[j], before.hc[j], "column history");
+        close(chain.kc[j], before.kc[j], "column stiffness");
+    }
+    for l in 0..model.n - 1 {
+        close(chain.hl[l] + 1.0, before.hl[l] + 1.0, "link history");
+    }
+}
+
+/// With slow arms lumped, a Kraus rescale's softening work is the drop of
+/// the stored energy it causes (to 1e-12 of the energy): the lump's energy
+/// scales with the springs as the stateful arms' does.
+#[test]
+fn softening_is_the_stored_energy_a_rescale_releases() {
+    let (model, _, mut chain, mut rng) = random_chain(37, 6);
+    let e0 = chain.stored_energy(&model);
+    let scales = ramp_scales(&mut rng, model.n, 5);
+    let soft = chain.rescale(&model, &scales);
+    let e1 = chain.stored_energy(&model);
+    assert!(soft != 0.0);
+    assert!(
+        (e0 - e1 - soft).abs() <= 1e-12 * e0,
+        "released {:e} J, softening {soft:e} J",
+        e0 - e1
+    );
 }
