@@ -184,15 +184,21 @@ impl Chain {
         // extrapolated from the last two steps (at the first step, the old
         // heights and the old contacts). The converged set does not depend on
         // the start; a start near it saves solves (about 3 instead of 6.5).
+        let (y, y_before, active, w_new) = (
+            &self.y[..n],
+            &self.ws.y_new[..n],
+            &mut self.active[..n],
+            &w_new[..n],
+        );
         if self.ws.has_previous {
             for j in 0..n {
                 // After the last step's swap, y_new holds the heights before it.
-                let predicted = 2.0 * self.y[j] - self.ws.y_new[j];
-                self.active[j] = w_new[j] >= predicted;
+                let predicted = 2.0 * y[j] - y_before[j];
+                active[j] = w_new[j] >= predicted;
             }
         } else {
             for j in 0..n {
-                self.active[j] = self.active[j] || w_new[j] >= self.y[j];
+                active[j] = active[j] || w_new[j] >= y[j];
             }
         }
         let mut iterations = 0;
@@ -270,16 +276,47 @@ impl Chain {
                 &mut self.ws.y_new[..n],
                 &mut self.active[..n],
             );
-            for ((y, p), q) in y_new.iter_mut().zip(p).zip(q) {
-                *y = p + rim * q;
+            // The new heights and the contact flips in one pass, eight rows
+            // at a time: a group is looked at row by row only when a flag
+            // flips in it (rarely: about 1 in 200 rows a solve).
+            let changes = &mut self.ws.changes;
+            let mut flips =
+                |j0: usize, y: &mut [f64], p: &[f64], q: &[f64], w: &[f64], a: &mut [bool]| {
+                    let mut any = false;
+                    for l in 0..y.len() {
+                        y[l] = p[l] + rim * q[l];
+                        any |= (w[l] - y[l] > 0.0) != a[l];
+                    }
+                    if any {
+                        for l in 0..y.len() {
+                            let now = w[l] - y[l] > 0.0;
+                            if now != a[l] {
+                                changes.push(j0 + l);
+                                a[l] = now;
+                            }
+                        }
+                    }
+                };
+            let whole = n - n % 8;
+            for j in (0..whole).step_by(8) {
+                let r = j..j + 8;
+                flips(
+                    j,
+                    &mut y_new[r.clone()],
+                    &p[r.clone()],
+                    &q[r.clone()],
+                    &w_new[r.clone()],
+                    &mut active[r],
+                );
             }
-            for (j, ((a, w), y)) in active.iter_mut().zip(&w_new[..n]).zip(&*y_new).enumerate() {
-                let now = w - y > 0.0;
-                if now != *a {
-                    self.ws.changes.push(j);
-                    *a = now;
-                }
-            }
+            flips(
+                whole,
+                &mut y_new[whole..],
+                &p[whole..],
+                &q[whole..],
+                &w_new[whole..],
+                &mut active[whole..],
+            );
             if self.ws.changes.is_empty() {
                 self.rim = rim;
                 break;
