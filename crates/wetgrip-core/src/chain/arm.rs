@@ -151,6 +151,16 @@ pub struct SlowSums {
     pub b2x2: f64,
 }
 
+#[cfg(test)]
+impl SlowSums {
+    /// The sums of arms with springs `c` (N/m) and reference times `tau`
+    /// (s), from their definition (the tests' own, beside the model's).
+    pub(crate) fn of_arms(c: &[f64], tau: &[f64]) -> SlowSums {
+        let b = |k: i32| c.iter().zip(tau).map(|(c, t)| c / t.powi(k)).sum::<f64>();
+        SlowSums::new([b(0), b(1), b(2), b(3)])
+    }
+}
+
 /// Gauss-Legendre nodes and weights on [0, 1]: (theta, theta^2 / 2, weight),
 /// exact for polynomials of degree 5.
 const GAUSS3: [(f64, f64, f64); 3] = {

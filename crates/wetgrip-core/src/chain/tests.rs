@@ -340,9 +340,7 @@ fn every_arm_dissipates(before: &Chain, after: &Chain, model: &ChainModel, table
     let first_slow = na - before.slow();
     SLOW_SEEN.with(|c| c.set(c.get().max(before.slow())));
     // A slow arm's dissipation is the lump's (arm::SlowSums), of it alone.
-    let slow_arm = |c: f64, tau: f64| {
-        super::arm::SlowSums::new([c, c / tau, c / tau / tau, c / tau / tau / tau])
-    };
+    let slow_arm = |c: f64, tau: f64| super::arm::SlowSums::of_arms(&[c], &[tau]);
     let close = |sum: f64, got: f64, what: &str| {
         assert!(
             (sum - got).abs() <= 1e-9 * sum.abs() + 1e-30,

@@ -210,13 +210,7 @@ fn dissipation_is_never_negative() {
 fn the_slow_lump_is_the_exact_arm_within_its_bound() {
     let taus: [f64; 3] = [10.0, 100.0, 1000.0];
     let cs = [5.8e5, 4.8e5, 3.75e5];
-    let b = |k: i32| {
-        cs.iter()
-            .zip(&taus)
-            .map(|(c, t)| c / t.powi(k))
-            .sum::<f64>()
-    };
-    let lump = SlowSums::new([b(0), b(1), b(2), b(3)]);
+    let lump = SlowSums::of_arms(&cs, &taus);
     let mut rng = crate::texture::synth::SplitMix64::new(17);
     let steps = 300;
     let xi_end = SLOW_XI * taus[0];
@@ -282,13 +276,7 @@ fn the_slow_lump_is_the_exact_arm_within_its_bound() {
 fn slow_sums_are_their_arms() {
     let taus: [f64; 4] = [10.0, 1e3, 1e5, 1e8];
     let cs = [5.8e5, 3.75e5, 1.88e5, 2.0e4];
-    let b = |k: i32| {
-        cs.iter()
-            .zip(&taus)
-            .map(|(c, t)| c / t.powi(k))
-            .sum::<f64>()
-    };
-    let lump = SlowSums::new([b(0), b(1), b(2), b(3)]);
+    let lump = SlowSums::of_arms(&cs, &taus);
     let mut rng = crate::texture::synth::SplitMix64::new(23);
     for _ in 0..200 {
         let s = 0.5 + rng.next_f64();
