@@ -144,7 +144,6 @@ pub(super) struct Workspace {
     pub(super) mass_rhs: Vec<f64>,
     pub(super) inv: Vec<f64>,
     pub(super) dprev: Vec<f64>,
-    pub(super) theta: Vec<[f64; 2]>,
     pub(super) pf: Vec<f64>,
     pub(super) qf: Vec<f64>,
     pub(super) kp_block: Vec<f64>,
@@ -246,7 +245,6 @@ impl Chain {
                 inv: vec![0.0; n],
                 // NaN never equals a diagonal: the first solve factorises every row.
                 dprev: vec![f64::NAN; n],
-                theta: vec![[0.0; 2]; n],
                 pf: vec![0.0; n],
                 qf: vec![0.0; n],
                 kp_block: vec![0.0; n.div_ceil(SUM_BLOCK)],

@@ -241,7 +241,6 @@ impl Chain {
                     cp: &mut self.ws.cp,
                     inv: &mut self.ws.inv,
                     dprev: &mut self.ws.dprev,
-                    theta: &mut self.ws.theta,
                     pf: &mut self.ws.pf,
                     qf: &mut self.ws.qf,
                 },

@@ -14,14 +14,12 @@ pub(super) struct Rows<'a> {
 }
 
 /// The forward elimination's outputs: super-diagonal factors and the two
-/// eliminated right sides, with the pivots' inverses, the diagonal they
-/// came from and the pivot recurrence's state after each row (see
-/// [`forward`]), kept across solves.
+/// eliminated right sides, with the pivots' inverses and the diagonal they
+/// came from, kept across solves.
 pub(super) struct Sweep<'a> {
     pub(super) cp: &'a mut [f64],
     pub(super) inv: &'a mut [f64],
     pub(super) dprev: &'a mut [f64],
-    pub(super) theta: &'a mut [[f64; 2]],
     pub(super) pf: &'a mut [f64],
     pub(super) qf: &'a mut [f64],
 }
@@ -30,22 +28,13 @@ pub(super) struct Sweep<'a> {
 /// contact springs `c_asp` added on the active rows. A is a diagonally
 /// dominant M-matrix: no pivoting.
 ///
-/// The pivots are ratios of the leading minors theta, which follow
-/// `theta_j = d_j theta_(j-1) - k_(j-1)^2 theta_(j-2)` (pivot j is
-/// theta_j / theta_(j-1)): one multiply and one add per row on the
-/// dependency chain, where the pivots' own recurrence (d_j less k_(j-1)^2
-/// over the pivot above) has a division on it. Every [`NORMALIZE`] rows the
-/// pair is divided by theta_j, so it cannot overflow, and a perturbation
-/// that has died out in the pivots leaves the pair bitwise as before.
-///
 /// The pivots depend on the diagonal and the links, and a link enters the
 /// diagonals of both its rows (a change of it that leaves them bitwise the
 /// same would be lost in their rounding): where a row's diagonal and the
-/// recurrence's state from the row above are bitwise what the last solve
-/// saw, its pivot inverse and factor are reused, so the recurrence runs
-/// only where the contact set or the stiffnesses changed (and until its
-/// effect has died out to the last bit). The results are bitwise those of a
-/// full sweep.
+/// row above's factor are bitwise what the last solve saw, its pivot inverse
+/// and factor are reused, so the division chain runs only where the contact
+/// set or the stiffnesses changed (and until its effect has died out to the
+/// last bit). The results are bitwise those of a full sweep.
 ///
 /// With `changes` (the rows whose contact flipped since the last sweep, in
 /// order; nothing else changed), only windows are swept: each starts at a
@@ -70,11 +59,10 @@ pub(super) fn forward(
         &r.kc[..n],
         &r.kl[..n.saturating_sub(1)],
     );
-    let (cp, inv, dprev, theta, pf, qf) = (
+    let (cp, inv, dprev, pf, qf) = (
         &mut s.cp[..n],
         &mut s.inv[..n],
         &mut s.dprev[..n],
-        &mut s.theta[..n],
         &mut s.pf[..n],
         &mut s.qf[..n],
     );
@@ -92,15 +80,14 @@ pub(super) fn forward(
         cp,
         inv,
         dprev,
-        theta,
     };
     let Some(starts) = changes else {
         // Every row, without the windows' bookkeeping: the sweep every step
         // starts with, the same operations in the same order.
-        let (mut th, mut pf_prev, mut qf_prev, mut kl_prev) = (THETA_0, 0.0, 0.0, 0.0);
+        let (mut cp_prev, mut pf_prev, mut qf_prev, mut kl_prev) = (0.0, 0.0, 0.0, 0.0);
         let mut carry = n > 0 && e.dprev[0].is_nan();
         for j in 0..n {
-            (pf_prev, qf_prev) = e.row(j, kl_prev, &mut th, &mut carry, (pf_prev, qf_prev));
+            (pf_prev, qf_prev) = e.row(j, kl_prev, &mut cp_prev, &mut carry, (pf_prev, qf_prev));
             pf[j] = pf_prev;
             qf[j] = qf_prev;
             kl_prev = if j + 1 < n { kl[j] } else { 0.0 };
@@ -111,24 +98,19 @@ pub(super) fn forward(
     let mut next = 0;
     while next < starts.len() {
         let start = starts[next];
-        let (mut th, mut pf_prev, mut qf_prev, mut kl_prev) = if start == 0 {
-            (THETA_0, 0.0, 0.0, 0.0)
+        let (mut cp_prev, mut pf_prev, mut qf_prev, mut kl_prev) = if start == 0 {
+            (0.0, 0.0, 0.0, 0.0)
         } else {
-            (
-                e.theta[start - 1],
-                pf[start - 1],
-                qf[start - 1],
-                kl[start - 1],
-            )
+            (e.cp[start - 1], pf[start - 1], qf[start - 1], kl[start - 1])
         };
-        // Whether the recurrence's state from the row above changed in this sweep.
+        // Whether the factor of the row above changed in this sweep.
         let mut carry = start == 0 && e.dprev[0].is_nan();
         let mut end = n;
         for j in start..n {
             while next < starts.len() && starts[next] <= j {
                 next += 1;
             }
-            (pf_prev, qf_prev) = e.row(j, kl_prev, &mut th, &mut carry, (pf_prev, qf_prev));
+            (pf_prev, qf_prev) = e.row(j, kl_prev, &mut cp_prev, &mut carry, (pf_prev, qf_prev));
             let changed_here = starts.get(next.wrapping_sub(1)) == Some(&j);
             if !changed_here
                 && !carry
@@ -162,50 +144,28 @@ struct Elim<'a> {
     cp: &'a mut [f64],
     inv: &'a mut [f64],
     dprev: &'a mut [f64],
-    theta: &'a mut [[f64; 2]],
 }
 
-/// Rows between the normalisations of the pivot recurrence's state: the
-/// minors grow by at most four pivots (< 1e40 at the chain's stiffnesses)
-/// in between.
-pub(super) const NORMALIZE: usize = 4;
-
-/// The recurrence's state before row 0: (theta_(-2), theta_(-1)).
-const THETA_0: [f64; 2] = [0.0, 1.0];
-
 impl Elim<'_> {
-    /// Row j's pivot (reused where its diagonal and the recurrence's state
-    /// from the row above are bitwise what the last solve saw; `carry`: that
-    /// state changed in this sweep) and its two eliminated right sides from
-    /// the row above's `(pf, qf)`. `th` is the state (theta_(j-2),
-    /// theta_(j-1)), on return (theta_(j-1), theta_j), normalised at every
-    /// [`NORMALIZE`]-th row.
+    /// Row j's pivot (reused where its diagonal and the factor above are
+    /// bitwise what the last solve saw; `carry`: the factor above changed
+    /// in this sweep) and its two eliminated right sides from the row
+    /// above's `(pf, qf)`.
     #[inline(always)]
     fn row(
         &mut self,
         j: usize,
         kl_prev: f64,
-        th: &mut [f64; 2],
+        cp_prev: &mut f64,
         carry: &mut bool,
         (pf, qf): (f64, f64),
     ) -> (f64, f64) {
         let cj = if self.active[j] { self.c_asp } else { 0.0 };
         let d = self.diag[j] + cj;
         let i = if *carry || d.to_bits() != self.dprev[j].to_bits() {
-            let [ta, tb] = *th;
-            // -k^2 theta_(j-2) is off the chain: one multiply and one add on it.
-            let t = d * tb + -(kl_prev * kl_prev) * ta;
-            let i = tb / t;
-            let next = if j % NORMALIZE == NORMALIZE - 1 {
-                [i, 1.0]
-            } else {
-                [tb, t]
-            };
+            let i = 1.0 / (d + kl_prev * *cp_prev);
             let c = if j + 1 < self.n { -self.kl[j] * i } else { 0.0 };
-            // The pivot (and so the factor) is a function of the state.
-            let old = self.theta[j];
-            *carry = next[0].to_bits() != old[0].to_bits() || next[1].to_bits() != old[1].to_bits();
-            self.theta[j] = next;
+            *carry = c.to_bits() != self.cp[j].to_bits();
             self.cp[j] = c;
             self.inv[j] = i;
             self.dprev[j] = d;
@@ -214,7 +174,7 @@ impl Elim<'_> {
             *carry = false;
             self.inv[j]
         };
-        *th = self.theta[j];
+        *cp_prev = self.cp[j];
         // kl_prev i is off the dependency chain: one multiply and one add
         // per row on it instead of two multiplies and an add.
         let b = kl_prev * i;

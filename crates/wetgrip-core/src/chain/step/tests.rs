@@ -86,7 +86,6 @@ fn local_resolves_equal_a_solve_from_scratch() {
                 cp: &mut fresh.ws.cp,
                 inv: &mut fresh.ws.inv,
                 dprev: &mut fresh.ws.dprev,
-                theta: &mut fresh.ws.theta,
                 pf: &mut fresh.ws.pf,
                 qf: &mut fresh.ws.qf,
             },

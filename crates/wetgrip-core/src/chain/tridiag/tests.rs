@@ -40,7 +40,6 @@ struct Solver {
     cp: Vec<f64>,
     inv: Vec<f64>,
     dprev: Vec<f64>,
-    theta: Vec<[f64; 2]>,
     pf: Vec<f64>,
     qf: Vec<f64>,
     p: Vec<f64>,
@@ -58,7 +57,6 @@ impl Solver {
             cp: vec![0.0; n],
             inv: vec![0.0; n],
             dprev: vec![f64::NAN; n],
-            theta: vec![[0.0; 2]; n],
             pf: vec![0.0; n],
             qf: vec![0.0; n],
             p: vec![0.0; n],
@@ -86,7 +84,6 @@ impl Solver {
                 cp: &mut self.cp,
                 inv: &mut self.inv,
                 dprev: &mut self.dprev,
-                theta: &mut self.theta,
                 pf: &mut self.pf,
                 qf: &mut self.qf,
             },
@@ -150,10 +147,10 @@ fn sweeps_solve_the_tridiagonal_systems() {
     assert!((kq - want_kq).abs() <= 1e-12 * want_kq.abs().max(1.0));
 }
 
-/// The pivots' recurrence of minors neither overflows nor loses accuracy
-/// on a long chain with the step's stiffnesses (diagonals near 1e9 N/m,
-/// links near 4e8, a contact spring of 1e7: each minor grows by about 1e9
-/// a row, past f64's range within 35 rows without the normalisation).
+/// The sweeps solve a long chain with the step's stiffnesses (diagonals
+/// near 1e9 N/m, links near 4e8) to rounding level: the pivots' recurrence
+/// neither loses accuracy nor leaves f64's range (the leading minors it
+/// stands for would, within 35 rows).
 #[test]
 fn sweeps_solve_a_long_stiff_chain() {
     let n = 30_000;
