@@ -233,6 +233,51 @@ impl SlowSums {
         }
     }
 
+    /// A block's step of its slow arms, as the passes make it: from `u0` to
+    /// `u1` (m) at strain scale `s`, G (`g`, m s) advanced, the step's
+    /// dissipation added to `d` (J) and the next history's slow part,
+    /// s b1 G', taken from `hist` (N).
+    #[inline(always)]
+    pub(crate) fn step(
+        &self,
+        (s, half_h): (f64, f64),
+        (u0, u1): (f64, f64),
+        g: &mut f64,
+        d: &mut f64,
+        hist: &mut f64,
+    ) {
+        *d += self.dissipation(s, half_h, u0, u1, *g);
+        *g = Self::advance(half_h, *g, u0, u1);
+        *hist -= s * self.b[1] * *g;
+    }
+
+    /// [`SlowSums::step`] for four blocks in lanes, their G at `pg`, bitwise
+    /// its numbers.
+    ///
+    /// # Safety
+    /// The CPU must have AVX, and `pg` must point at four values.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub(crate) unsafe fn step_avx(
+        &self,
+        (s, half_h): (std::arch::x86_64::__m256d, std::arch::x86_64::__m256d),
+        (u0, u1): (std::arch::x86_64::__m256d, std::arch::x86_64::__m256d),
+        pg: *mut f64,
+        d: &mut std::arch::x86_64::__m256d,
+        hist: &mut std::arch::x86_64::__m256d,
+    ) {
+        use std::arch::x86_64::*;
+        // SAFETY: passed on from the caller.
+        unsafe {
+            let g0 = _mm256_loadu_pd(pg);
+            *d = _mm256_add_pd(*d, self.dissipation_avx(s, half_h, u0, u1, g0));
+            let g1 = Self::advance_avx(half_h, g0, u0, u1);
+            _mm256_storeu_pd(pg, g1);
+            let sb1 = _mm256_mul_pd(s, _mm256_set1_pd(self.b[1]));
+            *hist = _mm256_sub_pd(*hist, _mm256_mul_pd(sb1, g1));
+        }
+    }
+
     /// [`SlowSums::dissipation`] in four lanes, bitwise its numbers (the
     /// same operations in the same order, no fused multiply-add).
     ///

@@ -182,13 +182,8 @@ impl ColumnPass<'_> {
                         _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, memory), u_new));
                     let mut d = d;
                     if let Some(sl) = &slow {
-                        let pg = g.as_mut_ptr().add(j);
-                        let (u0, g0) = (_mm256_loadu_pd(u.as_ptr().add(j)), _mm256_loadu_pd(pg));
-                        d = _mm256_add_pd(d, sl.dissipation_avx(s, hh, u0, u_new, g0));
-                        let g1 = SlowSums::advance_avx(hh, g0, u0, u_new);
-                        _mm256_storeu_pd(pg, g1);
-                        let sb1 = _mm256_mul_pd(s, _mm256_set1_pd(sl.b[1]));
-                        hist_new = _mm256_sub_pd(hist_new, _mm256_mul_pd(sb1, g1));
+                        let (u0, pg) = (_mm256_loadu_pd(u.as_ptr().add(j)), g.as_mut_ptr().add(j));
+                        sl.step_avx((s, hh), (u0, u_new), pg, &mut d, &mut hist_new);
                     }
                     _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
                     for x in lanes_of!(d) {
@@ -244,12 +239,8 @@ impl ColumnPass<'_> {
             w[j] = row.fast_rate * (s * du);
             let mut hist = h - s * row.column_memory * u_new;
             if let Some(sl) = &slow {
-                // The slow arms: G over the step, their dissipation and history.
-                let (g0, u0, hh) = (g[j], u[j], row.slow_half_h);
-                d += sl.dissipation(s, hh, u0, u_new, g0);
-                let g1 = SlowSums::advance(hh, g0, u0, u_new);
-                g[j] = g1;
-                hist -= s * sl.b[1] * g1;
+                let (s_hh, u_old) = ((s, row.slow_half_h), u[j]);
+                sl.step(s_hh, (u_old, u_new), &mut g[j], &mut d, &mut hist);
             }
             diss_out[j] = d;
             diss += d;
@@ -404,12 +395,7 @@ impl LinkPass<'_> {
                     let mut d = d;
                     if let Some(sl) = &slow {
                         let pg = g.as_mut_ptr().add(j);
-                        let g0 = _mm256_loadu_pd(pg);
-                        d = _mm256_add_pd(d, sl.dissipation_avx(s, hh, d_old, d_new, g0));
-                        let g1 = SlowSums::advance_avx(hh, g0, d_old, d_new);
-                        _mm256_storeu_pd(pg, g1);
-                        let sb1 = _mm256_mul_pd(s, _mm256_set1_pd(sl.b[1]));
-                        hist_new = _mm256_sub_pd(hist_new, _mm256_mul_pd(sb1, g1));
+                        sl.step_avx((s, hh), (d_old, d_new), pg, &mut d, &mut hist_new);
                     }
                     _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
                     for x in lanes_of!(d) {
@@ -451,11 +437,8 @@ impl LinkPass<'_> {
             w[j] = row.fast_rate * (s * dd);
             let mut hist = h - s * row.link_memory * d_new;
             if let Some(sl) = &slow {
-                let (g0, hh) = (g[j], row.slow_half_h);
-                d += sl.dissipation(s, hh, d_old, d_new, g0);
-                let g1 = SlowSums::advance(hh, g0, d_old, d_new);
-                g[j] = g1;
-                hist -= s * sl.b[1] * g1;
+                let s_hh = (s, row.slow_half_h);
+                sl.step(s_hh, (d_old, d_new), &mut g[j], &mut d, &mut hist);
             }
             diss_out[j] = d;
             diss += d;
