@@ -363,119 +363,119 @@ impl FastLump {
     }
 }
 
-/// The coefficients of one pass (columns or links) over the arms, for
-/// springs `c_i` at unit strain scale, in chunks of four arms (the last
-/// chunk's unused lanes have every coefficient 0).
-/// A chunk holds `[a, c g, db, dc / c]` for its four arms side by side, so a
-/// row is one contiguous run of memory: rows of many temperatures stay
-/// cache-friendly.
+/// Blocks (columns or links) per group of the arm state's layout: arm i of
+/// four neighbouring blocks side by side, so the passes update the four
+/// blocks' arm i in one register (no sums across lanes, no per-block setup).
+pub const GROUP: usize = 4;
+
+/// Where arm `i` of block `j` lies in an arm-state array of `stride` arms
+/// per block, laid out in groups of [`GROUP`] blocks: group j / 4 takes
+/// `4 stride` values, arm by arm, the four blocks' values of each side by
+/// side.
+#[inline(always)]
+pub fn slot(stride: usize, j: usize, i: usize) -> usize {
+    (j / GROUP * stride + i) * GROUP + j % GROUP
+}
+
+/// Where block `j`'s first arm lies ([`slot`]); 0 for blocks without arms
+/// in state (an empty array), so a block's slice can always start there.
+#[inline(always)]
+pub fn block_at(stride: usize, j: usize) -> usize {
+    if stride == 0 {
+        0
+    } else {
+        slot(stride, j, 0)
+    }
+}
+
+/// How many groups ahead [`group_avx`] asks for the arm state: at the
+/// paper's N = 30,000 the state (about 2.4 MB per pass) streams from the
+/// shared cache every step, and the hardware prefetcher, tracking a dozen
+/// other per-ERE streams of the pass, leaves the loads of the forces
+/// waiting (perf put a fifth of the column pass on them); 4, 8 and 16
+/// groups ahead measured alike, 10 % faster at 10 m/s than none.
+const PREFETCH_GROUPS: usize = 8;
+
+/// Length of an arm-state array of `blocks` blocks of `stride` arms: whole
+/// groups (a last group's missing blocks stay 0).
+pub fn state_len(blocks: usize, stride: usize) -> usize {
+    blocks.div_ceil(GROUP) * GROUP * stride
+}
+
+/// The coefficients of one pass (columns or links) over the stateful arms,
+/// for springs `c_i` at unit strain scale: per arm `[a, c g, db, dc / c]`,
+/// one 32-byte run that a pass broadcasts where four blocks share a
+/// temperature bin and transposes where they do not.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ArmPass {
-    /// Per chunk: exp(-dt/tau), c g (N/m), (1 - a)^2 / x, (1 - a^2) / (2 c) (m/N).
-    pub chunks: Vec<[[f64; 4]; 4]>,
+    /// Per arm: exp(-dt/tau), c g (N/m), (1 - a)^2 / x, (1 - a^2) / (2 c) (m/N).
+    pub coef: Vec<[f64; 4]>,
     /// sum_i c_i phi(x_i) / x_i^2 over the pass's arms and the pure
     /// dampers (not the slow arms: their lump has its own), N/m.
     pub ca_sum: f64,
-    arms: usize,
 }
 
 impl ArmPass {
     /// Folds the step coefficients with springs `c` (N/m, all > 0);
     /// `ca_sum` is sum c da over the arms and the block's pure dampers.
     pub fn new(arms: &[ArmStep], c: &[f64], ca_sum: f64) -> ArmPass {
-        let mut chunks = vec![[[0.0; 4]; 4]; arms.len().div_ceil(4)];
-        for (i, (st, c)) in arms.iter().zip(c).enumerate() {
-            let ch = &mut chunks[i / 4];
-            let l = i % 4;
-            ch[0][l] = st.a;
-            ch[1][l] = c * st.g;
-            ch[2][l] = st.db;
-            ch[3][l] = if *c > 0.0 { st.dc / c } else { 0.0 };
-        }
-        ArmPass {
-            chunks,
-            ca_sum,
-            arms: arms.len(),
-        }
+        let coef = arms
+            .iter()
+            .zip(c)
+            .map(|(st, c)| {
+                let dc = if *c > 0.0 { st.dc / c } else { 0.0 };
+                [st.a, c * st.g, st.db, dc]
+            })
+            .collect();
+        ArmPass { coef, ca_sum }
     }
 
     /// Arms in a block.
     pub fn arms(&self) -> usize {
-        self.arms
+        self.coef.len()
     }
 
-    /// sum_i a_i f_i over a block's forces `f` (N): the history term.
-    pub fn dot_a(&self, f: &[f64]) -> f64 {
-        // Four partial sums: one would be a chain of dependent adds.
-        let mut acc = [0.0f64; LANES];
-        for (fk, ch) in f.chunks(LANES).zip(&self.chunks) {
-            for (l, x) in fk.iter().enumerate() {
-                acc[l] += ch[0][l] * x;
-            }
+    /// sum_i a_i f_i over a block's forces (N), arm i at `f[i * step]`: the
+    /// history term of a refresh. Plain multiplies and adds (the code that
+    /// calls it is not compiled for FMA, where `f64::mul_add` would be a
+    /// call into libm per arm), in two partial sums.
+    pub fn dot_a(&self, f: &[f64], step: usize) -> f64 {
+        let mut h = [0.0f64; 2];
+        for (i, co) in self.coef.iter().enumerate() {
+            h[i % 2] += co[0] * f[i * step];
         }
-        (acc[0] + acc[1]) + (acc[2] + acc[3])
+        h[0] + h[1]
     }
 
-    /// Length a block's slice must have for [`ArmPass::update`]: the arms
-    /// rounded up to whole chunks. The last chunk reads (never writes) up to
-    /// three values past the block, which its zero coefficients cancel: an
-    /// array of blocks needs that many spare values at its end.
-    pub fn span(&self) -> usize {
-        LANES * self.chunks.len()
-    }
-
-    /// Updates the arm forces `f[..arms]` (N; the block of one column or
-    /// link, `f` at least [`ArmPass::span`] long, finite) whose stretch grew
-    /// by `ds` (m) at strain scale `s` (`inv_s` = 1/s); returns (dissipation
-    /// J, sum_i a_i f_i of the new forces N).
+    /// Updates the arm forces `f[..arms]` (N; one block, contiguous) whose
+    /// stretch grew by `ds` (m) at strain scale `s` (`inv_s` = 1/s); returns
+    /// (dissipation J, sum_i a_i f_i of the new forces N).
     ///
     /// `D = s ds^2 sum c da + ds sum db f + (1/s) sum (dc/c) f^2` with the old
     /// forces.
     #[inline]
     pub fn update(&self, f: &mut [f64], ds: f64, s: f64, inv_s: f64) -> (f64, f64) {
-        // SAFETY: the portable kernel has no requirement.
-        unsafe { self.kernel::<false>(f, ds, s, inv_s) }
-    }
-
-    /// [`ArmPass::update`] with the kernel chosen at compile time: `SIMD`
-    /// uses 256-bit AVX registers, one chunk per instruction, and gives
-    /// bitwise the portable kernel's numbers: the same operations in the
-    /// same order per lane, with the same fused multiply-adds (the portable
-    /// kernel's `f64::mul_add` rounds once, as the FMA instruction does, so
-    /// every machine gives the same numbers; it is slow only on x86 without
-    /// FMA, which then runs the portable kernel).
-    ///
-    /// # Safety
-    /// With `SIMD` the CPU must have AVX and FMA.
-    #[inline(always)]
-    pub(crate) unsafe fn kernel<const SIMD: bool>(
-        &self,
-        f: &mut [f64],
-        ds: f64,
-        s: f64,
-        inv_s: f64,
-    ) -> (f64, f64) {
-        // SAFETY: passed on from the caller.
-        let (d, h, _) = unsafe { self.ramp_kernel::<SIMD, false>(f, ds, s, inv_s, 1.0, &[]) };
+        let (d, h, _) = self.block::<false>(f, 1, ds, s, inv_s, 1.0, &[]);
         (d, h)
     }
 
-    /// [`ArmPass::kernel`] on forces that a Kraus ramp scaled by `r` at
-    /// fixed displacements since they were stored (`RAMP`): each stored
-    /// force f is used as r f, the scaling the ramp would otherwise make in
-    /// a pass of its own over the arm state, and the third value returned
-    /// is `sum_i f_i^2 inv_c_i` of the stored forces (N^2 m/N = J x 2: the
-    /// energy of the springs the ramp scaled, for its softening work).
-    /// `inv_c` is 1 / c_i per arm, [`ArmPass::span`] long with zeros past
-    /// the block. Without `RAMP`, `r` and `inv_c` are not read and the
-    /// numbers are [`ArmPass::kernel`]'s.
-    ///
-    /// # Safety
-    /// With `SIMD` the CPU must have AVX and FMA.
+    /// [`ArmPass::update`] of the block whose arm i is `f[i * step]`, on
+    /// forces that a Kraus ramp scaled by `r` at fixed displacements since
+    /// they were stored (`RAMP`): each stored force f is used as r f, the
+    /// scaling the ramp would otherwise make in a pass of its own over the
+    /// arm state, and the third value returned is `sum_i f_i^2 inv_c_i` of
+    /// the stored forces (N^2 m/N = J x 2: the energy of the springs the
+    /// ramp scaled, for its softening work). `inv_c` is 1 / c_i per arm.
+    /// Without `RAMP`, `r` and `inv_c` are not read and the third value is
+    /// 0. Every sum runs arm by arm with `f64::mul_add` (one rounding, as
+    /// the FMA instruction), the order [`group_avx`] keeps in each lane,
+    /// so every machine gives the same numbers.
     #[inline(always)]
-    pub(crate) unsafe fn ramp_kernel<const SIMD: bool, const RAMP: bool>(
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn block<const RAMP: bool>(
         &self,
         f: &mut [f64],
+        step: usize,
         ds: f64,
         s: f64,
         inv_s: f64,
@@ -483,257 +483,115 @@ impl ArmPass {
         inv_c: &[f64],
     ) -> (f64, f64, f64) {
         let sds = s * ds;
-        if self.chunks.is_empty() {
-            return (sds * ds * self.ca_sum, 0.0, 0.0);
-        }
-        let (f, inv_c, args) = self.lanes::<RAMP>(f, inv_c, ds, sds, inv_s, r);
-        #[cfg(target_arch = "x86_64")]
-        let [vd, vh, ve] = if SIMD {
-            // SAFETY: the caller guarantees AVX and FMA.
-            unsafe { chunks_avx::<RAMP>(f, &self.chunks, inv_c, args) }
-        } else {
-            chunks_portable::<RAMP>(f, &self.chunks, inv_c, args)
-        };
-        #[cfg(not(target_arch = "x86_64"))]
-        let [vd, vh, ve] = chunks_portable::<RAMP>(f, &self.chunks, inv_c, args);
-        let sum = |v: [f64; 4]| (v[0] + v[1]) + (v[2] + v[3]);
-        (sds * ds * self.ca_sum + sum(vd), sum(vh), sum(ve))
-    }
-}
-
-/// The scalars of one block's update in [`chunks_portable`] and
-/// [`chunks_avx`].
-#[derive(Clone, Copy)]
-struct Lanes {
-    /// How many lanes of the last chunk belong to the block (0: all four).
-    tail: usize,
-    /// s ds, m.
-    sds: f64,
-    /// ds, m.
-    ds: f64,
-    /// 1 / s.
-    inv_s: f64,
-    /// The pending ramp's ratio (`RAMP` only).
-    r: f64,
-}
-
-/// Lanes per chunk of arms.
-pub const LANES: usize = 4;
-
-/// The lane sums of [`ArmPass::ramp_kernel`]: `ds db f + inv_s (dc/c) f^2`,
-/// `a f'` and (`RAMP`) the stored forces' `f^2 inv_c` per lane.
-#[inline(always)]
-fn chunks_portable<const RAMP: bool>(
-    f: &mut [f64],
-    co: &[[[f64; LANES]; 4]],
-    inv_c: &[f64],
-    x: Lanes,
-) -> [[f64; LANES]; 3] {
-    let (mut s_db, mut s_dc, mut s_h, mut s_e) =
-        ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
-    let (fc, _) = f.as_chunks_mut::<LANES>();
-    let last = co.len() - 1;
-    for (k, (fk, [a, cg, db, dc])) in fc.iter_mut().zip(co).enumerate() {
-        let mut new = [0.0f64; LANES];
-        for l in 0..LANES {
+        let (mut s_db, mut s_dc, mut s_h, mut s_e) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        let inv_c = if RAMP { &inv_c[..self.coef.len()] } else { &[] };
+        for (i, &[a, cg, db, dc]) in self.coef.iter().enumerate() {
+            let k = i * step;
             let fo = if RAMP {
-                let stored = fk[l];
-                s_e[l] = (stored * inv_c[k * LANES + l]).mul_add(stored, s_e[l]);
-                x.r * stored
+                let stored = f[k];
+                s_e = (stored * inv_c[i]).mul_add(stored, s_e);
+                r * stored
             } else {
-                fk[l]
+                f[k]
             };
-            s_db[l] = db[l].mul_add(fo, s_db[l]);
-            s_dc[l] = (dc[l] * fo).mul_add(fo, s_dc[l]);
-            new[l] = a[l].mul_add(fo, cg[l] * x.sds);
-            s_h[l] = a[l].mul_add(new[l], s_h[l]);
+            s_db = db.mul_add(fo, s_db);
+            s_dc = (dc * fo).mul_add(fo, s_dc);
+            let new = a.mul_add(fo, cg * sds);
+            s_h = a.mul_add(new, s_h);
+            f[k] = new;
         }
-        let keep = if k == last && x.tail > 0 {
-            x.tail
-        } else {
-            LANES
-        };
-        fk[..keep].copy_from_slice(&new[..keep]);
+        (
+            sds * ds * self.ca_sum + (ds * s_db + inv_s * s_dc),
+            s_h,
+            s_e,
+        )
     }
-    let mut d = [0.0f64; LANES];
-    for l in 0..LANES {
-        d[l] = x.ds * s_db[l] + x.inv_s * s_dc[l];
-    }
-    [d, s_h, s_e]
 }
 
-/// [`chunks_portable`] in AVX registers, its lane sums left in them.
+/// [`ArmPass::block`] for the four blocks of one group (`f`, `4 arms`
+/// long, laid out as [`slot`] says) in the four lanes of AVX registers:
+/// `passes[c]` is block c's row (`SAME`: all four are `passes[0]`, whose
+/// coefficients are then broadcast; otherwise each arm's four runs are
+/// transposed into lanes), `ds`, `sds` (s ds), `inv_s` and `r` per lane.
+/// Returns, per lane, (`ds sum db f + inv_s sum (dc/c) f^2`, `sum a f'`,
+/// `RAMP`: `sum f^2 inv_c`), each lane bitwise the portable block's sums
+/// (the same operations in the same order: the caller adds `s ds^2 ca`).
 ///
 /// # Safety
 /// The CPU must have AVX and FMA.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn chunks_avx_lanes<const RAMP: bool>(
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
+    passes: [&ArmPass; GROUP],
     f: &mut [f64],
-    co: &[[[f64; LANES]; 4]],
+    ds: std::arch::x86_64::__m256d,
+    sds: std::arch::x86_64::__m256d,
+    inv_s: std::arch::x86_64::__m256d,
+    r: std::arch::x86_64::__m256d,
     inv_c: &[f64],
-    x: Lanes,
 ) -> [std::arch::x86_64::__m256d; 3] {
     use std::arch::x86_64::*;
-    let (fc, _) = f.as_chunks_mut::<LANES>();
-    let last = co.len() - 1;
-    let tail = x.tail;
-    // SAFETY: AVX and FMA are present (the caller's contract); every pointer is to a
-    // whole [f64; 4] in bounds, and the loads and stores are unaligned ones.
+    let arms = passes[0].coef.len();
+    // Every row of a table has as many arms in state; the slices are cut
+    // to them once, so no index is checked in the loop.
+    let f = &mut f[..GROUP * arms];
+    let co = passes.map(|p| &p.coef[..arms]);
+    let inv_c = if RAMP { &inv_c[..arms] } else { &[] };
+    // SAFETY: AVX and FMA are present (the caller's contract); every load
+    // and store is of four values inside the slices above, unaligned.
     unsafe {
-        let vs = _mm256_set1_pd(x.sds);
-        let vr = _mm256_set1_pd(x.r);
         let (mut s_db, mut s_dc, mut s_h, mut s_e) = (
             _mm256_setzero_pd(),
             _mm256_setzero_pd(),
             _mm256_setzero_pd(),
             _mm256_setzero_pd(),
         );
-        for (k, (fk, [a, cg, db, dc])) in fc.iter_mut().zip(co).enumerate() {
-            let fo = if RAMP {
-                let stored = _mm256_loadu_pd(fk.as_ptr());
-                let ic = _mm256_loadu_pd(inv_c.as_ptr().add(k * LANES));
-                s_e = _mm256_fmadd_pd(_mm256_mul_pd(stored, ic), stored, s_e);
-                _mm256_mul_pd(vr, stored)
+        for i in 0..arms {
+            let [a, cg, db, dc] = if SAME {
+                let p = co[0].as_ptr().add(i) as *const f64;
+                [
+                    _mm256_broadcast_sd(&*p),
+                    _mm256_broadcast_sd(&*p.add(1)),
+                    _mm256_broadcast_sd(&*p.add(2)),
+                    _mm256_broadcast_sd(&*p.add(3)),
+                ]
             } else {
-                _mm256_loadu_pd(fk.as_ptr())
+                let q = co.map(|c| _mm256_loadu_pd(c.as_ptr().add(i) as *const f64));
+                // [a0 a1 db0 db1], [cg0 cg1 dc0 dc1], and the same of 2, 3.
+                let (t0, t1) = (
+                    _mm256_unpacklo_pd(q[0], q[1]),
+                    _mm256_unpackhi_pd(q[0], q[1]),
+                );
+                let (t2, t3) = (
+                    _mm256_unpacklo_pd(q[2], q[3]),
+                    _mm256_unpackhi_pd(q[2], q[3]),
+                );
+                [
+                    _mm256_permute2f128_pd::<0x20>(t0, t2),
+                    _mm256_permute2f128_pd::<0x20>(t1, t3),
+                    _mm256_permute2f128_pd::<0x31>(t0, t2),
+                    _mm256_permute2f128_pd::<0x31>(t1, t3),
+                ]
             };
-            let a = _mm256_loadu_pd(a.as_ptr());
-            let cg = _mm256_loadu_pd(cg.as_ptr());
-            let db = _mm256_loadu_pd(db.as_ptr());
-            let dc = _mm256_loadu_pd(dc.as_ptr());
+            let p = f.as_mut_ptr().add(GROUP * i);
+            _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(PREFETCH_GROUPS * GROUP * arms) as *const i8);
+            let fo = if RAMP {
+                let stored = _mm256_loadu_pd(p);
+                let ic = _mm256_broadcast_sd(inv_c.get_unchecked(i));
+                s_e = _mm256_fmadd_pd(_mm256_mul_pd(stored, ic), stored, s_e);
+                _mm256_mul_pd(r, stored)
+            } else {
+                _mm256_loadu_pd(p)
+            };
             s_db = _mm256_fmadd_pd(db, fo, s_db);
             s_dc = _mm256_fmadd_pd(_mm256_mul_pd(dc, fo), fo, s_dc);
-            let fnew = _mm256_fmadd_pd(a, fo, _mm256_mul_pd(cg, vs));
+            let fnew = _mm256_fmadd_pd(a, fo, _mm256_mul_pd(cg, sds));
             s_h = _mm256_fmadd_pd(a, fnew, s_h);
-            let p = fk.as_mut_ptr();
-            if k < last || tail == 0 {
-                _mm256_storeu_pd(p, fnew);
-            } else {
-                // Only the block's lanes: the rest belong to the next block.
-                let lo = _mm256_castpd256_pd128(fnew);
-                match tail {
-                    1 => _mm_store_sd(p, lo),
-                    2 => _mm_storeu_pd(p, lo),
-                    _ => {
-                        _mm_storeu_pd(p, lo);
-                        _mm_store_sd(p.add(2), _mm256_extractf128_pd::<1>(fnew));
-                    }
-                }
-            }
+            _mm256_storeu_pd(p, fnew);
         }
-        let d = _mm256_add_pd(
-            _mm256_mul_pd(_mm256_set1_pd(x.ds), s_db),
-            _mm256_mul_pd(_mm256_set1_pd(x.inv_s), s_dc),
-        );
+        let d = _mm256_add_pd(_mm256_mul_pd(ds, s_db), _mm256_mul_pd(inv_s, s_dc));
         [d, s_h, s_e]
-    }
-}
-
-/// [`chunks_avx_lanes`] with its lane sums stored.
-///
-/// # Safety
-/// The CPU must have AVX and FMA.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-unsafe fn chunks_avx<const RAMP: bool>(
-    f: &mut [f64],
-    co: &[[[f64; LANES]; 4]],
-    inv_c: &[f64],
-    x: Lanes,
-) -> [[f64; LANES]; 3] {
-    use std::arch::x86_64::*;
-    // SAFETY: passed on from the caller; the stores are to whole arrays.
-    unsafe {
-        let v = chunks_avx_lanes::<RAMP>(f, co, inv_c, x);
-        let mut out = [[0.0f64; LANES]; 3];
-        for (o, v) in out.iter_mut().zip(v) {
-            _mm256_storeu_pd(o.as_mut_ptr(), v);
-        }
-        out
-    }
-}
-
-impl ArmPass {
-    /// The lane sums of [`ArmPass::ramp_kernel`]'s AVX kernel in registers,
-    /// not yet summed across lanes: `ds db f + inv_s (dc/c) f^2`, `a f'` and
-    /// (`RAMP`) `f^2 inv_c` per lane, for a block with at least one chunk.
-    /// The passes sum four blocks' lanes at once
-    /// ([`sum_lanes_of_four`]), each in the kernel's order. `sds` is s ds.
-    ///
-    /// # Safety
-    /// The CPU must have AVX and FMA.
-    #[cfg(target_arch = "x86_64")]
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) unsafe fn lanes_avx<const RAMP: bool>(
-        &self,
-        f: &mut [f64],
-        ds: f64,
-        sds: f64,
-        inv_s: f64,
-        r: f64,
-        inv_c: &[f64],
-    ) -> [std::arch::x86_64::__m256d; 3] {
-        debug_assert!(!self.chunks.is_empty());
-        let (f, inv_c, args) = self.lanes::<RAMP>(f, inv_c, ds, sds, inv_s, r);
-        // SAFETY: passed on from the caller.
-        unsafe { chunks_avx_lanes::<RAMP>(f, &self.chunks, inv_c, args) }
-    }
-
-    /// A block's forces and (`RAMP`) energy weights cut to its whole
-    /// chunks, and the kernels' scalars.
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn lanes<'f, 'c, const RAMP: bool>(
-        &self,
-        f: &'f mut [f64],
-        inv_c: &'c [f64],
-        ds: f64,
-        sds: f64,
-        inv_s: f64,
-        r: f64,
-    ) -> (&'f mut [f64], &'c [f64], Lanes) {
-        let span = LANES * self.chunks.len();
-        let inv_c = if RAMP { &inv_c[..span] } else { &[] };
-        let args = Lanes {
-            tail: self.arms % LANES,
-            sds,
-            ds,
-            inv_s,
-            r,
-        };
-        (&mut f[..span], inv_c, args)
-    }
-
-    /// Whether the block has no arm in state (every arm lumped).
-    #[inline]
-    pub(crate) fn is_empty(&self) -> bool {
-        self.chunks.is_empty()
-    }
-}
-
-/// The four blocks' lane sums `v[c]` summed across lanes, block c in lane
-/// c, each in the order `(v0 + v1) + (v2 + v3)` of the per-block sum:
-/// bitwise the per-block numbers, in five instructions instead of four
-/// blocks' extracts and shuffles.
-///
-/// # Safety
-/// The CPU must have AVX.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-pub(crate) unsafe fn sum_lanes_of_four(
-    v: [std::arch::x86_64::__m256d; 4],
-) -> std::arch::x86_64::__m256d {
-    use std::arch::x86_64::*;
-    // SAFETY: AVX is present (the caller's contract).
-    unsafe {
-        // [a0 + a1, b0 + b1, a2 + a3, b2 + b3]
-        let t0 = _mm256_hadd_pd(v[0], v[1]);
-        let t1 = _mm256_hadd_pd(v[2], v[3]);
-        let lo = _mm256_permute2f128_pd::<0x20>(t0, t1);
-        let hi = _mm256_permute2f128_pd::<0x31>(t0, t1);
-        _mm256_add_pd(lo, hi)
     }
 }
 

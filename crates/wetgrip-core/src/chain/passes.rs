@@ -45,10 +45,11 @@ pub(super) struct ColumnPass<'a> {
     pub(super) bins: &'a [u32],
     pub(super) scale: &'a [f64],
     pub(super) inv_scale: &'a [f64],
+    /// Arms in state per column.
     pub(super) stride: usize,
     pub(super) u: &'a mut [f64],
     pub(super) range: Option<(&'a mut [f64], &'a mut [f64])>,
-    pub(super) span: usize,
+    /// The columns' arm forces, laid out by [`arm::slot`].
     pub(super) f: &'a mut [f64],
     pub(super) w: &'a mut [f64],
     pub(super) diss: &'a mut [f64],
@@ -58,7 +59,7 @@ pub(super) struct ColumnPass<'a> {
     pub(super) totals: &'a mut [f64],
     /// A pending ramp's ratios and softening weights per column.
     pub(super) ramp: Option<(&'a [f64], &'a [f64])>,
-    /// 1 / c_i per arm lane (the ramp's energy weights).
+    /// 1 / c_i per arm in state (the ramp's energy weights).
     pub(super) inv_c: &'a [f64],
     /// Each column's slow-arm integral G, m s.
     pub(super) g: &'a mut [f64],
@@ -111,7 +112,7 @@ impl ColumnPass<'_> {
     #[inline(always)]
     unsafe fn run_with<const SIMD: bool, const RAMP: bool>(mut self) -> ColumnSums {
         let l0 = self.model.l0_m;
-        let (na, span) = (self.stride, self.span);
+        let stride = self.stride;
         let n = self.u.len();
         let f = &mut *self.f;
         // Every per-column array sliced to n up front (no index check per
@@ -140,13 +141,13 @@ impl ColumnPass<'_> {
         let mut row = self.table.row(bin);
         let mut start = 0;
         #[cfg(target_arch = "x86_64")]
-        if SIMD && !row.column.is_empty() {
+        if SIMD {
             use std::arch::x86_64::*;
-            // Four columns at a time: their arm blocks one after the other,
-            // then their lane sums summed across lanes at once and the rest
-            // of the update in four lanes, each lane the operations of the
-            // per-column code below in its order (bitwise its numbers; the
-            // totals are still added column by column).
+            // A group of four columns at a time, one column per lane: its
+            // arms (arm i of the four in one register) and the rest of the
+            // update, each lane the operations of the per-column code below
+            // in its order (bitwise its numbers; the totals are still added
+            // column by column).
             // SAFETY: AVX and FMA are present (the caller's contract); every
             // load and store is of four values inside the sliced arrays
             // (j + 4 <= n), unaligned.
@@ -167,8 +168,7 @@ impl ColumnPass<'_> {
                             table: self.table,
                             bins,
                             f,
-                            na,
-                            span,
+                            stride,
                             w,
                             ramp: (ratios, weights),
                             inv_c: self.inv_c,
@@ -219,17 +219,15 @@ impl ColumnPass<'_> {
             let s = scale[j];
             let inv_s = inv_scale[j];
             let r = if RAMP { ratios[j] } else { 1.0 };
-            // SAFETY: passed on from the caller.
-            let (d, h, e) = unsafe {
-                row.column.ramp_kernel::<SIMD, RAMP>(
-                    &mut f[j * na..j * na + span],
-                    du,
-                    s,
-                    inv_s,
-                    r,
-                    self.inv_c,
-                )
-            };
+            let (d, h, e) = row.column.block::<RAMP>(
+                &mut f[arm::block_at(stride, j)..],
+                arm::GROUP,
+                du,
+                s,
+                inv_s,
+                r,
+                self.inv_c,
+            );
             if RAMP {
                 soft += weights[j] * e;
             }
@@ -272,15 +270,16 @@ pub(super) struct LinkPass<'a> {
     pub(super) bins: &'a [u32],
     pub(super) scale: &'a [f64],
     pub(super) inv_scale: &'a [f64],
+    /// Arms in state per link.
     pub(super) stride: usize,
-    pub(super) span: usize,
+    /// The links' arm forces, laid out by [`arm::slot`].
     pub(super) f: &'a mut [f64],
     pub(super) w: &'a mut [f64],
     pub(super) diss: &'a mut [f64],
     pub(super) history: &'a mut [f64],
     /// A pending ramp's ratios and softening weights per link.
     pub(super) ramp: Option<(&'a [f64], &'a [f64])>,
-    /// 1 / c_i per arm lane of the column springs (the ramp's energy weights).
+    /// 1 / c_i per arm in state of the column springs (the ramp's energy weights).
     pub(super) inv_c: &'a [f64],
     /// Each link's slow-arm integral G, m s.
     pub(super) g: &'a mut [f64],
@@ -327,7 +326,7 @@ impl LinkPass<'_> {
     /// With `SIMD` the CPU must have AVX and FMA.
     #[inline(always)]
     unsafe fn run_with<const SIMD: bool, const RAMP: bool>(self) -> (f64, f64) {
-        let (na, span) = (self.stride, self.span);
+        let stride = self.stride;
         let (ratio, inv_ratio) = (self.model.link_ratio, 1.0 / self.model.link_ratio);
         let f = &mut *self.f;
         let nl = self.history.len();
@@ -351,7 +350,7 @@ impl LinkPass<'_> {
         let mut row = self.table.row(bin);
         let mut start = 0;
         #[cfg(target_arch = "x86_64")]
-        if SIMD && !row.column.is_empty() {
+        if SIMD {
             use std::arch::x86_64::*;
             // Four links at a time, as the column pass does.
             // SAFETY: AVX and FMA are present (the caller's contract); every
@@ -379,8 +378,7 @@ impl LinkPass<'_> {
                             table: self.table,
                             bins,
                             f,
-                            na,
-                            span,
+                            stride,
                             w,
                             ramp: (ratios, weights),
                             inv_c: self.inv_c,
@@ -418,17 +416,15 @@ impl LinkPass<'_> {
             // The column coefficients with the link springs' ratio folded
             // into the scale: c_ki g s = c_i g (ratio s).
             let r = if RAMP { ratios[j] } else { 1.0 };
-            // SAFETY: passed on from the caller.
-            let (d, h, e) = unsafe {
-                row.column.ramp_kernel::<SIMD, RAMP>(
-                    &mut f[j * na..j * na + span],
-                    dd,
-                    s * ratio,
-                    inv_s * inv_ratio,
-                    r,
-                    self.inv_c,
-                )
-            };
+            let (d, h, e) = row.column.block::<RAMP>(
+                &mut f[arm::block_at(stride, j)..],
+                arm::GROUP,
+                dd,
+                s * ratio,
+                inv_s * inv_ratio,
+                r,
+                self.inv_c,
+            );
             if RAMP {
                 soft += weights[j] * e;
             }
@@ -454,25 +450,25 @@ struct Four<'a, 't> {
     table: &'t ArmTable,
     bins: &'a [u32],
     f: &'a mut [f64],
-    na: usize,
-    span: usize,
+    stride: usize,
     w: &'a mut [f64],
     /// A pending ramp's ratios and softening weights (`RAMP` only).
     ramp: (&'a [f64], &'a [f64]),
     inv_c: &'a [f64],
 }
 
-/// Blocks j..j + 4 of the column pass (`LINK` false) or the link pass, in
-/// four lanes, on a table whose rows have arms in state (every row of a
-/// table has as many, so the passes ask the first): each block's arms, then the four blocks' lane sums summed
-/// across lanes at once ([`arm::sum_lanes_of_four`]) and the lumped fast
-/// arms, each lane the per-block code's operations in its order. `x` is
-/// [ds, the kernel's s ds, its 1/s, the block's 1/s, the block's s ds] per
-/// lane (a link's kernel runs at its scale times `link_ratio`). The row
-/// cache `(bin, row)` is the pass's. Returns (dissipation J, history
-/// sum a f' N, [the rows' history coefficients of the new stretch N/m, their
-/// half reduced steps s]) per lane; adds the ramp's
-/// softening to `soft` block by block, and stores the new fast factors.
+/// The group of blocks j..j + 4 (j a multiple of four) of the column pass
+/// (`LINK` false) or the link pass, in four lanes: the four blocks' arms
+/// ([`arm::group_avx`], their coefficients broadcast where the four share
+/// a row, as they mostly do, transposed where they do not), then the
+/// lumped fast arms, each lane the per-block code's operations in its
+/// order. `x` is [ds, the kernel's s ds, its 1/s, the block's 1/s, the
+/// block's s ds] per lane (a link's kernel runs at its scale times
+/// `link_ratio`). The row cache `(bin, row)` is the pass's. Returns
+/// (dissipation J, history sum a f' N, [the rows' history coefficients of
+/// the new stretch N/m, their half reduced steps s]) per lane; adds the
+/// ramp's softening to `soft` block by block, and stores the new fast
+/// factors.
 ///
 /// # Safety
 /// The CPU must have AVX and FMA, and j + 4 blocks must be in the arrays.
@@ -493,9 +489,6 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
     let [ds, sds, inv_k, inv_s, s_ds] = x;
     // SAFETY: passed on from the caller.
     unsafe {
-        let (ds_a, sds_a, inv_a) = (lanes_of!(ds), lanes_of!(sds), lanes_of!(inv_k));
-        let zero = _mm256_setzero_pd();
-        let mut kv = [[zero; 4]; 3];
         let mut rows = [*row; 4];
         for c in 0..4 {
             if b.bins[j + c] != *bin {
@@ -503,26 +496,25 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
                 *row = b.table.row(*bin);
             }
             rows[c] = *row;
-            let r = if RAMP { b.ramp.0[j + c] } else { 1.0 };
-            let k = j + c;
-            let [d, h, e] = row.column.lanes_avx::<RAMP>(
-                &mut b.f[k * b.na..k * b.na + b.span],
-                ds_a[c],
-                sds_a[c],
-                inv_a[c],
-                r,
-                b.inv_c,
-            );
-            kv[0][c] = d;
-            kv[1][c] = h;
-            kv[2][c] = e;
         }
-        // Each row's scalars in its lane, built in registers (scalar stores
-        // read back as one vector would wait for the stores to retire); one
-        // broadcast where the four blocks share their row, as they mostly do.
         let same = std::ptr::eq(rows[0], rows[1])
             && std::ptr::eq(rows[0], rows[2])
             && std::ptr::eq(rows[0], rows[3]);
+        let r = if RAMP {
+            _mm256_loadu_pd(b.ramp.0.as_ptr().add(j))
+        } else {
+            _mm256_set1_pd(1.0)
+        };
+        let group = &mut b.f[j * b.stride..(j + 4) * b.stride];
+        let passes = rows.map(|r| &r.column);
+        let [kd, kh, ke] = if same {
+            arm::group_avx::<RAMP, true>(passes, group, ds, sds, inv_k, r, b.inv_c)
+        } else {
+            arm::group_avx::<RAMP, false>(passes, group, ds, sds, inv_k, r, b.inv_c)
+        };
+        // Each row's scalars in its lane, built in registers (scalar stores
+        // read back as one vector would wait for the stores to retire); one
+        // broadcast where the four blocks share their row.
         macro_rules! per_lane {
             ($($field:tt)+) => {
                 if same {
@@ -549,14 +541,11 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
             per_lane!(column_memory)
         };
         let (rate, half_h) = (per_lane!(fast_rate), per_lane!(slow_half_h));
-        // The kernel's s ds^2 sum c da + the lanes' sum.
-        let d = _mm256_add_pd(
-            _mm256_mul_pd(_mm256_mul_pd(sds, ds), ca),
-            arm::sum_lanes_of_four(kv[0]),
-        );
-        let h = arm::sum_lanes_of_four(kv[1]);
+        // The kernel's s ds^2 sum c da + the arms' sums.
+        let d = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(sds, ds), ca), kd);
+        let h = kh;
         if RAMP {
-            let e = lanes_of!(arm::sum_lanes_of_four(kv[2]));
+            let e = lanes_of!(ke);
             for c in 0..4 {
                 *soft += b.ramp.1[j + c] * e[c];
             }

@@ -6,10 +6,13 @@
 // The chain's arrays are index-parallel.
 #![allow(clippy::needless_range_loop)]
 
-use super::arm::{SlowSums, LANES};
+use super::arm::{block_at, slot, state_len, SlowSums, GROUP};
 use super::model::ChainModel;
 use super::table::ArmTable;
 use super::tridiag::SUM_BLOCK;
+
+/// Lanes of the ramp loop's partial sums (one AVX register of them).
+const LANES: usize = 4;
 
 /// The state of a chain and the workspace of its step.
 #[derive(Debug, Clone)]
@@ -24,12 +27,10 @@ pub struct Chain {
     /// Arms lumped as slow (slowest last; see [`super::arm::SLOW_XI`]): their
     /// forces are s c_i (u - G / tau_ref_i) with G in `g_col` or `g_link`.
     pub(super) slow: usize,
-    /// Stride of the arm blocks in `f_col` and `f_link`: the arms between
-    /// the fast and the slow ones, no padding (the arm state is the step's
-    /// main memory traffic).
+    /// Arms in state per column and per link in `f_col` and `f_link`: the
+    /// arms between the fast and the slow ones, no padding (the arm state
+    /// is the step's main memory traffic).
     pub(super) stride: usize,
-    /// The arm kernel's block span (`stride` in whole chunks of four).
-    pub(super) span: usize,
     /// Node heights y_j, m.
     pub(super) y: Vec<f64>,
     /// Column compressions u_j = y_j - R + L0, m.
@@ -42,9 +43,10 @@ pub struct Chain {
     pub(super) u_max: Vec<f64>,
     pub(super) track_range: bool,
     /// Column arm forces f_ij of the stateful arms (between the fast and the
-    /// slow ones), N, row-major by ERE, `stride` per ERE.
+    /// slow ones), N, `stride` per ERE, in groups of four EREs
+    /// ([`super::arm::slot`]).
     pub(super) f_col: Vec<f64>,
-    /// Link arm forces g_ij likewise, N, row-major by link (n - 1 links).
+    /// Link arm forces g_ij likewise, N, by link (n - 1 links).
     pub(super) f_link: Vec<f64>,
     /// The fast column arms' common factor W (force c_i tau_ref_i W), m/s.
     pub(super) w_col: Vec<f64>,
@@ -100,8 +102,8 @@ pub struct Chain {
     pub(super) kl: Vec<f64>,
     /// The step's scratch and what it keeps between steps.
     pub(super) ws: Workspace,
-    /// 1 / c_i of the stateful column arms, 1/(N/m), `span` long with zeros
-    /// past them: the ramp kernel's energy weights.
+    /// 1 / c_i of the stateful column arms, 1/(N/m): the ramp kernel's
+    /// energy weights.
     pub(super) inv_c: Vec<f64>,
     /// Each column's total force after the last step (or rescale), N:
     /// what a ramp scales the rim force from without reading the arms.
@@ -186,8 +188,6 @@ impl Chain {
         let n = model.n;
         let na = model.arms();
         let stride = na;
-        // A block's last chunk reads past it: the arrays end in that many spare zeros.
-        let span = na.div_ceil(LANES) * LANES;
         let nl = n.saturating_sub(1);
         Chain {
             n,
@@ -195,7 +195,6 @@ impl Chain {
             fast: 0,
             slow: 0,
             stride,
-            span,
             w_col: vec![0.0; n],
             w_link: vec![0.0; nl],
             fast_sums: [0.0; 4],
@@ -210,8 +209,8 @@ impl Chain {
             u_min: vec![0.0; n],
             u_max: vec![0.0; n],
             track_range: false,
-            f_col: vec![0.0; n * stride + span - na],
-            f_link: vec![0.0; nl * stride + span - na],
+            f_col: vec![0.0; state_len(n, stride)],
+            f_link: vec![0.0; state_len(nl, stride)],
             vel: vec![0.0; n],
             acc: vec![0.0; n],
             f_int: vec![0.0; n],
@@ -256,7 +255,7 @@ impl Chain {
                 windows: Vec::with_capacity(n),
                 has_previous: false,
             },
-            inv_c: padded_inv_c(model, 0, 0, span),
+            inv_c: model.inv_c_arm.clone(),
             col_total: vec![0.0; n],
             col_total_valid: false,
             ramp: PendingRamp {
@@ -276,7 +275,7 @@ impl Chain {
         } else if i >= self.na - self.slow {
             self.scale[j] * model.c_arm[i] * (self.u[j] - self.g_col[j] / model.tau_ref_s[i])
         } else {
-            self.f_col[j * self.stride + i - self.fast]
+            self.f_col[slot(self.stride, j, i - self.fast)]
         }
     }
 
@@ -288,7 +287,7 @@ impl Chain {
             let tau = model.tau_ref_s[i];
             self.link_s[j] * model.ck_arm[i] * (self.stretch(j) - self.g_link[j] / tau)
         } else {
-            self.f_link[j * self.stride + i - self.fast]
+            self.f_link[slot(self.stride, j, i - self.fast)]
         }
     }
 
@@ -339,17 +338,17 @@ impl Chain {
         let col = self.column_arm_forces(model);
         let link = self.link_arm_forces(model);
         let stride = na - fast - slow;
-        let span = stride.div_ceil(LANES) * LANES;
-        let pad = span - stride;
-        self.f_col = vec![0.0; self.n * stride + pad];
-        self.f_link = vec![0.0; nl * stride + pad];
+        self.f_col = vec![0.0; state_len(self.n, stride)];
+        self.f_link = vec![0.0; state_len(nl, stride)];
         for j in 0..self.n {
-            self.f_col[j * stride..(j + 1) * stride]
-                .copy_from_slice(&col[j * na + fast..(j + 1) * na - slow]);
+            for i in 0..stride {
+                self.f_col[slot(stride, j, i)] = col[j * na + fast + i];
+            }
         }
         for j in 0..nl {
-            self.f_link[j * stride..(j + 1) * stride]
-                .copy_from_slice(&link[j * na + fast..(j + 1) * na - slow]);
+            for i in 0..stride {
+                self.f_link[slot(stride, j, i)] = link[j * na + fast + i];
+            }
         }
         if slow == 0 || at_rest {
             self.g_col.fill(0.0);
@@ -359,10 +358,9 @@ impl Chain {
         self.fast = fast;
         self.slow = slow;
         self.stride = stride;
-        self.span = span;
         self.fast_sums = model.fast_sums(fast);
         self.slow_sums = model.slow_sums(slow).map(SlowSums::new);
-        self.inv_c = padded_inv_c(model, fast, slow, span);
+        self.inv_c = model.inv_c_arm[fast..na - slow].to_vec();
         self.col_total_valid = false;
     }
 
@@ -394,9 +392,9 @@ impl Chain {
     pub fn refresh_column(&mut self, model: &ChainModel, table: &ArmTable, j: usize) {
         let row = table.row(self.bin_col[j]);
         let s = self.scale[j];
-        let f = &self.f_col[j * self.stride..(j + 1) * self.stride];
+        let f = &self.f_col[block_at(self.stride, j)..];
         // The pure dampers keep no memory.
-        let h = row.column.dot_a(f);
+        let h = row.column.dot_a(f, GROUP);
         let b1 = self.slow_sums[0].b[1];
         self.hc[j] = h - s * row.column_memory * self.u[j] - s * b1 * self.g_col[j];
         self.kc[j] = s * (model.c0 + row.column_stiffness);
@@ -406,8 +404,8 @@ impl Chain {
     pub fn refresh_link(&mut self, model: &ChainModel, table: &ArmTable, j: usize) {
         let row = table.row(self.bin_link[j]);
         let s = self.link_scale(j);
-        let g = &self.f_link[j * self.stride..(j + 1) * self.stride];
-        let h = row.column.dot_a(g);
+        let g = &self.f_link[block_at(self.stride, j)..];
+        let h = row.column.dot_a(g, GROUP);
         let b1 = self.slow_sums[1].b[1];
         self.hl[j] = h - s * row.link_memory * self.stretch(j) - s * b1 * self.g_link[j];
         self.kl[j] = s * (model.ck0 + row.link_stiffness);
@@ -426,10 +424,8 @@ impl Chain {
 
     /// Total column force of ERE j at the current state, N.
     pub fn column_force(&self, model: &ChainModel, j: usize) -> f64 {
-        let f: f64 = self.f_col[j * self.stride..(j + 1) * self.stride]
-            .iter()
-            .sum::<f64>()
-            + self.w_col[j] * self.fast_sums[0];
+        let f: f64 =
+            block(&self.f_col, self.stride, j).sum::<f64>() + self.w_col[j] * self.fast_sums[0];
         let (s, u) = (self.scale[j], self.u[j]);
         s * model.c0 * u + f + self.slow_sums[0].force(s, u, self.g_col[j])
     }
@@ -439,15 +435,15 @@ impl Chain {
         let n = self.n;
         let lanes = self.stride;
         for j in 0..n {
-            let f: f64 = self.f_col[j * lanes..(j + 1) * lanes].iter().sum::<f64>()
-                + self.w_col[j] * self.fast_sums[0];
+            let f: f64 =
+                block(&self.f_col, lanes, j).sum::<f64>() + self.w_col[j] * self.fast_sums[0];
             let (s, u) = (self.scale[j], self.u[j]);
             let slow = self.slow_sums[0].force(s, u, self.g_col[j]);
             self.f_int[j] = s * model.c0 * u + f + slow - self.fc[j];
         }
         for j in 0..n.saturating_sub(1) {
             let s = self.link_scale(j);
-            let g: f64 = self.f_link[j * lanes..(j + 1) * lanes].iter().sum::<f64>()
+            let g: f64 = block(&self.f_link, lanes, j).sum::<f64>()
                 + self.w_link[j] * self.fast_sums[2]
                 + s * model.ck0 * self.stretch(j)
                 + self.slow_sums[1].force(s, self.stretch(j), self.g_link[j]);
@@ -464,9 +460,8 @@ impl Chain {
         for j in 0..self.n {
             let s = self.scale[j];
             e += 0.5 * s * model.c0 * self.u[j] * self.u[j];
-            for (f, c) in self.f_col[j * lanes..(j + 1) * lanes]
-                .iter()
-                .zip(&model.c_arm[self.fast..self.na - self.slow])
+            for (f, c) in
+                block(&self.f_col, lanes, j).zip(&model.c_arm[self.fast..self.na - self.slow])
             {
                 e += 0.5 * f * f / (s * c);
             }
@@ -488,9 +483,8 @@ impl Chain {
             let s = self.link_scale(j);
             let d = self.stretch(j);
             e += 0.5 * s * model.ck0 * d * d;
-            for (g, c) in self.f_link[j * lanes..(j + 1) * lanes]
-                .iter()
-                .zip(&model.ck_arm[self.fast..self.na - self.slow])
+            for (g, c) in
+                block(&self.f_link, lanes, j).zip(&model.ck_arm[self.fast..self.na - self.slow])
             {
                 e += 0.5 * g * g / (s * c);
             }
@@ -567,7 +561,7 @@ impl Chain {
         let lanes = self.stride;
         let inv_c = &self.inv_c[..self.stride];
         let mut arms = 0.0;
-        for (f, ic) in self.f_col[j * lanes..(j + 1) * lanes].iter_mut().zip(inv_c) {
+        for (f, ic) in block_mut(&mut self.f_col, lanes, j).zip(inv_c) {
             arms += *f * *f * ic;
             *f *= r;
         }
@@ -594,10 +588,7 @@ impl Chain {
         let lanes = self.stride;
         let inv_c = &self.inv_c[..self.stride];
         let mut arms = 0.0;
-        for (g, ic) in self.f_link[l * lanes..(l + 1) * lanes]
-            .iter_mut()
-            .zip(inv_c)
-        {
+        for (g, ic) in block_mut(&mut self.f_link, lanes, l).zip(inv_c) {
             arms += *g * *g * ic;
             *g *= r;
         }
@@ -806,7 +797,7 @@ impl Chain {
         for j in 0..self.n {
             let (r, k) = (self.ramp.r_col[j], self.ramp.k_col[j]);
             let mut e = 0.0;
-            for (f, ic) in self.f_col[j * lanes..(j + 1) * lanes].iter_mut().zip(inv_c) {
+            for (f, ic) in block_mut(&mut self.f_col, lanes, j).zip(inv_c) {
                 e += *f * *f * ic;
                 *f *= r;
             }
@@ -815,10 +806,7 @@ impl Chain {
         for l in 0..self.n.saturating_sub(1) {
             let (r, k) = (self.ramp.r_link[l], self.ramp.k_link[l]);
             let mut e = 0.0;
-            for (g, ic) in self.f_link[l * lanes..(l + 1) * lanes]
-                .iter_mut()
-                .zip(inv_c)
-            {
+            for (g, ic) in block_mut(&mut self.f_link, lanes, l).zip(inv_c) {
                 e += *g * *g * ic;
                 *g *= r;
             }
@@ -851,12 +839,20 @@ fn ratio(new: f64, old: f64, inv_old: f64) -> f64 {
     }
 }
 
-/// 1 / c_i of the column arms after the first `fast` and before the last
-/// `slow`, `span` long with zeros past them.
-fn padded_inv_c(model: &ChainModel, fast: usize, slow: usize, span: usize) -> Vec<f64> {
-    let mut v = model.inv_c_arm[fast..model.arms() - slow].to_vec();
-    v.resize(span, 0.0);
-    v
+/// Block j's `stride` arm forces in an arm-state array laid out by
+/// [`slot`], in arm order.
+#[inline]
+fn block(f: &[f64], stride: usize, j: usize) -> impl Iterator<Item = &f64> {
+    f[block_at(stride, j)..].iter().step_by(GROUP).take(stride)
+}
+
+/// [`block`], to change them.
+#[inline]
+fn block_mut(f: &mut [f64], stride: usize, j: usize) -> impl Iterator<Item = &mut f64> {
+    f[block_at(stride, j)..]
+        .iter_mut()
+        .step_by(GROUP)
+        .take(stride)
 }
 
 #[cfg(test)]

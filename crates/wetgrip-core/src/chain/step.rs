@@ -341,7 +341,6 @@ impl Chain {
             scale: &self.scale,
             inv_scale: &self.inv_scale,
             stride: self.stride,
-            span: self.span,
             u: &mut self.u,
             range: self
                 .track_range
@@ -369,7 +368,6 @@ impl Chain {
             scale: &self.link_s,
             inv_scale: &self.inv_link_s,
             stride: self.stride,
-            span: self.span,
             f: &mut self.f_link,
             w: &mut self.w_link,
             diss: &mut self.diss_link,

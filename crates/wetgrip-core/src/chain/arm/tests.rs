@@ -56,7 +56,7 @@ fn pass_kernel_equals_the_arm_by_arm_update() {
     let pass = &row.column;
     for (c, k) in [(&model.c_arm, 1.0), (&model.ck_arm, model.link_ratio)] {
         for _ in 0..200 {
-            let f: Vec<f64> = (0..pass.span() + 3)
+            let f: Vec<f64> = (0..pass.arms())
                 .map(|_| (rng.next_f64() - 0.5) * 100.0)
                 .collect();
             let (ds, s) = ((rng.next_f64() - 0.5) * 1e-6, 0.5 + rng.next_f64());
@@ -78,6 +78,30 @@ fn pass_kernel_equals_the_arm_by_arm_update() {
     }
 }
 
+/// Arm i of block c of a group at `4 i + c` ([`slot`]), every value in
+/// exactly one place.
+#[test]
+fn the_layout_puts_every_arm_of_every_block_in_its_own_place() {
+    for (blocks, stride) in [(1, 3), (4, 5), (7, 2), (9, 11), (5, 0)] {
+        let len = state_len(blocks, stride);
+        assert_eq!(len, blocks.div_ceil(GROUP) * GROUP * stride);
+        let mut seen = vec![false; len];
+        for j in 0..blocks {
+            for i in 0..stride {
+                let k = slot(stride, j, i);
+                assert_eq!(k, (j / 4) * 4 * stride + 4 * i + j % 4);
+                assert!(!seen[k], "block {j} arm {i} shares its place");
+                seen[k] = true;
+            }
+            assert!(block_at(stride, j) <= len);
+        }
+    }
+}
+
+/// The AVX group kernel is, lane by lane, the portable block kernel on the
+/// group's blocks (bitwise: arrays, sums), with four blocks of one row
+/// (coefficients broadcast) and of four rows (transposed), with and
+/// without a ramp, at several step sizes, temperatures and lumps.
 #[test]
 fn avx_kernel_is_bitwise_the_portable_kernel() {
     if !simd_available() {
@@ -88,91 +112,186 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
     let model =
         crate::chain::model::ChainModel::new(&material, &crate::chain::ChainSettings::default());
     let mut rng = crate::texture::synth::SplitMix64::new(3);
-    for (dt, t_k) in [(1.65e-6, 293.15), (5.5e-8, 310.0), (5e-4, 280.0)] {
-        let row = model.arm_row(t_k, dt, 0, 0);
-        // Links run the column coefficients at strain scale s times
-        // link_ratio: both kinds of scale.
-        let pass = &row.column;
-        for k in 0..500 {
-            // The block and the values after it that its last chunk reads.
-            let f: Vec<f64> = (0..pass.span() + 2)
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for (dt, fast, slow) in [(1.65e-6, 0, 0), (5.5e-8, 3, 2), (5e-4, 5, 6)] {
+        let rows: Vec<ArmRow> = [293.15, 310.0, 280.0, 330.0]
+            .iter()
+            .map(|&t| model.arm_row(t, dt, fast, slow))
+            .collect();
+        let arms = rows[0].column.arms();
+        let inv_c = &model.inv_c_arm[fast..model.arms() - slow];
+        for k in 0..400 {
+            let mixed = k % 2 == 1;
+            let passes: [&ArmPass; 4] = if mixed {
+                [0, 1, 2, 3].map(|c| &rows[c].column)
+            } else {
+                [&rows[k % 4].column; 4]
+            };
+            let f: Vec<f64> = (0..GROUP * arms)
                 .map(|_| (rng.next_f64() - 0.5) * 10f64.powf(4.0 * rng.next_f64()))
                 .collect();
-            let ds = (rng.next_f64() - 0.5) * 1e-6;
-            let link = if k % 2 == 1 { model.link_ratio } else { 1.0 };
-            let s = (0.5 + rng.next_f64()) * link;
-            let (mut fa, mut fb) = (f.clone(), f.clone());
-            // SAFETY: AVX and FMA were detected above.
-            let a = unsafe { pass.kernel::<true>(&mut fa, ds, s, 1.0 / s) };
-            // SAFETY: the portable kernel has no requirement.
-            let b = unsafe { pass.kernel::<false>(&mut fb, ds, s, 1.0 / s) };
-            assert_eq!(
-                [a.0.to_bits(), a.1.to_bits()],
-                [b.0.to_bits(), b.1.to_bits()]
-            );
-            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            // Past the block nothing is written.
-            assert_eq!(bits(&fa[pass.arms()..]), bits(&f[pass.arms()..]));
-            assert_ne!(bits(&fa[..pass.arms()]), bits(&f[..pass.arms()]));
-            assert_eq!(bits(&fa), bits(&fb));
+            let lane = |rng: &mut crate::texture::synth::SplitMix64| [0; 4].map(|_| rng.next_f64());
+            let ds = lane(&mut rng).map(|x| (x - 0.5) * 1e-6);
+            let link = if k % 3 == 1 { model.link_ratio } else { 1.0 };
+            let s = lane(&mut rng).map(|x| (0.5 + x) * link);
+            let r = lane(&mut rng).map(|x| 0.7 + 0.6 * x);
+            for ramp in [false, true] {
+                let mut portable = f.clone();
+                let mut want = [[0.0f64; 4]; 3];
+                for c in 0..4 {
+                    let (d, h, e) = if ramp {
+                        passes[c].block::<true>(
+                            &mut portable[c..],
+                            GROUP,
+                            ds[c],
+                            s[c],
+                            1.0 / s[c],
+                            r[c],
+                            inv_c,
+                        )
+                    } else {
+                        passes[c].block::<false>(
+                            &mut portable[c..],
+                            GROUP,
+                            ds[c],
+                            s[c],
+                            1.0 / s[c],
+                            1.0,
+                            inv_c,
+                        )
+                    };
+                    want[0][c] = d;
+                    want[1][c] = h;
+                    want[2][c] = e;
+                }
+                let mut avx = f.clone();
+                // SAFETY: AVX and FMA were detected above; the group holds four values per arm.
+                let got = unsafe {
+                    use std::arch::x86_64::*;
+                    let v = |x: [f64; 4]| _mm256_loadu_pd(x.as_ptr());
+                    let sds = [0, 1, 2, 3].map(|c| s[c] * ds[c]);
+                    let inv = s.map(|x| 1.0 / x);
+                    let out = match (ramp, mixed) {
+                        (false, false) => group_avx::<false, true>(
+                            passes,
+                            &mut avx,
+                            v(ds),
+                            v(sds),
+                            v(inv),
+                            v([1.0; 4]),
+                            inv_c,
+                        ),
+                        (false, true) => group_avx::<false, false>(
+                            passes,
+                            &mut avx,
+                            v(ds),
+                            v(sds),
+                            v(inv),
+                            v([1.0; 4]),
+                            inv_c,
+                        ),
+                        (true, false) => group_avx::<true, true>(
+                            passes,
+                            &mut avx,
+                            v(ds),
+                            v(sds),
+                            v(inv),
+                            v(r),
+                            inv_c,
+                        ),
+                        (true, true) => group_avx::<true, false>(
+                            passes,
+                            &mut avx,
+                            v(ds),
+                            v(sds),
+                            v(inv),
+                            v(r),
+                            inv_c,
+                        ),
+                    };
+                    out.map(|x| {
+                        let mut a = [0.0f64; 4];
+                        _mm256_storeu_pd(a.as_mut_ptr(), x);
+                        a
+                    })
+                };
+                assert_eq!(
+                    bits(&avx),
+                    bits(&portable),
+                    "forces, ramp {ramp}, mixed {mixed}"
+                );
+                if arms > 0 {
+                    assert_ne!(bits(&avx), bits(&f));
+                }
+                for c in 0..4 {
+                    // The group kernel leaves the s ds^2 ca term to its caller,
+                    // which adds it as the portable block does.
+                    let sds = s[c] * ds[c];
+                    let ca = sds * ds[c] * passes[c].ca_sum;
+                    assert_eq!(
+                        (ca + got[0][c]).to_bits(),
+                        want[0][c].to_bits(),
+                        "d, lane {c}"
+                    );
+                    assert_eq!(got[1][c].to_bits(), want[1][c].to_bits(), "h, lane {c}");
+                    assert_eq!(got[2][c].to_bits(), want[2][c].to_bits(), "e, lane {c}");
+                }
+            }
         }
     }
 }
 
 /// The ramp kernel on stored forces f with ratio r is the plain kernel on
 /// r f bitwise (r f is what the ramp's own pass stored before), and its
-/// energy sum is sum f^2 / c of the stored forces; AVX and portable agree
-/// bitwise.
+/// energy sum is sum f^2 / c of the stored forces.
 #[test]
 fn the_ramp_kernel_is_the_kernel_on_the_scaled_forces() {
     let material = crate::material::Material::builtin();
     let model =
         crate::chain::model::ChainModel::new(&material, &crate::chain::ChainSettings::default());
     let mut rng = crate::texture::synth::SplitMix64::new(11);
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     for (dt, t_k, fast) in [(1.65e-6, 293.15, 0), (5.5e-8, 310.0, 3), (5e-4, 280.0, 5)] {
         let row = model.arm_row(t_k, dt, fast, 0);
         let pass = &row.column;
-        let mut inv_c = model.inv_c_arm[fast..].to_vec();
-        inv_c.resize(pass.span(), 0.0);
+        let inv_c = &model.inv_c_arm[fast..];
         for _ in 0..300 {
-            let f: Vec<f64> = (0..pass.span() + 2)
+            // One block in a group's layout: arm i at 4 i, the other
+            // blocks' values between, which it must leave alone.
+            let f: Vec<f64> = (0..GROUP * pass.arms())
                 .map(|_| (rng.next_f64() - 0.5) * 10f64.powf(4.0 * rng.next_f64()))
                 .collect();
             let ds = (rng.next_f64() - 0.5) * 1e-6;
             let s = 0.5 + rng.next_f64();
             let r = 0.7 + 0.6 * rng.next_f64();
             let mut scaled = f.clone();
-            for x in &mut scaled[..pass.arms()] {
+            for x in scaled.iter_mut().step_by(GROUP) {
                 *x *= r;
             }
             let mut plain = scaled.clone();
-            // SAFETY: the portable kernel has no requirement.
-            let (d0, h0) = unsafe { pass.kernel::<false>(&mut plain, ds, s, 1.0 / s) };
+            let (d0, h0, _) = pass.block::<false>(&mut plain, GROUP, ds, s, 1.0 / s, 1.0, &[]);
             let mut ramped = f.clone();
-            // SAFETY: as above.
-            let (d1, h1, e1) =
-                unsafe { pass.ramp_kernel::<false, true>(&mut ramped, ds, s, 1.0 / s, r, &inv_c) };
-            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&ramped[..pass.arms()]), bits(&plain[..pass.arms()]));
-            assert_eq!(bits(&ramped[pass.arms()..]), bits(&f[pass.arms()..]));
+            let (d1, h1, e1) = pass.block::<true>(&mut ramped, GROUP, ds, s, 1.0 / s, r, inv_c);
+            let own = |v: &[f64]| bits(&v.iter().step_by(GROUP).copied().collect::<Vec<_>>());
+            let others = |v: &[f64]| {
+                bits(
+                    &v.iter()
+                        .enumerate()
+                        .filter(|(k, _)| k % GROUP != 0)
+                        .map(|(_, x)| *x)
+                        .collect::<Vec<_>>(),
+                )
+            };
+            assert_eq!(own(&ramped), own(&plain));
+            assert_eq!(others(&ramped), others(&f));
             assert_eq!([d1.to_bits(), h1.to_bits()], [d0.to_bits(), h0.to_bits()]);
-            let e: f64 = f[..pass.arms()]
+            let e: f64 = f
                 .iter()
-                .zip(&model.inv_c_arm[fast..])
+                .step_by(GROUP)
+                .zip(inv_c)
                 .map(|(f, ic)| f * f * ic)
                 .sum();
             assert!((e1 - e).abs() <= 1e-13 * e, "{e1} vs {e}");
-            if simd_available() {
-                let mut avx = f.clone();
-                // SAFETY: AVX and FMA were detected.
-                let a =
-                    unsafe { pass.ramp_kernel::<true, true>(&mut avx, ds, s, 1.0 / s, r, &inv_c) };
-                assert_eq!(bits(&avx), bits(&ramped));
-                assert_eq!(
-                    [a.0.to_bits(), a.1.to_bits(), a.2.to_bits()],
-                    [d1.to_bits(), h1.to_bits(), e1.to_bits()]
-                );
-            }
         }
     }
 }

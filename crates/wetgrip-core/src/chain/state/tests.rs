@@ -112,17 +112,21 @@ fn fused_rescale_and_refresh_equals_the_two_passes_with(slow: usize) {
         two.rescale(&model, &scales);
         two.refresh_history(&model, &table);
         let _ = chain.rescale_and_refresh(&model, &table, &scales);
-        for (i, (a, b)) in chain.f_col[..n * lanes].iter().zip(&f_col).enumerate() {
-            let want = b * col_ratio[i / lanes];
-            assert!((a - want).abs() <= 1e-14 * want.abs(), "column force {i}");
-        }
-        for (i, (a, b)) in chain.f_link[..(n - 1) * lanes]
-            .iter()
-            .zip(&f_link)
-            .enumerate()
-        {
-            let want = b * link_ratio[i / lanes];
-            assert!((a - want).abs() <= 1e-14 * want.abs(), "link force {i}");
+        for j in 0..n {
+            for i in 0..lanes {
+                let k = crate::chain::arm::slot(lanes, j, i);
+                let want = f_col[k] * col_ratio[j];
+                let a = chain.f_col[k];
+                assert!(
+                    (a - want).abs() <= 1e-14 * want.abs(),
+                    "column {j} force {i}"
+                );
+                if j + 1 < n {
+                    let want = f_link[k] * link_ratio[j];
+                    let a = chain.f_link[k];
+                    assert!((a - want).abs() <= 1e-14 * want.abs(), "link {j} force {i}");
+                }
+            }
         }
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for (a, b) in [
@@ -279,7 +283,8 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow: usize) {
 /// force, lumped factor, compression and its range, history term, total
 /// and dissipation, the rim force and the softening work; with a pending
 /// Kraus ramp and without, with slow arms lumped (their integrals too) and
-/// without, on arbitrary bins (rows change inside a group of four).
+/// without, on groups of four in one bin and on arbitrary bins (rows
+/// change inside a group of four).
 #[test]
 fn the_passes_avx_code_is_bitwise_their_portable_code() {
     if !crate::chain::arm::simd_available() {
@@ -293,8 +298,15 @@ fn the_passes_avx_code_is_bitwise_their_portable_code() {
 fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize) {
     use crate::chain::passes::PORTABLE;
     use crate::chain::step::RimDrive;
-    let (model, table, mut chain, mut rng) = random_chain(13, slow);
+    let (model, mut table, mut chain, mut rng) = random_chain(13, slow);
     let n = model.n;
+    // The first hundred EREs in one bin: their groups take the
+    // coefficients' broadcast path, the rest the transposed one.
+    table.ensure(3, &model);
+    for j in 0..100 {
+        chain.bin_col[j] = 3;
+        chain.bin_link[j] = 3;
+    }
     chain.refresh_history(&model, &table);
     chain.reset_range();
     let scales = ramp_scales(&mut rng, n, 3);
