@@ -26,12 +26,17 @@ pub(super) struct Sweep<'a> {
 
 /// Forward elimination of the Thomas algorithm for A p = b and A q = kc,
 /// contact springs `c_asp` added on the active rows. A is a diagonally
-/// dominant M-matrix: no pivoting.
+/// dominant M-matrix: no pivoting. Each pivot's inverse is
+/// 1 / (d_j - kl_(j-1)^2 i_(j-1)), one fused multiply-add and the division
+/// on the rows' dependency chain (the square is off it): the sweep is
+/// bound by that chain's latency where the pivots are new. Compiled for
+/// FMA where the CPU has it (`f64::mul_add` is one rounding everywhere,
+/// so the numbers do not depend on it).
 ///
 /// The pivots depend on the diagonal and the links, and a link enters the
 /// diagonals of both its rows (a change of it that leaves them bitwise the
 /// same would be lost in their rounding): where a row's diagonal and the
-/// row above's factor are bitwise what the last solve saw, its pivot inverse
+/// row above's pivot and factor are bitwise what the last solve saw, its pivot inverse
 /// and factor are reused, so the division chain runs only where the contact
 /// set or the stiffnesses changed (and until its effect has died out to the
 /// last bit). The results are bitwise those of a full sweep.
@@ -44,6 +49,43 @@ pub(super) struct Sweep<'a> {
 /// matching row or n, are left in `windows`. Without, every row is swept.
 #[inline(never)]
 pub(super) fn forward(
+    changes: Option<&[usize]>,
+    c_asp: f64,
+    w: &[f64],
+    active: &[bool],
+    r: Rows<'_>,
+    s: Sweep<'_>,
+    windows: &mut Vec<(usize, usize)>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if super::arm::simd_available() {
+        // SAFETY: FMA is present.
+        return unsafe { forward_fma(changes, c_asp, w, active, r, s, windows) };
+    }
+    forward_with(changes, c_asp, w, active, r, s, windows)
+}
+
+/// [`forward`] compiled for FMA (the same numbers).
+///
+/// # Safety
+/// The CPU must have FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "fma")]
+unsafe fn forward_fma(
+    changes: Option<&[usize]>,
+    c_asp: f64,
+    w: &[f64],
+    active: &[bool],
+    r: Rows<'_>,
+    s: Sweep<'_>,
+    windows: &mut Vec<(usize, usize)>,
+) {
+    forward_with(changes, c_asp, w, active, r, s, windows)
+}
+
+/// [`forward`]'s body.
+#[inline(always)]
+fn forward_with(
     changes: Option<&[usize]>,
     c_asp: f64,
     w: &[f64],
@@ -84,10 +126,10 @@ pub(super) fn forward(
     let Some(starts) = changes else {
         // Every row, without the windows' bookkeeping: the sweep every step
         // starts with, the same operations in the same order.
-        let (mut cp_prev, mut pf_prev, mut qf_prev, mut kl_prev) = (0.0, 0.0, 0.0, 0.0);
+        let (mut i_prev, mut pf_prev, mut qf_prev, mut kl_prev) = (0.0, 0.0, 0.0, 0.0);
         let mut carry = n > 0 && e.dprev[0].is_nan();
         for j in 0..n {
-            (pf_prev, qf_prev) = e.row(j, kl_prev, &mut cp_prev, &mut carry, (pf_prev, qf_prev));
+            (pf_prev, qf_prev) = e.row(j, kl_prev, &mut i_prev, &mut carry, (pf_prev, qf_prev));
             pf[j] = pf_prev;
             qf[j] = qf_prev;
             kl_prev = if j + 1 < n { kl[j] } else { 0.0 };
@@ -98,19 +140,24 @@ pub(super) fn forward(
     let mut next = 0;
     while next < starts.len() {
         let start = starts[next];
-        let (mut cp_prev, mut pf_prev, mut qf_prev, mut kl_prev) = if start == 0 {
+        let (mut i_prev, mut pf_prev, mut qf_prev, mut kl_prev) = if start == 0 {
             (0.0, 0.0, 0.0, 0.0)
         } else {
-            (e.cp[start - 1], pf[start - 1], qf[start - 1], kl[start - 1])
+            (
+                e.inv[start - 1],
+                pf[start - 1],
+                qf[start - 1],
+                kl[start - 1],
+            )
         };
-        // Whether the factor of the row above changed in this sweep.
+        // Whether the pivot or the factor of the row above changed in this sweep.
         let mut carry = start == 0 && e.dprev[0].is_nan();
         let mut end = n;
         for j in start..n {
             while next < starts.len() && starts[next] <= j {
                 next += 1;
             }
-            (pf_prev, qf_prev) = e.row(j, kl_prev, &mut cp_prev, &mut carry, (pf_prev, qf_prev));
+            (pf_prev, qf_prev) = e.row(j, kl_prev, &mut i_prev, &mut carry, (pf_prev, qf_prev));
             let changed_here = starts.get(next.wrapping_sub(1)) == Some(&j);
             if !changed_here
                 && !carry
@@ -147,25 +194,28 @@ struct Elim<'a> {
 }
 
 impl Elim<'_> {
-    /// Row j's pivot (reused where its diagonal and the factor above are
-    /// bitwise what the last solve saw; `carry`: the factor above changed
-    /// in this sweep) and its two eliminated right sides from the row
-    /// above's `(pf, qf)`.
+    /// Row j's pivot inverse (reused where its diagonal and the row above's
+    /// pivot and factor are bitwise what the last solve saw; `carry`: one
+    /// of those changed in this sweep; `i_prev`: the row above's, then
+    /// this row's) and its two eliminated right sides from the row above's
+    /// `(pf, qf)`.
     #[inline(always)]
     fn row(
         &mut self,
         j: usize,
         kl_prev: f64,
-        cp_prev: &mut f64,
+        i_prev: &mut f64,
         carry: &mut bool,
         (pf, qf): (f64, f64),
     ) -> (f64, f64) {
         let cj = if self.active[j] { self.c_asp } else { 0.0 };
         let d = self.diag[j] + cj;
         let i = if *carry || d.to_bits() != self.dprev[j].to_bits() {
-            let i = 1.0 / (d + kl_prev * *cp_prev);
+            // A link's change shows in the factor above (c = -kl i) even
+            // where the rounding of both its diagonals hides it.
+            let i = 1.0 / (-(kl_prev * kl_prev)).mul_add(*i_prev, d);
             let c = if j + 1 < self.n { -self.kl[j] * i } else { 0.0 };
-            *carry = c.to_bits() != self.cp[j].to_bits();
+            *carry = c.to_bits() != self.cp[j].to_bits() || i.to_bits() != self.inv[j].to_bits();
             self.cp[j] = c;
             self.inv[j] = i;
             self.dprev[j] = d;
@@ -174,7 +224,7 @@ impl Elim<'_> {
             *carry = false;
             self.inv[j]
         };
-        *cp_prev = self.cp[j];
+        *i_prev = i;
         // kl_prev i is off the dependency chain: one multiply and one add
         // per row on it instead of two multiplies and an add.
         let b = kl_prev * i;
