@@ -413,11 +413,37 @@ impl Chain {
             &self.ws.fc_prev[..n],
             &self.ws.w_prev[..n],
         );
-        for j in 0..n {
-            let pen = w[j] - y[j];
-            fc[j] = if active[j] { c_asp * pen } else { 0.0 };
-            part[j % 4] += 0.5 * (fc_prev[j] + fc[j]) * (w[j] - w_prev[j]);
+        // Four rows at a time on slices of four (the partial sums stay in
+        // registers, not in memory between rows), the force chosen without
+        // a branch; the same operations per row, the same sums.
+        let mut contact =
+            |fc: &mut [f64], w: &[f64], y: &[f64], a: &[bool], fp: &[f64], wp: &[f64]| {
+                for l in 0..fc.len() {
+                    let f = c_asp * (w[l] - y[l]);
+                    fc[l] = if a[l] { f } else { 0.0 };
+                    part[l] += 0.5 * (fp[l] + fc[l]) * (w[l] - wp[l]);
+                }
+            };
+        let whole = n - n % 4;
+        for j in (0..whole).step_by(4) {
+            let r = j..j + 4;
+            contact(
+                &mut fc[r.clone()],
+                &w[r.clone()],
+                &y[r.clone()],
+                &active[r.clone()],
+                &fc_prev[r.clone()],
+                &w_prev[r],
+            );
         }
+        contact(
+            &mut fc[whole..],
+            &w[whole..],
+            &y[whole..],
+            &active[whole..],
+            &fc_prev[whole..],
+            &w_prev[whole..],
+        );
         let road_work = (part[0] + part[1]) + (part[2] + part[3]);
         if m > 0.0 {
             self.update_internal_forces(model);
