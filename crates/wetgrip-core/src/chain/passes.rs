@@ -21,7 +21,7 @@ macro_rules! lanes_of {
 /// Whether the passes run their AVX code (the tests can ask for the
 /// portable code, to compare the two).
 #[inline]
-fn simd() -> bool {
+pub(super) fn simd() -> bool {
     #[cfg(test)]
     if PORTABLE.with(|p| p.get()) {
         return false;

@@ -628,7 +628,7 @@ impl Chain {
             self.col_total_valid = true;
         }
         #[cfg(target_arch = "x86_64")]
-        let (soft, rf) = if super::arm::simd_available() {
+        let (soft, rf) = if super::passes::simd() {
             // SAFETY: AVX is present.
             unsafe { self.ramp_lanes_avx(model, new_scale) }
         } else {
@@ -646,15 +646,145 @@ impl Chain {
         soft
     }
 
-    /// [`Chain::ramp_lanes`] compiled for AVX (its numbers are the same:
-    /// no fused multiply-add, only wider registers).
+    /// [`Chain::ramp_lanes`] in AVX registers, four columns and then four
+    /// links to a register, bitwise its numbers: each lane the same
+    /// operations in the same order (no fused multiply-add), the partial
+    /// sums per lane the same; the last columns and links that fill no
+    /// register run its per-lane code.
     ///
     /// # Safety
     /// The CPU must have AVX.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx")]
     unsafe fn ramp_lanes_avx(&mut self, model: &ChainModel, new_scale: &[f64]) -> (f64, f64) {
-        self.ramp_lanes(model, new_scale)
+        use std::arch::x86_64::*;
+        let (n, nl) = (self.n, self.n.saturating_sub(1));
+        let (c0, ck0) = (model.c0, model.ck0);
+        let (fs1, fs3) = (self.fast_sums[1], self.fast_sums[3]);
+        let (links, half_inv_ratio) = (model.has_links(), 0.5 / model.link_ratio);
+        let [slow_col, slow_link] = self.slow_sums;
+        let (whole, whole_l) = (n - n % LANES, nl - nl % LANES);
+        let (mut soft, mut rf) = ([0.0f64; LANES], [0.0f64; LANES]);
+        // SAFETY: AVX is present (the caller's contract); every load and
+        // store is of four values at j..j + 4 <= whole <= n (links: at
+        // l..l + 4 <= whole_l <= nl, and scales and heights at l + 1..l + 5
+        // <= n), of arrays of n (links nl) values, unaligned.
+        unsafe {
+            let ld = |a: &[f64], j: usize| _mm256_loadu_pd(a.as_ptr().add(j));
+            let st =
+                |a: &mut [f64], j: usize, v: __m256d| _mm256_storeu_pd(a.as_mut_ptr().add(j), v);
+            let set = _mm256_set1_pd;
+            let (half, one, two) = (set(0.5), set(1.0), set(2.0));
+            // Kraus's ratio new x (1 / old), exactly 1 where the scale stays.
+            let ratio = |new: __m256d, old: __m256d, inv_old: __m256d| {
+                let same = _mm256_cmp_pd::<_CMP_EQ_OQ>(new, old);
+                _mm256_blendv_pd(_mm256_mul_pd(new, inv_old), one, same)
+            };
+            // `SlowSums::energy`, the same operations.
+            let energy = |sl: &SlowSums, s: __m256d, u: __m256d, g: __m256d| {
+                let lin = _mm256_sub_pd(
+                    _mm256_mul_pd(set(sl.b[0]), u),
+                    _mm256_mul_pd(_mm256_mul_pd(two, set(sl.b[1])), g),
+                );
+                let q = _mm256_add_pd(
+                    _mm256_mul_pd(u, lin),
+                    _mm256_mul_pd(set(sl.b[2]), _mm256_mul_pd(g, g)),
+                );
+                _mm256_mul_pd(_mm256_mul_pd(half, s), q)
+            };
+            let (mut v_soft, mut v_rf) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+            let (vc0, vfs1) = (set(c0), set(fs1));
+            for j in (0..whole).step_by(LANES) {
+                let (old, inv_old, ns) =
+                    (ld(&self.scale, j), ld(&self.inv_scale, j), ld(new_scale, j));
+                let r = ratio(ns, old, inv_old);
+                let (u, w) = (ld(&self.u, j), ld(&self.w_col, j));
+                let spring = _mm256_mul_pd(
+                    _mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(half, old), vc0), u),
+                    u,
+                );
+                let lumped = _mm256_mul_pd(
+                    _mm256_mul_pd(half, _mm256_mul_pd(_mm256_mul_pd(w, w), vfs1)),
+                    inv_old,
+                );
+                let e = _mm256_add_pd(
+                    _mm256_add_pd(spring, lumped),
+                    energy(&slow_col, old, u, ld(&self.g_col, j)),
+                );
+                let one_r = _mm256_sub_pd(one, r);
+                v_soft = _mm256_add_pd(v_soft, _mm256_mul_pd(one_r, e));
+                st(&mut self.ramp.r_col, j, r);
+                st(
+                    &mut self.ramp.k_col,
+                    j,
+                    _mm256_mul_pd(_mm256_mul_pd(one_r, half), inv_old),
+                );
+                st(&mut self.w_col, j, _mm256_mul_pd(w, r));
+                let x = _mm256_mul_pd(ld(&self.hc, j), r);
+                st(&mut self.hc, j, x);
+                let x = _mm256_mul_pd(ld(&self.kc, j), r);
+                st(&mut self.kc, j, x);
+                let total = _mm256_mul_pd(ld(&self.col_total, j), r);
+                st(&mut self.col_total, j, total);
+                v_rf = _mm256_add_pd(v_rf, total);
+                st(&mut self.scale, j, ns);
+                st(&mut self.inv_scale, j, _mm256_div_pd(one, ns));
+            }
+            _mm256_storeu_pd(soft.as_mut_ptr(), v_soft);
+            _mm256_storeu_pd(rf.as_mut_ptr(), v_rf);
+            // The last columns, then the links' sums on the columns' lanes,
+            // in the per-lane code's order.
+            self.ramp_columns(model, new_scale, whole, &mut soft, &mut rf);
+            let mut v_soft = _mm256_loadu_pd(soft.as_ptr());
+            let (vck0, vfs3, vhir) = (set(ck0), set(fs3), set(half_inv_ratio));
+            for l in (0..whole_l).step_by(LANES) {
+                let (old, inv_old) = (ld(&self.link_s, l), ld(&self.inv_link_s, l));
+                let new = _mm256_mul_pd(
+                    half,
+                    _mm256_add_pd(ld(&self.scale, l), ld(&self.scale, l + 1)),
+                );
+                let r = ratio(new, old, inv_old);
+                let (d, w) = (
+                    _mm256_sub_pd(ld(&self.y, l + 1), ld(&self.y, l)),
+                    ld(&self.w_link, l),
+                );
+                let one_r = _mm256_sub_pd(one, r);
+                if links {
+                    let spring = _mm256_mul_pd(
+                        _mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(half, old), vck0), d),
+                        d,
+                    );
+                    let lumped = _mm256_mul_pd(
+                        _mm256_mul_pd(half, _mm256_mul_pd(_mm256_mul_pd(w, w), vfs3)),
+                        inv_old,
+                    );
+                    let e = _mm256_add_pd(
+                        _mm256_add_pd(spring, lumped),
+                        energy(&slow_link, old, d, ld(&self.g_link, l)),
+                    );
+                    v_soft = _mm256_add_pd(v_soft, _mm256_mul_pd(one_r, e));
+                    st(
+                        &mut self.ramp.k_link,
+                        l,
+                        _mm256_mul_pd(_mm256_mul_pd(one_r, vhir), inv_old),
+                    );
+                } else {
+                    st(&mut self.ramp.k_link, l, _mm256_setzero_pd());
+                }
+                st(&mut self.ramp.r_link, l, r);
+                st(&mut self.w_link, l, _mm256_mul_pd(w, r));
+                let x = _mm256_mul_pd(ld(&self.hl, l), r);
+                st(&mut self.hl, l, x);
+                let x = _mm256_mul_pd(ld(&self.kl, l), r);
+                st(&mut self.kl, l, x);
+                st(&mut self.link_s, l, new);
+                st(&mut self.inv_link_s, l, _mm256_div_pd(one, new));
+            }
+            _mm256_storeu_pd(soft.as_mut_ptr(), v_soft);
+            self.ramp_links(model, whole_l, &mut soft);
+        }
+        let sum = |v: [f64; LANES]| (v[0] + v[1]) + (v[2] + v[3]);
+        (sum(soft), sum(rf))
     }
 
     /// The O(1) work of [`Chain::ramp_rescale`]: (the softening work of the
@@ -665,14 +795,30 @@ impl Chain {
     /// new scales' reciprocals: each ratio multiplies by the old one kept in
     /// `inv_scale` or `inv_link_s`). A block whose scale stays gets r = 1 and
     /// weight 0, which change nothing.
-    #[inline(always)]
     fn ramp_lanes(&mut self, model: &ChainModel, new_scale: &[f64]) -> (f64, f64) {
-        let (n, nl) = (self.n, self.n.saturating_sub(1));
-        let (c0, ck0) = (model.c0, model.ck0);
-        let (fs1, fs3) = (self.fast_sums[1], self.fast_sums[3]);
-        let (links, half_inv_ratio) = (model.has_links(), 0.5 / model.link_ratio);
-        let [slow_col, slow_link] = self.slow_sums;
         let (mut soft, mut rf) = ([0.0f64; LANES], [0.0f64; LANES]);
+        self.ramp_columns(model, new_scale, 0, &mut soft, &mut rf);
+        self.ramp_links(model, 0, &mut soft);
+        let sum = |v: [f64; LANES]| (v[0] + v[1]) + (v[2] + v[3]);
+        (sum(soft), sum(rf))
+    }
+
+    /// [`Chain::ramp_lanes`]'s columns from `from` (a multiple of four) on,
+    /// column j's softening and total force added to lane j % 4 of `soft`
+    /// and `rf`.
+    #[inline(always)]
+    fn ramp_columns(
+        &mut self,
+        model: &ChainModel,
+        new_scale: &[f64],
+        from: usize,
+        soft: &mut [f64; LANES],
+        rf: &mut [f64; LANES],
+    ) {
+        let n = self.n;
+        let c0 = model.c0;
+        let fs1 = self.fast_sums[1];
+        let slow_col = self.slow_sums[0];
         {
             // Every array cut to whole groups of four up front: no index
             // check inside a group.
@@ -714,7 +860,7 @@ impl Chain {
                 }};
             }
             let whole = n - n % LANES;
-            for j in (0..whole).step_by(LANES) {
+            for j in (from..whole).step_by(LANES) {
                 let q = j..j + LANES;
                 let (ns4, sc4, isc4) = (&ns[q.clone()], &mut sc[q.clone()], &mut isc[q.clone()]);
                 let (u4, g4, w4) = (&u[q.clone()], &g[q.clone()], &mut w[q.clone()]);
@@ -728,10 +874,22 @@ impl Chain {
                     col!(ns4, sc4, isc4, u4, g4, w4, hc4, kc4, t4, rr4, kk4, l, l);
                 }
             }
-            for j in whole..n {
+            for j in whole.max(from)..n {
                 col!(ns, sc, isc, u, g, w, hc, kc, total, rr, kk, j, j - whole);
             }
         }
+    }
+
+    /// [`Chain::ramp_lanes`]'s links from `from` (a multiple of four) on,
+    /// link l's softening added to lane l % 4 of `soft` (every column has
+    /// its new scale).
+    #[inline(always)]
+    fn ramp_links(&mut self, model: &ChainModel, from: usize, soft: &mut [f64; LANES]) {
+        let (n, nl) = (self.n, self.n.saturating_sub(1));
+        let ck0 = model.ck0;
+        let fs3 = self.fast_sums[3];
+        let (links, half_inv_ratio) = (model.has_links(), 0.5 / model.link_ratio);
+        let slow_link = self.slow_sums[1];
         {
             let sc = &self.scale[..n];
             let (ls, ils) = (&mut self.link_s[..nl], &mut self.inv_link_s[..nl]);
@@ -764,7 +922,7 @@ impl Chain {
                 }};
             }
             let whole = nl - nl % LANES;
-            for l in (0..whole).step_by(LANES) {
+            for l in (from..whole).step_by(LANES) {
                 let q = l..l + LANES;
                 // The link's two EREs: one more scale and height.
                 let (sc5, y5) = (&sc[l..l + LANES + 1], &y[l..l + LANES + 1]);
@@ -775,12 +933,10 @@ impl Chain {
                     link!(sc5, ls4, ils4, y5, g4, w4, hl4, kl4, rr4, kk4, lane, lane);
                 }
             }
-            for l in whole..nl {
+            for l in whole.max(from)..nl {
                 link!(sc, ls, ils, y, g, w, hl, kl, rr, kk, l, l - whole);
             }
         }
-        let sum = |v: [f64; LANES]| (v[0] + v[1]) + (v[2] + v[3]);
-        (sum(soft), sum(rf))
     }
 
     /// Applies a pending ramp's scaling to the arm forces now, as the next

@@ -279,7 +279,8 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow: usize) {
 }
 
 /// The arm passes' AVX code (four EREs at a time where the CPU has AVX and
-/// FMA) gives bitwise the numbers of their portable per-ERE code: every
+/// FMA), and the ramp's (`Chain::ramp_rescale`), give bitwise the numbers
+/// of their portable per-ERE code: every
 /// force, lumped factor, compression and its range, history term, total
 /// and dissipation, the rim force and the softening work; with a pending
 /// Kraus ramp and without, with slow arms lumped (their integrals too) and
@@ -317,12 +318,12 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize) {
     for ramp in [false, true] {
         let run = |portable: bool| {
             let mut c = chain.clone();
+            PORTABLE.with(|p| p.set(portable));
             let soft = if ramp {
                 c.ramp_rescale(&model, &scales)
             } else {
                 0.0
             };
-            PORTABLE.with(|p| p.set(portable));
             let out = c.step(&params, &w, drive);
             PORTABLE.with(|p| p.set(false));
             (c, soft, out.unwrap())
@@ -344,6 +345,12 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize) {
             (&a.col_total, &b.col_total, "column totals"),
             (&a.g_col, &b.g_col, "column slow integrals"),
             (&a.g_link, &b.g_link, "link slow integrals"),
+            (&a.kc, &b.kc, "column stiffnesses"),
+            (&a.kl, &b.kl, "link stiffnesses"),
+            (&a.scale, &b.scale, "scales"),
+            (&a.inv_scale, &b.inv_scale, "inverse scales"),
+            (&a.link_s, &b.link_s, "link scales"),
+            (&a.inv_link_s, &b.inv_link_s, "inverse link scales"),
         ] {
             assert_eq!(bits(x), bits(y), "{what}, ramp {ramp}");
         }
