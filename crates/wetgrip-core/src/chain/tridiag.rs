@@ -265,6 +265,44 @@ pub(super) fn backward(
     qf: &[f64],
     b: Back<'_>,
 ) -> (f64, f64) {
+    #[cfg(target_arch = "x86_64")]
+    if super::arm::simd_available() {
+        // SAFETY: AVX and FMA are present.
+        return unsafe { backward_fma(windows, kc, cp, pf, qf, b) };
+    }
+    backward_with(windows, kc, cp, pf, qf, b)
+}
+
+/// [`backward`] compiled for AVX and FMA (the same numbers).
+///
+/// # Safety
+/// The CPU must have AVX and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx,fma")]
+unsafe fn backward_fma(
+    windows: &[(usize, usize)],
+    kc: &[f64],
+    cp: &[f64],
+    pf: &[f64],
+    qf: &[f64],
+    b: Back<'_>,
+) -> (f64, f64) {
+    backward_with(windows, kc, cp, pf, qf, b)
+}
+
+/// [`backward`]'s body: each row's p and q one fused multiply-add on
+/// their dependency chains (`f64::mul_add`, one rounding everywhere), and
+/// a block's rim sums in four partial sums, so neither sum is a chain of
+/// dependent adds.
+#[inline(always)]
+fn backward_with(
+    windows: &[(usize, usize)],
+    kc: &[f64],
+    cp: &[f64],
+    pf: &[f64],
+    qf: &[f64],
+    b: Back<'_>,
+) -> (f64, f64) {
     let n = kc.len();
     let (kc, cp, pf, qf, p, q) = (
         &kc[..n],
@@ -287,8 +325,8 @@ pub(super) fn backward(
                 wi -= 1;
                 lo = lo.min(windows[wi].0);
             }
-            let pj = pf[j] - cp[j] * pn;
-            let qj = qf[j] - cp[j] * qn;
+            let pj = (-cp[j]).mul_add(pn, pf[j]);
+            let qj = (-cp[j]).mul_add(qn, qf[j]);
             if j < lo && pj.to_bits() == p[j].to_bits() && qj.to_bits() == q[j].to_bits() {
                 break;
             }
@@ -304,13 +342,24 @@ pub(super) fn backward(
             continue;
         }
         *dirty = false;
-        let (mut sp, mut sq) = (0.0, 0.0);
-        for j in blk * SUM_BLOCK..((blk + 1) * SUM_BLOCK).min(n) {
-            sp += kc[j] * p[j];
-            sq += kc[j] * (q[j] - 1.0);
+        let rows = blk * SUM_BLOCK..((blk + 1) * SUM_BLOCK).min(n);
+        let (kc, p, q) = (&kc[rows.clone()], &p[rows.clone()], &q[rows]);
+        let (mut sp, mut sq) = ([0.0f64; 4], [0.0f64; 4]);
+        let (kc4, kc_rest) = kc.as_chunks::<4>();
+        let (p4, p_rest) = p.as_chunks::<4>();
+        let (q4, q_rest) = q.as_chunks::<4>();
+        for ((k, p), q) in kc4.iter().zip(p4).zip(q4) {
+            for l in 0..4 {
+                sp[l] += k[l] * p[l];
+                sq[l] += k[l] * (q[l] - 1.0);
+            }
         }
-        b.kp[blk] = sp;
-        b.kq[blk] = sq;
+        for (l, ((k, p), q)) in kc_rest.iter().zip(p_rest).zip(q_rest).enumerate() {
+            sp[l] += k * p;
+            sq[l] += k * (q - 1.0);
+        }
+        b.kp[blk] = (sp[0] + sp[1]) + (sp[2] + sp[3]);
+        b.kq[blk] = (sq[0] + sq[1]) + (sq[2] + sq[3]);
     }
     (b.kp.iter().sum(), b.kq.iter().sum())
 }
