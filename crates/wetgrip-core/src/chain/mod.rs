@@ -102,6 +102,12 @@ pub struct ChainSettings {
     /// 1 / [`arm::SLOW_XI`], its force then off by at most 4.5e-6 of
     /// c_i max|u| (the arms get their state back as heating shortens them).
     pub lump_slow_arms: bool,
+    /// Least EREs at which a step borrows an idle core for its link pass
+    /// (20,000): the helper thread is spawned per step, about 50 us, which
+    /// a smaller chain's link pass does not pay back (measured on a 2-core
+    /// EPYC: N = 10,000 took 18 % longer with the core than without,
+    /// N = 30,000 7 % less time).
+    pub lend_min_elements: usize,
 }
 
 impl Default for ChainSettings {
@@ -129,6 +135,7 @@ impl Default for ChainSettings {
             max_active_set_iterations: 100,
             shape_points: run::SHAPE_POINTS,
             lump_slow_arms: true,
+            lend_min_elements: 20_000,
         }
     }
 }

@@ -375,7 +375,8 @@ pub(super) struct Velocity<'a> {
 
 impl Velocity<'_> {
     /// One step of `chain` on `table`, borrowing an idle core for the link
-    /// pass when there is one.
+    /// pass when there is one and the chain is long enough to gain by it
+    /// ([`ChainSettings::lend_min_elements`]).
     pub(super) fn step(
         &self,
         chain: &mut Chain,
@@ -384,7 +385,11 @@ impl Velocity<'_> {
         drive: RimDrive,
         dt_s: f64,
     ) -> Result<StepOutcome, StepFailure> {
-        let lease = self.cores.take();
+        let lease = if self.model.n >= self.s.lend_min_elements {
+            self.cores.take()
+        } else {
+            None
+        };
         #[cfg(test)]
         let before = STEP_HOOK.with(|h| h.get()).map(|hook| {
             // The state the step starts from: a pending ramp applied.

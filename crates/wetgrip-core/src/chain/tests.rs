@@ -899,6 +899,8 @@ fn results_do_not_depend_on_the_thread_count() {
         spacing_m: 10e-6,
         slide_m: 0.4e-3,
         windows: 4,
+        // Every step of a lone velocity borrows the spare core.
+        lend_min_elements: 0,
         ..ChainSettings::default()
     };
     let p = synthetic(30e-3, 5e-6, 11);
