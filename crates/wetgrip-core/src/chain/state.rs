@@ -692,6 +692,29 @@ impl Chain {
                 );
                 _mm256_mul_pd(_mm256_mul_pd(half, s), q)
             };
+            // A column's or link's springs' energy at scale `old`: its
+            // equilibrium spring k0 at stretch x, the lumped fast arms (W,
+            // their sum fs) and the slow ones (integral g), the per-lane
+            // code's operations.
+            #[allow(clippy::too_many_arguments)]
+            let springs = |old: __m256d,
+                           inv_old: __m256d,
+                           k0: __m256d,
+                           x: __m256d,
+                           w: __m256d,
+                           fs: __m256d,
+                           sl: &SlowSums,
+                           g: __m256d| {
+                let spring = _mm256_mul_pd(
+                    _mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(half, old), k0), x),
+                    x,
+                );
+                let lumped = _mm256_mul_pd(
+                    _mm256_mul_pd(half, _mm256_mul_pd(_mm256_mul_pd(w, w), fs)),
+                    inv_old,
+                );
+                _mm256_add_pd(_mm256_add_pd(spring, lumped), energy(sl, old, x, g))
+            };
             let (mut v_soft, mut v_rf) = (_mm256_setzero_pd(), _mm256_setzero_pd());
             let (vc0, vfs1) = (set(c0), set(fs1));
             for j in (0..whole).step_by(LANES) {
@@ -699,18 +722,7 @@ impl Chain {
                     (ld(&self.scale, j), ld(&self.inv_scale, j), ld(new_scale, j));
                 let r = ratio(ns, old, inv_old);
                 let (u, w) = (ld(&self.u, j), ld(&self.w_col, j));
-                let spring = _mm256_mul_pd(
-                    _mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(half, old), vc0), u),
-                    u,
-                );
-                let lumped = _mm256_mul_pd(
-                    _mm256_mul_pd(half, _mm256_mul_pd(_mm256_mul_pd(w, w), vfs1)),
-                    inv_old,
-                );
-                let e = _mm256_add_pd(
-                    _mm256_add_pd(spring, lumped),
-                    energy(&slow_col, old, u, ld(&self.g_col, j)),
-                );
+                let e = springs(old, inv_old, vc0, u, w, vfs1, &slow_col, ld(&self.g_col, j));
                 let one_r = _mm256_sub_pd(one, r);
                 v_soft = _mm256_add_pd(v_soft, _mm256_mul_pd(one_r, e));
                 st(&mut self.ramp.r_col, j, r);
@@ -750,18 +762,8 @@ impl Chain {
                 );
                 let one_r = _mm256_sub_pd(one, r);
                 if links {
-                    let spring = _mm256_mul_pd(
-                        _mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(half, old), vck0), d),
-                        d,
-                    );
-                    let lumped = _mm256_mul_pd(
-                        _mm256_mul_pd(half, _mm256_mul_pd(_mm256_mul_pd(w, w), vfs3)),
-                        inv_old,
-                    );
-                    let e = _mm256_add_pd(
-                        _mm256_add_pd(spring, lumped),
-                        energy(&slow_link, old, d, ld(&self.g_link, l)),
-                    );
+                    let g = ld(&self.g_link, l);
+                    let e = springs(old, inv_old, vck0, d, w, vfs3, &slow_link, g);
                     v_soft = _mm256_add_pd(v_soft, _mm256_mul_pd(one_r, e));
                     st(
                         &mut self.ramp.k_link,

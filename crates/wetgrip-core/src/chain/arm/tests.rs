@@ -170,44 +170,25 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
                     use std::arch::x86_64::*;
                     let v = |x: [f64; 4]| _mm256_loadu_pd(x.as_ptr());
                     let sds = [0, 1, 2, 3].map(|c| s[c] * ds[c]);
-                    let inv = s.map(|x| 1.0 / x);
+                    let (inv, rv) = (v(s.map(|x| 1.0 / x)), v(if ramp { r } else { [1.0; 4] }));
+                    macro_rules! group {
+                        ($ramp:literal, $same:literal) => {
+                            group_avx::<$ramp, $same>(
+                                passes,
+                                &mut avx,
+                                v(ds),
+                                v(sds),
+                                inv,
+                                rv,
+                                inv_c,
+                            )
+                        };
+                    }
                     let out = match (ramp, mixed) {
-                        (false, false) => group_avx::<false, true>(
-                            passes,
-                            &mut avx,
-                            v(ds),
-                            v(sds),
-                            v(inv),
-                            v([1.0; 4]),
-                            inv_c,
-                        ),
-                        (false, true) => group_avx::<false, false>(
-                            passes,
-                            &mut avx,
-                            v(ds),
-                            v(sds),
-                            v(inv),
-                            v([1.0; 4]),
-                            inv_c,
-                        ),
-                        (true, false) => group_avx::<true, true>(
-                            passes,
-                            &mut avx,
-                            v(ds),
-                            v(sds),
-                            v(inv),
-                            v(r),
-                            inv_c,
-                        ),
-                        (true, true) => group_avx::<true, false>(
-                            passes,
-                            &mut avx,
-                            v(ds),
-                            v(sds),
-                            v(inv),
-                            v(r),
-                            inv_c,
-                        ),
+                        (false, false) => group!(false, true),
+                        (false, true) => group!(false, false),
+                        (true, false) => group!(true, true),
+                        (true, true) => group!(true, false),
                     };
                     out.map(|x| {
                         let mut a = [0.0f64; 4];
