@@ -35,7 +35,8 @@ pub(super) struct Sweep<'a> {
 ///
 /// The pivots depend on the diagonal and the links, and a link enters the
 /// diagonals of both its rows (a change of it that leaves them bitwise the
-/// same would be lost in their rounding): where a row's diagonal and the
+/// same is lost in their rounding: those rows keep their old pivots, off
+/// by no more than that rounding): where a row's diagonal and the
 /// row above's pivot and factor are bitwise what the last solve saw, its pivot inverse
 /// and factor are reused, so the division chain runs only where the contact
 /// set or the stiffnesses changed (and until its effect has died out to the
@@ -58,7 +59,7 @@ pub(super) fn forward(
     windows: &mut Vec<(usize, usize)>,
 ) {
     #[cfg(target_arch = "x86_64")]
-    if super::arm::simd_available() {
+    if super::passes::simd() {
         // SAFETY: FMA is present.
         return unsafe { forward_fma(changes, c_asp, w, active, r, s, windows) };
     }
@@ -211,8 +212,6 @@ impl Elim<'_> {
         let cj = if self.active[j] { self.c_asp } else { 0.0 };
         let d = self.diag[j] + cj;
         let i = if *carry || d.to_bits() != self.dprev[j].to_bits() {
-            // A link's change shows in the factor above (c = -kl i) even
-            // where the rounding of both its diagonals hides it.
             let i = 1.0 / (-(kl_prev * kl_prev)).mul_add(*i_prev, d);
             let c = if j + 1 < self.n { -self.kl[j] * i } else { 0.0 };
             *carry = c.to_bits() != self.cp[j].to_bits() || i.to_bits() != self.inv[j].to_bits();
@@ -225,12 +224,12 @@ impl Elim<'_> {
             self.inv[j]
         };
         *i_prev = i;
-        // kl_prev i is off the dependency chain: one multiply and one add
-        // per row on it instead of two multiplies and an add.
+        // kl_prev i and the row's own term are off the dependency chains:
+        // one fused multiply-add per row on each.
         let b = kl_prev * i;
         (
-            (self.rhs[j] + cj * self.w[j]) * i + b * pf,
-            self.kc[j] * i + b * qf,
+            b.mul_add(pf, (self.rhs[j] + cj * self.w[j]) * i),
+            b.mul_add(qf, self.kc[j] * i),
         )
     }
 }
@@ -266,7 +265,7 @@ pub(super) fn backward(
     b: Back<'_>,
 ) -> (f64, f64) {
     #[cfg(target_arch = "x86_64")]
-    if super::arm::simd_available() {
+    if super::passes::simd() {
         // SAFETY: AVX and FMA are present.
         return unsafe { backward_fma(windows, kc, cp, pf, qf, b) };
     }

@@ -208,3 +208,46 @@ fn windowed_resolves_equal_a_solve_from_scratch() {
         );
     }
 }
+
+/// The sweeps compiled for FMA give bitwise the numbers of their portable
+/// build (`f64::mul_add` rounds once in both), from scratch and in windowed
+/// re-solves, so every machine gives the same numbers.
+#[test]
+fn the_fma_build_of_the_sweeps_is_bitwise_the_portable_one() {
+    use crate::chain::passes::PORTABLE;
+    if !crate::chain::arm::simd_available() {
+        eprintln!("no AVX and FMA here: both runs take the portable code");
+    }
+    let n = 3 * SUM_BLOCK + 5;
+    let run = |portable: bool| {
+        PORTABLE.with(|p| p.set(portable));
+        let mut sys = system(n, 29);
+        let mut s = Solver::new(n);
+        let mut out = vec![s.solve(&sys, None)];
+        let mut rng = SplitMix64::new(31);
+        for _ in 0..5 {
+            let changes = vec![(rng.next_f64() * n as f64) as usize % n];
+            sys.active[changes[0]] = !sys.active[changes[0]];
+            out.push(s.solve(&sys, Some(&changes)));
+        }
+        PORTABLE.with(|p| p.set(false));
+        (out, s)
+    };
+    let ((a, sa), (b, sb)) = (run(false), run(true));
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(
+            (x.0.to_bits(), x.1.to_bits()),
+            (y.0.to_bits(), y.1.to_bits())
+        );
+    }
+    for (x, y, what) in [
+        (&sa.p, &sb.p, "p"),
+        (&sa.q, &sb.q, "q"),
+        (&sa.cp, &sb.cp, "factors"),
+        (&sa.inv, &sb.inv, "pivots"),
+        (&sa.pf, &sb.pf, "eliminated right sides"),
+    ] {
+        assert_eq!(bits(x), bits(y), "{what}");
+    }
+}
