@@ -75,8 +75,8 @@ impl ArmStep {
 }
 
 /// Arm coefficients for one temperature: one [`ArmStep`] per Prony term,
-/// and the same folded with the springs, laid out per coefficient so the
-/// structured step's inner loop streams them (no division in it).
+/// and the same folded with the springs, laid out per arm so the passes
+/// load an arm's four coefficients at once (no division in them).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ArmRow {
     /// Per-term coefficients.
@@ -389,7 +389,7 @@ pub fn block_at(stride: usize, j: usize) -> usize {
 }
 
 /// How many groups ahead [`group_avx`] asks for the arm state: at the
-/// paper's N = 30,000 the state (about 2.4 MB per pass) streams from the
+/// paper's N = 30,000 the state (about 2 MB per pass) streams from the
 /// shared cache every step, and the hardware prefetcher, tracking a dozen
 /// other per-ERE streams of the pass, leaves the loads of the forces
 /// waiting (perf put a fifth of the column pass on them); 4, 8 and 16

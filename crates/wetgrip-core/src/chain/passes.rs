@@ -139,6 +139,11 @@ impl ColumnPass<'_> {
         let (mut diss, mut force, mut soft) = (0.0, 0.0, 0.0);
         let mut bin = bins.first().copied().unwrap_or(0);
         let mut row = self.table.row(bin);
+        debug_assert_eq!(
+            row.column.arms(),
+            self.stride,
+            "the chain is laid out for its table"
+        );
         let mut start = 0;
         #[cfg(target_arch = "x86_64")]
         if SIMD {
@@ -348,6 +353,11 @@ impl LinkPass<'_> {
         let (mut diss, mut soft) = (0.0, 0.0);
         let mut bin = bins.first().copied().unwrap_or(0);
         let mut row = self.table.row(bin);
+        debug_assert_eq!(
+            row.column.arms(),
+            self.stride,
+            "the chain is laid out for its table"
+        );
         let mut start = 0;
         #[cfg(target_arch = "x86_64")]
         if SIMD {

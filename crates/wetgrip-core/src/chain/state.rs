@@ -28,8 +28,9 @@ pub struct Chain {
     /// forces are s c_i (u - G / tau_ref_i) with G in `g_col` or `g_link`.
     pub(super) slow: usize,
     /// Arms in state per column and per link in `f_col` and `f_link`: the
-    /// arms between the fast and the slow ones, no padding (the arm state
-    /// is the step's main memory traffic).
+    /// arms between the fast and the slow ones, no padding within a block
+    /// (the arm state is the step's main memory traffic; the last group of
+    /// four blocks is padded to whole).
     pub(super) stride: usize,
     /// Node heights y_j, m.
     pub(super) y: Vec<f64>,
@@ -102,8 +103,8 @@ pub struct Chain {
     pub(super) kl: Vec<f64>,
     /// The step's scratch and what it keeps between steps.
     pub(super) ws: Workspace,
-    /// 1 / c_i of the stateful column arms, 1/(N/m): the ramp kernel's
-    /// energy weights.
+    /// 1 / c_i of the stateful column arms, 1/(N/m): the energy weights of
+    /// a pending ramp's scaling in the passes (`ArmPass::block`).
     pub(super) inv_c: Vec<f64>,
     /// Each column's total force after the last step (or rescale), N:
     /// what a ramp scales the rim force from without reading the arms.
@@ -659,6 +660,8 @@ impl Chain {
     unsafe fn ramp_lanes_avx(&mut self, model: &ChainModel, new_scale: &[f64]) -> (f64, f64) {
         use std::arch::x86_64::*;
         let (n, nl) = (self.n, self.n.saturating_sub(1));
+        // The unchecked loads below read it up to n: a shorter one panics here.
+        let new_scale = &new_scale[..n];
         let (c0, ck0) = (model.c0, model.ck0);
         let (fs1, fs3) = (self.fast_sums[1], self.fast_sums[3]);
         let (links, half_inv_ratio) = (model.has_links(), 0.5 / model.link_ratio);
