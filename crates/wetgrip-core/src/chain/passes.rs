@@ -18,8 +18,9 @@ macro_rules! lanes_of {
     }};
 }
 
-/// Whether the passes run their AVX code (the tests can ask for the
-/// portable code, to compare the two).
+/// Whether the step's kernels run their AVX and FMA code: the arm passes,
+/// the ramp's O(1) loop (`Chain::ramp_rescale`) and the tridiagonal
+/// sweeps (the tests can ask for the portable code, to compare the two).
 #[inline]
 pub(super) fn simd() -> bool {
     #[cfg(test)]
@@ -31,7 +32,7 @@ pub(super) fn simd() -> bool {
 
 #[cfg(test)]
 thread_local! {
-    /// Run the passes' portable code on this thread (tests only).
+    /// Run the step's portable code on this thread (tests only).
     pub(super) static PORTABLE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 

@@ -139,27 +139,22 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
                 let mut portable = f.clone();
                 let mut want = [[0.0f64; 4]; 3];
                 for c in 0..4 {
-                    let (d, h, e) = if ramp {
-                        passes[c].block::<true>(
-                            &mut portable[c..],
-                            GROUP,
-                            ds[c],
-                            s[c],
-                            1.0 / s[c],
-                            r[c],
-                            inv_c,
-                        )
+                    let block = if ramp {
+                        ArmPass::block::<true>
                     } else {
-                        passes[c].block::<false>(
-                            &mut portable[c..],
-                            GROUP,
-                            ds[c],
-                            s[c],
-                            1.0 / s[c],
-                            1.0,
-                            inv_c,
-                        )
+                        ArmPass::block::<false>
                     };
+                    let r = if ramp { r[c] } else { 1.0 };
+                    let (d, h, e) = block(
+                        passes[c],
+                        &mut portable[c..],
+                        GROUP,
+                        ds[c],
+                        s[c],
+                        1.0 / s[c],
+                        r,
+                        inv_c,
+                    );
                     want[0][c] = d;
                     want[1][c] = h;
                     want[2][c] = e;
