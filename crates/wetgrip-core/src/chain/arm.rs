@@ -111,6 +111,10 @@ pub struct ArmRow {
     pub column_memory: f64,
     /// The same for a link, N/m.
     pub link_memory: f64,
+    /// The column springs' slow arms' step at this bin's reduced step.
+    pub column_slow: SlowStep,
+    /// The link springs' slow arms' step.
+    pub link_slow: SlowStep,
 }
 
 /// The value below which exp(-dt/tau) makes an arm a pure damper.
@@ -235,90 +239,50 @@ impl SlowSums {
 
     /// A block's step of its slow arms, as the passes make it: from `u0` to
     /// `u1` (m) at strain scale `s`, G (`g`, m s) advanced, the step's
-    /// dissipation added to `d` (J) and the next history's slow part,
-    /// s b1 G', taken from `hist` (N).
+    /// dissipation ([`SlowStep::dissipation`] of the row's `k`) added to
+    /// `d` (J) and the next history's slow part, s b1 G', taken from `hist`
+    /// (N).
     #[inline(always)]
     pub(crate) fn step(
         &self,
         (s, half_h): (f64, f64),
+        k: &SlowStep,
         (u0, u1): (f64, f64),
         g: &mut f64,
-        d: &mut f64,
-        hist: &mut f64,
+        (d, hist): (&mut f64, &mut f64),
     ) {
-        *d += self.dissipation(s, half_h, u0, u1, *g);
+        *d += k.dissipation(s, u0, u1, *g);
         *g = Self::advance(half_h, *g, u0, u1);
         *hist -= s * self.b[1] * *g;
     }
 
-    /// [`SlowSums::step`] for four blocks in lanes, their G at `pg`, bitwise
-    /// its numbers.
+    /// [`SlowSums::step`] for four blocks in lanes, their rows' [`SlowStep`]
+    /// coefficients in `k` and their G at `pg`, bitwise its numbers.
     ///
     /// # Safety
-    /// The CPU must have AVX, and `pg` must point at four values.
+    /// The CPU must have AVX and FMA, and `pg` must point at four values.
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
     pub(crate) unsafe fn step_avx(
         &self,
         (s, half_h): (std::arch::x86_64::__m256d, std::arch::x86_64::__m256d),
+        k: [std::arch::x86_64::__m256d; 6],
         (u0, u1): (std::arch::x86_64::__m256d, std::arch::x86_64::__m256d),
         pg: *mut f64,
-        d: &mut std::arch::x86_64::__m256d,
-        hist: &mut std::arch::x86_64::__m256d,
+        (d, hist): (
+            &mut std::arch::x86_64::__m256d,
+            &mut std::arch::x86_64::__m256d,
+        ),
     ) {
         use std::arch::x86_64::*;
         // SAFETY: passed on from the caller.
         unsafe {
             let g0 = _mm256_loadu_pd(pg);
-            *d = _mm256_add_pd(*d, self.dissipation_avx(s, half_h, u0, u1, g0));
+            *d = _mm256_add_pd(*d, SlowStep::dissipation_avx(k, s, u0, u1, g0));
             let g1 = Self::advance_avx(half_h, g0, u0, u1);
             _mm256_storeu_pd(pg, g1);
             let sb1 = _mm256_mul_pd(s, _mm256_set1_pd(self.b[1]));
             *hist = _mm256_sub_pd(*hist, _mm256_mul_pd(sb1, g1));
-        }
-    }
-
-    /// [`SlowSums::dissipation`] in four lanes, bitwise its numbers (the
-    /// same operations in the same order, no fused multiply-add).
-    ///
-    /// # Safety
-    /// The CPU must have AVX.
-    #[cfg(target_arch = "x86_64")]
-    #[inline(always)]
-    pub(crate) unsafe fn dissipation_avx(
-        &self,
-        s: std::arch::x86_64::__m256d,
-        half_h: std::arch::x86_64::__m256d,
-        u0: std::arch::x86_64::__m256d,
-        u1: std::arch::x86_64::__m256d,
-        g0: std::arch::x86_64::__m256d,
-    ) -> std::arch::x86_64::__m256d {
-        use std::arch::x86_64::*;
-        // SAFETY: AVX is present (the caller's contract).
-        unsafe {
-            let h = _mm256_mul_pd(_mm256_set1_pd(2.0), half_h);
-            let du = _mm256_sub_pd(u1, u0);
-            let (b1, b2x2, b3) = (
-                _mm256_set1_pd(self.b[1]),
-                _mm256_set1_pd(self.b2x2),
-                _mm256_set1_pd(self.b[3]),
-            );
-            let mut acc = _mm256_setzero_pd();
-            for (t, t2, wk) in GAUSS3 {
-                let (t, t2) = (_mm256_set1_pd(t), _mm256_set1_pd(t2));
-                let u = _mm256_add_pd(u0, _mm256_mul_pd(t, du));
-                let inner = _mm256_add_pd(_mm256_mul_pd(t, u0), _mm256_mul_pd(t2, du));
-                let g = _mm256_add_pd(g0, _mm256_mul_pd(h, inner));
-                let lin = _mm256_sub_pd(_mm256_mul_pd(b1, u), _mm256_mul_pd(b2x2, g));
-                let q = _mm256_add_pd(
-                    _mm256_mul_pd(u, lin),
-                    _mm256_mul_pd(b3, _mm256_mul_pd(g, g)),
-                );
-                acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_set1_pd(wk), q));
-            }
-            let d = _mm256_mul_pd(_mm256_mul_pd(s, h), acc);
-            // The second operand on NaN and on zeros of either sign: d.
-            _mm256_max_pd(_mm256_setzero_pd(), d)
         }
     }
 
@@ -337,6 +301,98 @@ impl SlowSums {
         use std::arch::x86_64::*;
         // SAFETY: AVX is present (the caller's contract).
         unsafe { _mm256_add_pd(g0, _mm256_mul_pd(half_h, _mm256_add_pd(u0, u1))) }
+    }
+}
+
+/// One temperature bin's step of a column's (or link's) slow arms: their
+/// dissipation over the step ([`SlowSums::dissipation`], the integral of a
+/// polynomial of degree 4 in the step's fraction) in closed form, a
+/// quadratic form in the compression at the step's start A = u0, its
+/// increment B = u1 - u0 and the integral at the start P = G0, the
+/// reduced step h folded into its six coefficients: ten multiplies (seven
+/// of them fused with an add) where the three Gauss points take thirty-odd
+/// (the slow lump cost the passes as much as all their stateful arms).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SlowStep {
+    /// The coefficients of A^2, A B, B^2 (N/m), A P, B P (N/(m s)) and P^2
+    /// (N/(m s^2)); with the sums b of [`SlowSums`]: h (b1 - b2 h + b3 h^2 /
+    /// 3), h (b1 - b2 h + b3 h^2 / 4), h (b1 / 3 - b2 h / 4 + b3 h^2 / 20),
+    /// h (b3 h - 2 b2), h (b3 h / 3 - b2) and h b3.
+    pub k: [f64; 6],
+}
+
+impl SlowStep {
+    /// The coefficients for the slow arms' sums `sums` and half the reduced
+    /// step `half_h` (s).
+    pub fn new(sums: &SlowSums, half_h: f64) -> SlowStep {
+        let h = 2.0 * half_h;
+        let [_, b1, b2, b3] = sums.b;
+        let (b2h, b3h2) = (b2 * h, b3 * h * h);
+        SlowStep {
+            k: [
+                h * (b1 - b2h + b3h2 / 3.0),
+                h * (b1 - b2h + b3h2 / 4.0),
+                h * (b1 / 3.0 - b2h / 4.0 + b3h2 / 20.0),
+                h * (b3 * h - 2.0 * b2),
+                h * (b3 * h / 3.0 - b2),
+                h * b3,
+            ],
+        }
+    }
+
+    /// The slow arms' dissipation (J) over a step in which u goes linearly
+    /// from `u0` to `u1` (m) at strain scale `s`, G starting at `g0` (m s):
+    /// [`SlowSums::dissipation`] to rounding (the unit tests bound the
+    /// difference), s (A (k0 A + k1 B + k3 P) + B (k2 B + k4 P) + k5 P^2),
+    /// each product that feeds a sum fused with it (`f64::mul_add`, one
+    /// rounding everywhere). Below zero (rounding, where the arms barely
+    /// move) it is 0; NaN stays NaN, for the step's check.
+    #[inline(always)]
+    pub fn dissipation(&self, s: f64, u0: f64, u1: f64, g0: f64) -> f64 {
+        let [k0, k1, k2, k3, k4, k5] = self.k;
+        let (a, b, p) = (u0, u1 - u0, g0);
+        let x = k3.mul_add(p, k1.mul_add(b, k0 * a));
+        let y = k4.mul_add(p, k2 * b);
+        let r = p.mul_add(k5 * p, b.mul_add(y, a * x));
+        let d = s * r;
+        // Not f64::max: its choice between -0 and +0 is not the AVX one's,
+        // and it would hide a NaN.
+        if d < 0.0 {
+            0.0
+        } else {
+            d
+        }
+    }
+
+    /// [`SlowStep::dissipation`] in four lanes, each lane's coefficients
+    /// in `k`, bitwise its numbers.
+    ///
+    /// # Safety
+    /// The CPU must have AVX and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub(crate) unsafe fn dissipation_avx(
+        k: [std::arch::x86_64::__m256d; 6],
+        s: std::arch::x86_64::__m256d,
+        u0: std::arch::x86_64::__m256d,
+        u1: std::arch::x86_64::__m256d,
+        g0: std::arch::x86_64::__m256d,
+    ) -> std::arch::x86_64::__m256d {
+        use std::arch::x86_64::*;
+        let [k0, k1, k2, k3, k4, k5] = k;
+        // SAFETY: AVX and FMA are present (the caller's contract).
+        unsafe {
+            let (a, b, p) = (u0, _mm256_sub_pd(u1, u0), g0);
+            let x = _mm256_fmadd_pd(k3, p, _mm256_fmadd_pd(k1, b, _mm256_mul_pd(k0, a)));
+            let y = _mm256_fmadd_pd(k4, p, _mm256_mul_pd(k2, b));
+            let r = _mm256_fmadd_pd(
+                p,
+                _mm256_mul_pd(k5, p),
+                _mm256_fmadd_pd(b, y, _mm256_mul_pd(a, x)),
+            );
+            // The second operand on NaN and on zeros of either sign: d.
+            _mm256_max_pd(_mm256_setzero_pd(), _mm256_mul_pd(s, r))
+        }
     }
 }
 
@@ -410,6 +466,10 @@ pub fn state_len(blocks: usize, stride: usize) -> usize {
 pub struct ArmPass {
     /// Per arm: exp(-dt/tau), c g (N/m), (1 - a)^2 / x, (1 - a^2) / (2 c) (m/N).
     pub coef: Vec<[f64; 4]>,
+    /// `coef` with each value four times over (a, a, a, a, c g, ...): the
+    /// AVX kernel's operands where four blocks share the row, read from
+    /// memory by the instructions that use them.
+    pub wide: Vec<[f64; 16]>,
     /// sum_i c_i phi(x_i) / x_i^2 over the pass's arms and the pure
     /// dampers (not the slow arms: their lump has its own), N/m.
     pub ca_sum: f64,
@@ -426,8 +486,12 @@ impl ArmPass {
                 let dc = if *c > 0.0 { st.dc / c } else { 0.0 };
                 [st.a, c * st.g, st.db, dc]
             })
+            .collect::<Vec<_>>();
+        let wide = coef
+            .iter()
+            .map(|c| std::array::from_fn(|k| c[k / 4]))
             .collect();
-        ArmPass { coef, ca_sum }
+        ArmPass { coef, wide, ca_sum }
     }
 
     /// Arms in a block.
@@ -547,48 +611,85 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
             _mm256_setzero_pd(),
             _mm256_setzero_pd(),
         );
+        // One arm of the four blocks: its coefficients in lanes, its forces
+        // loaded (and, with a ramp, rescaled), the sums and the new forces.
+        macro_rules! arm {
+            ($i:expr, $coef:expr) => {{
+                let i = $i;
+                let [a, cg, db, dc] = $coef;
+                let p = f.as_mut_ptr().add(GROUP * i);
+                let fo = if RAMP {
+                    let stored = _mm256_loadu_pd(p);
+                    let ic = _mm256_broadcast_sd(inv_c.get_unchecked(i));
+                    s_e = _mm256_fmadd_pd(_mm256_mul_pd(stored, ic), stored, s_e);
+                    _mm256_mul_pd(r, stored)
+                } else {
+                    _mm256_loadu_pd(p)
+                };
+                s_db = _mm256_fmadd_pd(db, fo, s_db);
+                s_dc = _mm256_fmadd_pd(_mm256_mul_pd(dc, fo), fo, s_dc);
+                let fnew = _mm256_fmadd_pd(a, fo, _mm256_mul_pd(cg, sds));
+                s_h = _mm256_fmadd_pd(a, fnew, s_h);
+                _mm256_storeu_pd(p, fnew);
+            }};
+        }
+        let ahead = PREFETCH_GROUPS * GROUP * arms;
+        if SAME {
+            // The coefficients stored four times over, so each is an operand
+            // read from memory (no broadcast of its own); two arms (one
+            // cache line of forces, one prefetch) a round.
+            // (A macro, not a closure: a closure would not inherit the
+            // caller's target features.)
+            let wide = &passes[0].wide[..arms];
+            macro_rules! coef {
+                ($i:expr) => {{
+                    let w = wide.as_ptr().add($i) as *const f64;
+                    [
+                        _mm256_loadu_pd(w),
+                        _mm256_loadu_pd(w.add(4)),
+                        _mm256_loadu_pd(w.add(8)),
+                        _mm256_loadu_pd(w.add(12)),
+                    ]
+                }};
+            }
+            let mut i = 0;
+            while i + 2 <= arms {
+                let p = f.as_ptr().add(GROUP * i);
+                _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
+                arm!(i, coef!(i));
+                arm!(i + 1, coef!(i + 1));
+                i += 2;
+            }
+            if i < arms {
+                let p = f.as_ptr().add(GROUP * i);
+                _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
+                arm!(i, coef!(i));
+            }
+            let d = _mm256_add_pd(_mm256_mul_pd(ds, s_db), _mm256_mul_pd(inv_s, s_dc));
+            return [d, s_h, s_e];
+        }
         for i in 0..arms {
-            let [a, cg, db, dc] = if SAME {
-                let p = co[0].as_ptr().add(i) as *const f64;
-                [
-                    _mm256_broadcast_sd(&*p),
-                    _mm256_broadcast_sd(&*p.add(1)),
-                    _mm256_broadcast_sd(&*p.add(2)),
-                    _mm256_broadcast_sd(&*p.add(3)),
-                ]
-            } else {
-                let q = co.map(|c| _mm256_loadu_pd(c.as_ptr().add(i) as *const f64));
-                // [a0 a1 db0 db1], [cg0 cg1 dc0 dc1], and the same of 2, 3.
-                let (t0, t1) = (
-                    _mm256_unpacklo_pd(q[0], q[1]),
-                    _mm256_unpackhi_pd(q[0], q[1]),
-                );
-                let (t2, t3) = (
-                    _mm256_unpacklo_pd(q[2], q[3]),
-                    _mm256_unpackhi_pd(q[2], q[3]),
-                );
+            let q = co.map(|c| _mm256_loadu_pd(c.as_ptr().add(i) as *const f64));
+            // [a0 a1 db0 db1], [cg0 cg1 dc0 dc1], and the same of 2, 3.
+            let (t0, t1) = (
+                _mm256_unpacklo_pd(q[0], q[1]),
+                _mm256_unpackhi_pd(q[0], q[1]),
+            );
+            let (t2, t3) = (
+                _mm256_unpacklo_pd(q[2], q[3]),
+                _mm256_unpackhi_pd(q[2], q[3]),
+            );
+            let p = f.as_ptr().add(GROUP * i);
+            _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
+            arm!(
+                i,
                 [
                     _mm256_permute2f128_pd::<0x20>(t0, t2),
                     _mm256_permute2f128_pd::<0x20>(t1, t3),
                     _mm256_permute2f128_pd::<0x31>(t0, t2),
                     _mm256_permute2f128_pd::<0x31>(t1, t3),
                 ]
-            };
-            let p = f.as_mut_ptr().add(GROUP * i);
-            _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(PREFETCH_GROUPS * GROUP * arms) as *const i8);
-            let fo = if RAMP {
-                let stored = _mm256_loadu_pd(p);
-                let ic = _mm256_broadcast_sd(inv_c.get_unchecked(i));
-                s_e = _mm256_fmadd_pd(_mm256_mul_pd(stored, ic), stored, s_e);
-                _mm256_mul_pd(r, stored)
-            } else {
-                _mm256_loadu_pd(p)
-            };
-            s_db = _mm256_fmadd_pd(db, fo, s_db);
-            s_dc = _mm256_fmadd_pd(_mm256_mul_pd(dc, fo), fo, s_dc);
-            let fnew = _mm256_fmadd_pd(a, fo, _mm256_mul_pd(cg, sds));
-            s_h = _mm256_fmadd_pd(a, fnew, s_h);
-            _mm256_storeu_pd(p, fnew);
+            );
         }
         let d = _mm256_add_pd(_mm256_mul_pd(ds, s_db), _mm256_mul_pd(inv_s, s_dc));
         [d, s_h, s_e]

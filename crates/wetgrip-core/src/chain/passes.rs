@@ -169,7 +169,7 @@ impl ColumnPass<'_> {
                     let s = _mm256_loadu_pd(scale.as_ptr().add(j));
                     let inv_s = _mm256_loadu_pd(inv_scale.as_ptr().add(j));
                     let sds = _mm256_mul_pd(s, du);
-                    let (d, h, [memory, hh]) = four_blocks::<RAMP, false>(
+                    let (d, h, [memory, hh], k) = four_blocks::<RAMP, false>(
                         Four {
                             table: self.table,
                             bins,
@@ -189,7 +189,7 @@ impl ColumnPass<'_> {
                     let mut d = d;
                     if let Some(sl) = &slow {
                         let (u0, pg) = (_mm256_loadu_pd(u.as_ptr().add(j)), g.as_mut_ptr().add(j));
-                        sl.step_avx((s, hh), (u0, u_new), pg, &mut d, &mut hist_new);
+                        sl.step_avx((s, hh), k, (u0, u_new), pg, (&mut d, &mut hist_new));
                     }
                     _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
                     for x in lanes_of!(d) {
@@ -244,7 +244,8 @@ impl ColumnPass<'_> {
             let mut hist = h - s * row.column_memory * u_new;
             if let Some(sl) = &slow {
                 let (s_hh, u_old) = ((s, row.slow_half_h), u[j]);
-                sl.step(s_hh, (u_old, u_new), &mut g[j], &mut d, &mut hist);
+                let k = &row.column_slow;
+                sl.step(s_hh, k, (u_old, u_new), &mut g[j], (&mut d, &mut hist));
             }
             diss_out[j] = d;
             diss += d;
@@ -384,7 +385,7 @@ impl LinkPass<'_> {
                     // The kernel's scale is s ratio, its inverse inv_s / ratio.
                     let sds = _mm256_mul_pd(_mm256_mul_pd(s, vratio), dd);
                     let inv_k = _mm256_mul_pd(inv_s, vinv_ratio);
-                    let (d, h, [memory, hh]) = four_blocks::<RAMP, true>(
+                    let (d, h, [memory, hh], k) = four_blocks::<RAMP, true>(
                         Four {
                             table: self.table,
                             bins,
@@ -404,7 +405,7 @@ impl LinkPass<'_> {
                     let mut d = d;
                     if let Some(sl) = &slow {
                         let pg = g.as_mut_ptr().add(j);
-                        sl.step_avx((s, hh), (d_old, d_new), pg, &mut d, &mut hist_new);
+                        sl.step_avx((s, hh), k, (d_old, d_new), pg, (&mut d, &mut hist_new));
                     }
                     _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
                     for x in lanes_of!(d) {
@@ -444,8 +445,8 @@ impl LinkPass<'_> {
             w[j] = row.fast_rate * (s * dd);
             let mut hist = h - s * row.link_memory * d_new;
             if let Some(sl) = &slow {
-                let s_hh = (s, row.slow_half_h);
-                sl.step(s_hh, (d_old, d_new), &mut g[j], &mut d, &mut hist);
+                let (s_hh, k) = ((s, row.slow_half_h), &row.link_slow);
+                sl.step(s_hh, k, (d_old, d_new), &mut g[j], (&mut d, &mut hist));
             }
             diss_out[j] = d;
             diss += d;
@@ -477,7 +478,8 @@ struct Four<'a, 't> {
 /// block's s ds] per lane (a link's kernel runs at its scale times
 /// `link_ratio`). The row cache `(bin, row)` is the pass's. Returns
 /// (dissipation J, history sum a f' N, [the rows' history coefficients of
-/// the new stretch N/m, their half reduced steps s]) per lane; adds the
+/// the new stretch N/m, their half reduced steps s], their slow arms'
+/// [`SlowStep`](super::arm::SlowStep) coefficients) per lane; adds the
 /// ramp's softening to `soft` block by block, and stores the new fast
 /// factors.
 ///
@@ -495,6 +497,7 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
     std::arch::x86_64::__m256d,
     std::arch::x86_64::__m256d,
     [std::arch::x86_64::__m256d; 2],
+    [std::arch::x86_64::__m256d; 6],
 ) {
     use std::arch::x86_64::*;
     let [ds, sds, inv_k, inv_s, s_ds] = x;
@@ -552,6 +555,25 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
             per_lane!(column_memory)
         };
         let (rate, half_h) = (per_lane!(fast_rate), per_lane!(slow_half_h));
+        // The slow arms' step coefficients (the caller uses them only where
+        // the chain lumps slow arms).
+        macro_rules! slow_lanes {
+            ($step:ident) => {
+                [
+                    per_lane!($step.k[0]),
+                    per_lane!($step.k[1]),
+                    per_lane!($step.k[2]),
+                    per_lane!($step.k[3]),
+                    per_lane!($step.k[4]),
+                    per_lane!($step.k[5]),
+                ]
+            };
+        }
+        let slow = if LINK {
+            slow_lanes!(link_slow)
+        } else {
+            slow_lanes!(column_slow)
+        };
         // The kernel's s ds^2 sum c da + the arms' sums.
         let d = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(sds, ds), ca), kd);
         let h = kh;
@@ -570,6 +592,6 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
         );
         let w_new = _mm256_mul_pd(rate, s_ds);
         _mm256_storeu_pd(pw, w_new);
-        (_mm256_add_pd(d, fast_d), h, [memory, half_h])
+        (_mm256_add_pd(d, fast_d), h, [memory, half_h], slow)
     }
 }

@@ -2,7 +2,7 @@
 //! step size, by temperature bin, made when first asked for. It depends on
 //! the model and the arm update; neither depends on it.
 
-use super::arm::{ArmPass, ArmRow, ArmStep, FastLump};
+use super::arm::{ArmPass, ArmRow, ArmStep, FastLump, SlowStep, SlowSums};
 use super::model::ChainModel;
 
 /// Arm rows by temperature bin for one step size: bin k holds the
@@ -172,6 +172,8 @@ impl ChainModel {
             } else {
                 link_stiffness
             },
+            column_slow: SlowStep::new(&SlowSums::new(col), half_h),
+            link_slow: SlowStep::new(&SlowSums::new(link), half_h),
             arms,
             column_stiffness,
             link_stiffness,

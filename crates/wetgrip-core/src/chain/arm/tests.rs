@@ -321,7 +321,9 @@ fn the_slow_lump_is_the_exact_arm_within_its_bound() {
             d_exact += arms[i].dissipation(cs[i], f[i], du);
             f[i] = arms[i].a * f[i] + cs[i] * arms[i].g * du;
         }
-        d_lump += lump.dissipation(1.0, 0.5 * h, u, u_new, g);
+        // Through the passes' closed form (its own test checks it against
+        // the Gauss rule that defines it).
+        d_lump += SlowStep::new(&lump, 0.5 * h).dissipation(1.0, u, u_new, g);
         g = SlowSums::advance(0.5 * h, g, u, u_new);
         u = u_new;
         u_max = u_max.max(u.abs());
@@ -401,6 +403,11 @@ fn slow_sums_are_their_arms() {
         let got = lump.dissipation(s, half_h, u0, u1, g0);
         assert!(got >= 0.0);
         assert!((got - want).abs() <= 1e-6 * want, "{got:e} vs {want:e}");
+        let closed = SlowStep::new(&lump, half_h).dissipation(s, u0, u1, g0);
+        assert!(
+            (closed - want).abs() <= 1e-6 * want,
+            "{closed:e} vs {want:e}"
+        );
         assert_eq!(
             SlowSums::advance(half_h, g0, u0, u1),
             g0 + half_h * (u0 + u1)
@@ -422,9 +429,13 @@ fn slow_sums_are_their_arms() {
                 })
                 .collect();
             // SAFETY: AVX was detected; the loads and stores are of whole arrays.
+            let steps: Vec<SlowStep> = ins.iter().map(|x| SlowStep::new(&lump, x[1])).collect();
             let lanes = unsafe {
                 let v = |k: usize| _mm256_set_pd(ins[3][k], ins[2][k], ins[1][k], ins[0][k]);
-                let d = lump.dissipation_avx(v(0), v(1), v(2), v(3), v(4));
+                let k = [0, 1, 2, 3, 4, 5].map(|i| {
+                    _mm256_set_pd(steps[3].k[i], steps[2].k[i], steps[1].k[i], steps[0].k[i])
+                });
+                let d = SlowStep::dissipation_avx(k, v(0), v(2), v(3), v(4));
                 let g = SlowSums::advance_avx(v(1), v(4), v(2), v(3));
                 let (mut a, mut b) = ([0.0f64; 4], [0.0f64; 4]);
                 _mm256_storeu_pd(a.as_mut_ptr(), d);
@@ -432,11 +443,48 @@ fn slow_sums_are_their_arms() {
                 (a, b)
             };
             for (l, [s, hh, u0, u1, g0]) in ins.iter().copied().enumerate() {
-                let d = lump.dissipation(s, hh, u0, u1, g0);
+                let d = steps[l].dissipation(s, u0, u1, g0);
                 assert_eq!(lanes.0[l].to_bits(), d.to_bits(), "lane {l}");
                 let g = SlowSums::advance(hh, g0, u0, u1);
                 assert_eq!(lanes.1[l].to_bits(), g.to_bits(), "lane {l}");
             }
         }
     }
+}
+
+/// The passes' closed form of the slow arms' dissipation (`SlowStep`) is
+/// the integral that defines it (`SlowSums::dissipation`, three Gauss
+/// points, exact for its degree 4) to rounding: within 1e-13 of it, over
+/// the slow arms' range xi / tau <= SLOW_XI (G up to SLOW_XI tau max|u|),
+/// steps from 1e-9 to 1e-3 of tau, increments from 1e-6 of u to u and
+/// either sign; and 0 (not negative) where the arms do not move.
+#[test]
+fn the_slow_step_closed_form_is_the_gauss_integral() {
+    let taus: [f64; 4] = [3.0, 10.0, 100.0, 1e8];
+    let cs = [6.6e5, 5.8e5, 4.8e5, 4.2e4];
+    let sums = SlowSums::of_arms(&cs, &taus);
+    let mut rng = crate::texture::synth::SplitMix64::new(29);
+    let mut worst = 0.0f64;
+    for k in 0..20_000 {
+        let u0 = 1e-3 * (rng.next_f64() - 0.3);
+        let du = u0.abs() * 10f64.powf(-6.0 * rng.next_f64()) * (rng.next_f64() - 0.5) * 2.0;
+        let half_h = 0.5 * taus[0] * 10f64.powf(-3.0 - 6.0 * rng.next_f64());
+        let g0 = SLOW_XI * taus[0] * u0.abs() * (2.0 * rng.next_f64() - 1.0);
+        let s = 0.5 + rng.next_f64();
+        let gauss = sums.dissipation(s, half_h, u0, u0 + du, g0);
+        let closed = SlowStep::new(&sums, half_h).dissipation(s, u0, u0 + du, g0);
+        let err = (closed - gauss).abs() / gauss;
+        assert!(
+            err <= 1e-13,
+            "case {k}: closed form {closed:e} J, Gauss {gauss:e} J ({err:.1e} relative)"
+        );
+        worst = worst.max(err);
+    }
+    eprintln!("slow step closed form against Gauss: worst {worst:.1e} relative");
+    let still = SlowStep::new(&sums, 1e-4);
+    assert_eq!(
+        still.dissipation(1.0, 0.0, 0.0, 0.0).to_bits(),
+        0.0f64.to_bits()
+    );
+    assert!(still.dissipation(1.0, f64::NAN, 0.0, 0.0).is_nan());
 }
