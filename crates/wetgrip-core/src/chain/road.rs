@@ -72,12 +72,16 @@ impl Road {
             let s = rounded as usize;
             let last = out.len().saturating_sub(1) * s + shift_steps;
             if !self.periodic && last < n {
-                // The common case: every ERE on the grid, no wrap.
-                for (w, g) in out
-                    .iter_mut()
-                    .zip(self.grid[shift_steps..].iter().step_by(s))
-                {
-                    *w = *g;
+                // The common case: every ERE on the grid, no wrap (in
+                // chunks of the stride: a step_by iterator took eleven
+                // instructions a node).
+                let g = &self.grid[shift_steps..];
+                if s == 0 {
+                    out.fill(g[0]);
+                    return;
+                }
+                for (w, c) in out.iter_mut().zip(g.chunks(s)) {
+                    *w = c[0];
                 }
                 return;
             }

@@ -80,6 +80,40 @@ impl Chain {
         w_new: &[f64],
         drive: RimDrive,
     ) -> Result<StepOutcome, StepFailure> {
+        #[cfg(target_arch = "x86_64")]
+        if super::passes::simd() {
+            // SAFETY: AVX and FMA are present.
+            return unsafe { self.step_avx(params, w_new, drive) };
+        }
+        self.step_with(params, w_new, drive)
+    }
+
+    /// [`Chain::step`] compiled for AVX and FMA: its loops over the nodes
+    /// in registers of four (the compiler's vectorisation of the same code:
+    /// the same operations, so the same numbers; no product is fused with
+    /// an add but the explicit `mul_add`s, which are one rounding anyway).
+    ///
+    /// # Safety
+    /// The CPU must have AVX and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx,fma")]
+    unsafe fn step_avx(
+        &mut self,
+        params: &StepParams<'_>,
+        w_new: &[f64],
+        drive: RimDrive,
+    ) -> Result<StepOutcome, StepFailure> {
+        self.step_with(params, w_new, drive)
+    }
+
+    /// [`Chain::step`]'s body.
+    #[inline(always)]
+    fn step_with(
+        &mut self,
+        params: &StepParams<'_>,
+        w_new: &[f64],
+        drive: RimDrive,
+    ) -> Result<StepOutcome, StepFailure> {
         let StepParams {
             model,
             table,

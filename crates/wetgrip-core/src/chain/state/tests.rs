@@ -282,7 +282,10 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow: usize) {
 /// FMA), and the ramp's (`Chain::ramp_rescale`), give bitwise the numbers
 /// of their portable per-ERE code: every
 /// force, lumped factor, compression and its range, history term, total
-/// and dissipation, the rim force and the softening work; with a pending
+/// and dissipation, the rim force and the softening work, and the step's
+/// own loops (`Chain::step` compiled for AVX): heights, contact forces and
+/// the road's and the load's work, the road pressing a third of the
+/// nodes; with a pending
 /// Kraus ramp and without, with slow arms lumped (their integrals too) and
 /// without, on groups of four in one bin and on arbitrary bins (rows
 /// change inside a group of four).
@@ -311,7 +314,10 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize) {
     chain.refresh_history(&model, &table);
     chain.reset_range();
     let scales = ramp_scales(&mut rng, n, 3);
-    let w = vec![-1.0; n];
+    // Every third node pressed by the road (the step's contact code too).
+    let w: Vec<f64> = (0..n)
+        .map(|j| if j % 3 == 0 { chain.y[j] + 1e-4 } else { -1.0 })
+        .collect();
     let drive = RimDrive::Position(chain.rim - 1e-5);
     let params = step_params(&model, &table, false);
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
@@ -351,16 +357,21 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize) {
             (&a.inv_scale, &b.inv_scale, "inverse scales"),
             (&a.link_s, &b.link_s, "link scales"),
             (&a.inv_link_s, &b.inv_link_s, "inverse link scales"),
+            (&a.y, &b.y, "heights"),
+            (&a.fc, &b.fc, "contact forces"),
         ] {
             assert_eq!(bits(x), bits(y), "{what}, ramp {ramp}");
         }
         assert!(a.diss_col.iter().all(|&d| d > 0.0), "every column moved");
+        assert!(a.fc.iter().any(|&f| f > 0.0), "the road presses some nodes");
         // The step moved every slow integral (and there are none without).
         let moved = |x: &[f64], y: &[f64]| x.iter().zip(y).all(|(p, q)| p != q);
         assert_eq!(moved(&a.g_col, &chain.g_col), slow > 0);
         assert_eq!(moved(&a.g_link, &chain.g_link), slow > 0);
         assert_eq!(a.rim_force.to_bits(), b.rim_force.to_bits());
         assert_eq!(out_a.dissipation.to_bits(), out_b.dissipation.to_bits());
+        assert_eq!(out_a.road_work.to_bits(), out_b.road_work.to_bits());
+        assert_eq!(out_a.load_work.to_bits(), out_b.load_work.to_bits());
         assert_eq!(out_a.softening.to_bits(), out_b.softening.to_bits());
         assert_eq!(soft_a.to_bits(), soft_b.to_bits());
         assert_eq!(
