@@ -129,11 +129,32 @@ fn forward_with(
         // starts with, the same operations in the same order.
         let (mut i_prev, mut pf_prev, mut qf_prev, mut kl_prev) = (0.0, 0.0, 0.0, 0.0);
         let mut carry = n > 0 && e.dprev[0].is_nan();
-        for j in 0..n {
+        let mut j = 0;
+        while j < n {
+            // Four rows whose pivots all stand (nothing carried in, every
+            // diagonal bitwise the last solve's: most rows of most steps)
+            // take `Elim::row`'s reuse branch without its per-row tests:
+            // the same operations on the right sides, so the same numbers.
+            if !carry && j + 4 < n && e.four_stand(j) {
+                for r in j..j + 4 {
+                    let i = e.inv[r];
+                    let cj = if active[r] { c_asp } else { 0.0 };
+                    let b = kl_prev * i;
+                    pf_prev = b.mul_add(pf_prev, (rhs[r] + cj * w[r]) * i);
+                    qf_prev = b.mul_add(qf_prev, kc[r] * i);
+                    pf[r] = pf_prev;
+                    qf[r] = qf_prev;
+                    kl_prev = kl[r];
+                }
+                i_prev = e.inv[j + 3];
+                j += 4;
+                continue;
+            }
             (pf_prev, qf_prev) = e.row(j, kl_prev, &mut i_prev, &mut carry, (pf_prev, qf_prev));
             pf[j] = pf_prev;
             qf[j] = qf_prev;
             kl_prev = if j + 1 < n { kl[j] } else { 0.0 };
+            j += 1;
         }
         windows.push((0, n));
         return;
@@ -195,6 +216,18 @@ struct Elim<'a> {
 }
 
 impl Elim<'_> {
+    /// Whether rows j..j + 4 have their diagonals bitwise as the last solve
+    /// saw them (so, nothing carried in, their pivots stand).
+    #[inline(always)]
+    fn four_stand(&self, j: usize) -> bool {
+        let mut same = true;
+        for r in j..j + 4 {
+            let cj = if self.active[r] { self.c_asp } else { 0.0 };
+            same &= (self.diag[r] + cj).to_bits() == self.dprev[r].to_bits();
+        }
+        same
+    }
+
     /// Row j's pivot inverse (reused where its diagonal and the row above's
     /// pivot and factor are bitwise what the last solve saw; `carry`: one
     /// of those changed in this sweep; `i_prev`: the row above's, then
@@ -314,9 +347,22 @@ fn backward_with(
     let mut wi = windows.len();
     while wi > 0 {
         wi -= 1;
-        let (mut lo, mut j) = windows[wi];
+        let (mut lo, hi) = windows[wi];
+        debug_assert!(wi == 0 || windows[wi - 1].1 <= lo, "windows in order");
         // cp[n - 1] is 0: the last row needs no value above it.
-        let (mut pn, mut qn) = if j == n { (0.0, 0.0) } else { (p[j], q[j]) };
+        let (mut pn, mut qn) = if hi == n { (0.0, 0.0) } else { (p[hi], q[hi]) };
+        // Inside the window every row is new (the windows are disjoint and
+        // in order, so none below is met here): no compare, no merge.
+        for j in (lo..hi).rev() {
+            pn = (-cp[j]).mul_add(pn, pf[j]);
+            qn = (-cp[j]).mul_add(qn, qf[j]);
+            p[j] = pn;
+            q[j] = qn;
+        }
+        if lo < hi {
+            b.dirty[lo / SUM_BLOCK..=(hi - 1) / SUM_BLOCK].fill(true);
+        }
+        let mut j = lo;
         while j > 0 {
             j -= 1;
             // Running into a lower window before settling: it merges.

@@ -209,6 +209,40 @@ fn windowed_resolves_equal_a_solve_from_scratch() {
     }
 }
 
+/// A full sweep that reuses the standing pivots (a new right side every
+/// step, a few contacts flipped, most rows' diagonals as the last solve
+/// saw them: the sweep's four-row path) gives bitwise what a solve from
+/// scratch gives.
+#[test]
+fn full_sweeps_reusing_pivots_equal_a_solve_from_scratch() {
+    let n = 4 * SUM_BLOCK + 3;
+    let mut sys = system(n, 5);
+    let mut s = Solver::new(n);
+    s.solve(&sys, None);
+    let mut rng = SplitMix64::new(8);
+    for round in 0..20 {
+        for _ in 0..1 + round % 3 {
+            let j = (rng.next_f64() * n as f64) as usize % n;
+            sys.active[j] = !sys.active[j];
+        }
+        for b in &mut sys.rhs {
+            *b += 0.1 * (rng.next_f64() - 0.5);
+        }
+        let sums = s.solve(&sys, None);
+        let mut fresh = Solver::new(n);
+        let fresh_sums = fresh.solve(&sys, None);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&s.p), bits(&fresh.p), "p, round {round}");
+        assert_eq!(bits(&s.q), bits(&fresh.q), "q, round {round}");
+        assert_eq!(bits(&s.inv), bits(&fresh.inv), "pivots, round {round}");
+        assert_eq!(
+            (sums.0.to_bits(), sums.1.to_bits()),
+            (fresh_sums.0.to_bits(), fresh_sums.1.to_bits()),
+            "sums, round {round}"
+        );
+    }
+}
+
 /// The sweeps compiled for FMA give bitwise the numbers of their portable
 /// build (`f64::mul_add` rounds once in both), from scratch and in windowed
 /// re-solves, so every machine gives the same numbers.
