@@ -600,7 +600,6 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
     // Every row of a table has as many arms in state; the slices are cut
     // to them once, so no index is checked in the loop.
     let f = &mut f[..GROUP * arms];
-    let co = passes.map(|p| &p.coef[..arms]);
     let inv_c = if RAMP { &inv_c[..arms] } else { &[] };
     // SAFETY: AVX and FMA are present (the caller's contract); every load
     // and store is of four values inside the slices above, unaligned.
@@ -668,6 +667,7 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
             let d = _mm256_add_pd(_mm256_mul_pd(ds, s_db), _mm256_mul_pd(inv_s, s_dc));
             return [d, s_h, s_e];
         }
+        let co = passes.map(|p| &p.coef[..arms]);
         for i in 0..arms {
             let q = co.map(|c| _mm256_loadu_pd(c.as_ptr().add(i) as *const f64));
             // [a0 a1 db0 db1], [cg0 cg1 dc0 dc1], and the same of 2, 3.

@@ -3,7 +3,7 @@
 //! terms, fused in one pass over the arm state (the step's main memory
 //! traffic). Columns and links are independent and may run on two threads.
 
-use super::arm::{self, SlowSums};
+use super::arm::{self, SlowSums, GROUP};
 use super::model::ChainModel;
 use super::table::ArmTable;
 
@@ -34,6 +34,12 @@ pub(super) fn simd() -> bool {
 thread_local! {
     /// Run the step's portable code on this thread (tests only).
     pub(super) static PORTABLE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// The passes' partial sums added up, in a fixed order.
+#[inline(always)]
+fn sum_of_parts(p: [f64; GROUP]) -> f64 {
+    (p[0] + p[1]) + (p[2] + p[3])
 }
 
 /// The column half of the arm update: every column's arms, its dissipation,
@@ -137,7 +143,12 @@ impl ColumnPass<'_> {
             .take()
             .map(|(lo, hi)| (&mut lo[..n], &mut hi[..n]));
         let rim = self.rim;
-        let (mut diss, mut force, mut soft) = (0.0, 0.0, 0.0);
+        // The totals in four partial sums, column j in sum j % 4, and the
+        // last n % 4 columns in a fifth: the AVX code's lanes, which then
+        // need no sums across them per group.
+        let whole = n - n % GROUP;
+        let (mut diss, mut force) = ([0.0f64; GROUP], [0.0f64; GROUP]);
+        let (mut diss_tail, mut force_tail, mut soft) = (0.0, 0.0, 0.0);
         let mut bin = bins.first().copied().unwrap_or(0);
         let mut row = self.table.row(bin);
         debug_assert_eq!(
@@ -152,13 +163,13 @@ impl ColumnPass<'_> {
             // A group of four columns at a time, one column per lane: its
             // arms (arm i of the four in one register) and the rest of the
             // update, each lane the operations of the per-column code below
-            // in its order (bitwise its numbers; the totals are still added
-            // column by column).
+            // in its order, its partial sums too (bitwise its numbers).
             // SAFETY: AVX and FMA are present (the caller's contract); every
             // load and store is of four values inside the sliced arrays
             // (j + 4 <= n), unaligned.
             unsafe {
                 let (vrim, vl0) = (_mm256_set1_pd(rim), _mm256_set1_pd(l0));
+                let (mut vdiss, mut vforce) = (_mm256_setzero_pd(), _mm256_setzero_pd());
                 while start + 4 <= n {
                     let j = start;
                     let u_new = _mm256_add_pd(
@@ -192,9 +203,7 @@ impl ColumnPass<'_> {
                         sl.step_avx((s, hh), k, (u0, u_new), pg, (&mut d, &mut hist_new));
                     }
                     _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
-                    for x in lanes_of!(d) {
-                        diss += x;
-                    }
+                    vdiss = _mm256_add_pd(vdiss, d);
                     _mm256_storeu_pd(u.as_mut_ptr().add(j), u_new);
                     if let Some((lo, hi)) = &mut range {
                         let (pl, ph) = (lo.as_mut_ptr().add(j), hi.as_mut_ptr().add(j));
@@ -207,12 +216,11 @@ impl ColumnPass<'_> {
                         _mm256_loadu_pd(hist),
                     );
                     _mm256_storeu_pd(totals.as_mut_ptr().add(j), total);
-                    for x in lanes_of!(total) {
-                        force += x;
-                    }
+                    vforce = _mm256_add_pd(vforce, total);
                     _mm256_storeu_pd(hist, hist_new);
                     start += 4;
                 }
+                (diss, force) = (lanes_of!(vdiss), lanes_of!(vforce));
             }
         }
         for j in start..n {
@@ -248,7 +256,11 @@ impl ColumnPass<'_> {
                 sl.step(s_hh, k, (u_old, u_new), &mut g[j], (&mut d, &mut hist));
             }
             diss_out[j] = d;
-            diss += d;
+            if j < whole {
+                diss[j % GROUP] += d;
+            } else {
+                diss_tail += d;
+            }
             u[j] = u_new;
             if let Some((lo, hi)) = &mut range {
                 lo[j] = lo[j].min(u_new);
@@ -257,12 +269,16 @@ impl ColumnPass<'_> {
             // The new forces sum to kc u' + hc with this step's kc and hc.
             let total = stiffness[j] * u_new + history[j];
             totals[j] = total;
-            force += total;
+            if j < whole {
+                force[j % GROUP] += total;
+            } else {
+                force_tail += total;
+            }
             history[j] = hist;
         }
         ColumnSums {
-            dissipation: diss,
-            rim_force: force,
+            dissipation: sum_of_parts(diss) + diss_tail,
+            rim_force: sum_of_parts(force) + force_tail,
             softening: soft,
         }
     }
@@ -352,7 +368,9 @@ impl LinkPass<'_> {
         } else {
             (ratios, weights)
         };
-        let (mut diss, mut soft) = (0.0, 0.0);
+        // Partial sums as in the column pass.
+        let whole = nl - nl % GROUP;
+        let (mut diss, mut diss_tail, mut soft) = ([0.0f64; GROUP], 0.0, 0.0);
         let mut bin = bins.first().copied().unwrap_or(0);
         let mut row = self.table.row(bin);
         debug_assert_eq!(
@@ -370,6 +388,7 @@ impl LinkPass<'_> {
             // (j + 4 <= nl, and y, y_new have nl + 1), unaligned.
             unsafe {
                 let (vratio, vinv_ratio) = (_mm256_set1_pd(ratio), _mm256_set1_pd(inv_ratio));
+                let mut vdiss = _mm256_setzero_pd();
                 while start + 4 <= nl {
                     let j = start;
                     let at = |a: &[f64], k: usize| a.as_ptr().add(k);
@@ -408,12 +427,11 @@ impl LinkPass<'_> {
                         sl.step_avx((s, hh), k, (d_old, d_new), pg, (&mut d, &mut hist_new));
                     }
                     _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
-                    for x in lanes_of!(d) {
-                        diss += x;
-                    }
+                    vdiss = _mm256_add_pd(vdiss, d);
                     _mm256_storeu_pd(history.as_mut_ptr().add(j), hist_new);
                     start += 4;
                 }
+                diss = lanes_of!(vdiss);
             }
         }
         for j in start..nl {
@@ -449,10 +467,14 @@ impl LinkPass<'_> {
                 sl.step(s_hh, k, (d_old, d_new), &mut g[j], (&mut d, &mut hist));
             }
             diss_out[j] = d;
-            diss += d;
+            if j < whole {
+                diss[j % GROUP] += d;
+            } else {
+                diss_tail += d;
+            }
             history[j] = hist;
         }
-        (diss, soft)
+        (sum_of_parts(diss) + diss_tail, soft)
     }
 }
 
@@ -504,16 +526,22 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
     // SAFETY: passed on from the caller.
     unsafe {
         let mut rows = [*row; 4];
-        for c in 0..4 {
-            if b.bins[j + c] != *bin {
-                *bin = b.bins[j + c];
-                *row = b.table.row(*bin);
+        let four = &b.bins[j..j + 4];
+        // Most groups lie in the last group's bin: one compare of the four.
+        let same = if four == [*bin; 4] {
+            true
+        } else {
+            for c in 0..4 {
+                if four[c] != *bin {
+                    *bin = four[c];
+                    *row = b.table.row(*bin);
+                }
+                rows[c] = *row;
             }
-            rows[c] = *row;
-        }
-        let same = std::ptr::eq(rows[0], rows[1])
-            && std::ptr::eq(rows[0], rows[2])
-            && std::ptr::eq(rows[0], rows[3]);
+            std::ptr::eq(rows[0], rows[1])
+                && std::ptr::eq(rows[0], rows[2])
+                && std::ptr::eq(rows[0], rows[3])
+        };
         let r = if RAMP {
             _mm256_loadu_pd(b.ramp.0.as_ptr().add(j))
         } else {
