@@ -936,3 +936,51 @@ fn a_lent_core_is_taken_back_only_between_steps() {
     cores.release();
     assert!(cores.take().is_some(), "lendable again");
 }
+
+/// The flash-layer update compiled for AVX (`Thermal::apply`) gives
+/// bitwise the temperatures, bins and refreshed history terms of its
+/// portable build, on a chain whose EREs dissipate at random (some far
+/// enough to change bin).
+#[test]
+fn the_thermal_update_avx_build_is_bitwise_its_portable_build() {
+    use super::passes::PORTABLE;
+    use super::thermal::Thermal;
+    let material = Material::builtin();
+    let s = ChainSettings {
+        elements: 203,
+        ..ChainSettings::default()
+    };
+    let model = ChainModel::new(&material, &s);
+    let c = Conditions {
+        velocity_m_s: 1.0,
+        temperature_k: T20,
+        pressure_pa: 0.2e6,
+    };
+    let thermal = Thermal::new(&model, &s, &c);
+    let mut table = ArmTable::new(&model, T20, 1e-6, usize::MAX);
+    let mut chain = Chain::new(&model, 0.0, T20);
+    chain.relayout(&model, &table);
+    table.ensure(0, &model);
+    chain.refresh_history(&model, &table);
+    let mut rng = crate::texture::synth::SplitMix64::new(41);
+    for d in chain.diss_col.iter_mut().chain(chain.diss_link.iter_mut()) {
+        *d = 2e-3 * rng.next_f64().powi(2);
+    }
+    let run = |portable: bool| {
+        let (mut ch, mut tb) = (chain.clone(), table.clone());
+        PORTABLE.with(|p| p.set(portable));
+        let out = thermal.apply(&mut ch, &model, &mut tb, 1e-6);
+        PORTABLE.with(|p| p.set(false));
+        out.unwrap();
+        ch
+    };
+    let (a, b) = (run(false), run(true));
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&a.temp), bits(&b.temp), "temperatures");
+    assert_eq!(a.bin_col, b.bin_col, "column bins");
+    assert_eq!(a.bin_link, b.bin_link, "link bins");
+    assert_eq!(bits(&a.hc), bits(&b.hc), "column history");
+    assert_eq!(bits(&a.hl), bits(&b.hl), "link history");
+    assert!(a.bin_col.iter().any(|&k| k > 0), "some EREs changed bin");
+    assert!(a.temp.iter().all(|&t| t > T20), "every ERE heated");
+}

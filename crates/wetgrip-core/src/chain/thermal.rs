@@ -57,6 +57,40 @@ impl Thermal {
         if !self.on {
             return Ok(());
         }
+        #[cfg(target_arch = "x86_64")]
+        if super::passes::simd() {
+            // SAFETY: AVX and FMA are present.
+            return unsafe { self.apply_avx(chain, model, table, dt) };
+        }
+        self.apply_with(chain, model, table, dt)
+    }
+
+    /// [`Thermal::apply`] compiled for AVX and FMA (the compiler's loops
+    /// four wide, the same operations: the same numbers).
+    ///
+    /// # Safety
+    /// The CPU must have AVX and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx,fma")]
+    unsafe fn apply_avx(
+        &self,
+        chain: &mut Chain,
+        model: &ChainModel,
+        table: &mut ArmTable,
+        dt: f64,
+    ) -> Result<(), TooHot> {
+        self.apply_with(chain, model, table, dt)
+    }
+
+    /// [`Thermal::apply`]'s body, thermal on.
+    #[inline(always)]
+    fn apply_with(
+        &self,
+        chain: &mut Chain,
+        model: &ChainModel,
+        table: &mut ArmTable,
+        dt: f64,
+    ) -> Result<(), TooHot> {
         let relax = (-dt / self.tau_s).exp();
         let inv_capacity = 1.0 / self.heat_capacity;
         let (n, nl) = (chain.n, chain.n.saturating_sub(1));
