@@ -435,12 +435,11 @@ impl Chain {
         // Contact forces and the road's work (trapezoid in the road's rise).
         std::mem::swap(&mut self.ws.w_prev, &mut self.w);
         std::mem::swap(&mut self.ws.fc_prev, &mut self.fc);
-        self.w.copy_from_slice(w_new);
         std::mem::swap(&mut self.y, &mut self.ws.y_new);
         self.ws.has_previous = true;
         let mut part = [0.0f64; 4];
         let (w, y, active, fc, fc_prev, w_prev) = (
-            &self.w[..n],
+            &mut self.w[..n],
             &self.y[..n],
             &self.active[..n],
             &mut self.fc[..n],
@@ -449,35 +448,33 @@ impl Chain {
         );
         // Four rows at a time on slices of four (the partial sums stay in
         // registers, not in memory between rows), the force chosen without
-        // a branch; the same operations per row, the same sums.
-        let mut contact =
-            |fc: &mut [f64], w: &[f64], y: &[f64], a: &[bool], fp: &[f64], wp: &[f64]| {
+        // a branch, the new heights kept as the loop reads them (no copy
+        // of its own); the same operations per row, the same sums.
+        // (A macro, not a closure: a closure this long is not inlined, and
+        // a closure does not inherit the step's target features.)
+        macro_rules! contact {
+            ($r:expr) => {{
+                let r = $r;
+                let (fc, w, wn, y) = (
+                    &mut fc[r.clone()],
+                    &mut w[r.clone()],
+                    &w_new[r.clone()],
+                    &y[r.clone()],
+                );
+                let (a, fp, wp) = (&active[r.clone()], &fc_prev[r.clone()], &w_prev[r]);
                 for l in 0..fc.len() {
-                    let f = c_asp * (w[l] - y[l]);
+                    w[l] = wn[l];
+                    let f = c_asp * (wn[l] - y[l]);
                     fc[l] = if a[l] { f } else { 0.0 };
-                    part[l] += 0.5 * (fp[l] + fc[l]) * (w[l] - wp[l]);
+                    part[l] += 0.5 * (fp[l] + fc[l]) * (wn[l] - wp[l]);
                 }
-            };
+            }};
+        }
         let whole = n - n % 4;
         for j in (0..whole).step_by(4) {
-            let r = j..j + 4;
-            contact(
-                &mut fc[r.clone()],
-                &w[r.clone()],
-                &y[r.clone()],
-                &active[r.clone()],
-                &fc_prev[r.clone()],
-                &w_prev[r],
-            );
+            contact!(j..j + 4);
         }
-        contact(
-            &mut fc[whole..],
-            &w[whole..],
-            &y[whole..],
-            &active[whole..],
-            &fc_prev[whole..],
-            &w_prev[whole..],
-        );
+        contact!(whole..n);
         let road_work = (part[0] + part[1]) + (part[2] + part[3]);
         if m > 0.0 {
             self.update_internal_forces(model);

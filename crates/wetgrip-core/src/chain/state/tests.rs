@@ -359,11 +359,13 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize) {
             (&a.inv_link_s, &b.inv_link_s, "inverse link scales"),
             (&a.y, &b.y, "heights"),
             (&a.fc, &b.fc, "contact forces"),
+            (&a.w, &b.w, "road heights kept"),
         ] {
             assert_eq!(bits(x), bits(y), "{what}, ramp {ramp}");
         }
         assert!(a.diss_col.iter().all(|&d| d > 0.0), "every column moved");
         assert!(a.fc.iter().any(|&f| f > 0.0), "the road presses some nodes");
+        assert_eq!(bits(&a.w), bits(&w), "the step keeps the road's heights");
         // The step moved every slow integral (and there are none without).
         let moved = |x: &[f64], y: &[f64]| x.iter().zip(y).all(|(p, q)| p != q);
         assert_eq!(moved(&a.g_col, &chain.g_col), slow > 0);
