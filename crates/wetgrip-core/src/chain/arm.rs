@@ -90,8 +90,9 @@ pub struct ArmRow {
     /// Pass coefficients of the stateful arms (between the table's fast and
     /// slow ones), for the column springs; a link's springs are `ChainModel::link_ratio` times
     /// these, so the link pass runs on them with its strain scale times that
-    /// ratio (one copy of the coefficients per bin: half the memory a hot
-    /// run's rows take).
+    /// ratio (one set of coefficients per bin, not one for columns and one
+    /// for links: half the memory a hot run's rows take; `ArmPass::wide`
+    /// adds their four-times-over copy, 128 bytes per arm and bin).
     pub column: ArmPass,
     /// The fast column arms, lumped.
     pub column_fast: FastLump,
@@ -309,7 +310,7 @@ impl SlowSums {
 /// polynomial of degree 4 in the step's fraction) in closed form, a
 /// quadratic form in the compression at the step's start A = u0, its
 /// increment B = u1 - u0 and the integral at the start P = G0, the
-/// reduced step h folded into its six coefficients: ten multiplies (seven
+/// reduced step h folded into its six coefficients: ten multiplies (five
 /// of them fused with an add) where the three Gauss points take thirty-odd
 /// (the slow lump cost the passes as much as all their stateful arms).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -344,8 +345,8 @@ impl SlowStep {
     /// from `u0` to `u1` (m) at strain scale `s`, G starting at `g0` (m s):
     /// [`SlowSums::dissipation`] to rounding (the unit tests bound the
     /// difference), s (A (k0 A + k1 B + k3 P) + B (k2 B + k4 P) + k5 P^2),
-    /// each product that feeds a sum fused with it (`f64::mul_add`, one
-    /// rounding everywhere). Below zero (rounding, where the arms barely
+    /// five of its products fused with the sum they feed (`f64::mul_add`,
+    /// one rounding everywhere: the AVX code's `vfmadd`s). Below zero (rounding, where the arms barely
     /// move) it is 0; NaN stays NaN, for the step's check.
     #[inline(always)]
     pub fn dissipation(&self, s: f64, u0: f64, u1: f64, g0: f64) -> f64 {
@@ -460,8 +461,9 @@ pub fn state_len(blocks: usize, stride: usize) -> usize {
 
 /// The coefficients of one pass (columns or links) over the stateful arms,
 /// for springs `c_i` at unit strain scale: per arm `[a, c g, db, dc / c]`,
-/// one 32-byte run that a pass broadcasts where four blocks share a
-/// temperature bin and transposes where they do not.
+/// one 32-byte run that a pass transposes into lanes where four blocks
+/// are in different temperature bins (and [`ArmPass::wide`], the same four
+/// times over, which it reads where they share one).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ArmPass {
     /// Per arm: exp(-dt/tau), c g (N/m), (1 - a)^2 / x, (1 - a^2) / (2 c) (m/N).
@@ -575,8 +577,8 @@ impl ArmPass {
 /// [`ArmPass::block`] for the four blocks of one group (`f`, `4 arms`
 /// long, laid out as [`slot`] says) in the four lanes of AVX registers:
 /// `passes[c]` is block c's row (`SAME`: all four are `passes[0]`, whose
-/// coefficients are then broadcast; otherwise each arm's four runs are
-/// transposed into lanes), `ds`, `sds` (s ds), `inv_s` and `r` per lane.
+/// coefficients are then read four times over from `wide`; otherwise each
+/// arm's four runs are transposed into lanes), `ds`, `sds` (s ds), `inv_s` and `r` per lane.
 /// Returns, per lane, (`ds sum db f + inv_s sum (dc/c) f^2`, `sum a f'`,
 /// `RAMP`: `sum f^2 inv_c`), each lane bitwise the portable block's sums
 /// (the same operations in the same order: the caller adds `s ds^2 ca`).
@@ -669,7 +671,13 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
         }
         let co = passes.map(|p| &p.coef[..arms]);
         for i in 0..arms {
-            let q = co.map(|c| _mm256_loadu_pd(c.as_ptr().add(i) as *const f64));
+            let ld = |c: usize| co[c].as_ptr().add(i) as *const f64;
+            let q = [
+                _mm256_loadu_pd(ld(0)),
+                _mm256_loadu_pd(ld(1)),
+                _mm256_loadu_pd(ld(2)),
+                _mm256_loadu_pd(ld(3)),
+            ];
             // [a0 a1 db0 db1], [cg0 cg1 dc0 dc1], and the same of 2, 3.
             let (t0, t1) = (
                 _mm256_unpacklo_pd(q[0], q[1]),

@@ -74,7 +74,8 @@ pub(super) struct ColumnPass<'a> {
     pub(super) slow: Option<SlowSums>,
 }
 
-/// What the column pass sums over the columns, in order.
+/// What the column pass sums over the columns (column j in partial sum
+/// j % 4, the last n % 4 in a fifth, then added in a fixed order).
 pub(super) struct ColumnSums {
     /// Dissipation, J.
     pub(super) dissipation: f64,
@@ -312,7 +313,7 @@ pub(super) struct LinkPass<'a> {
 
 impl LinkPass<'_> {
     /// Returns (dissipation, the arm springs' softening work of a pending
-    /// ramp), J, summed over the links in order.
+    /// ramp), J, summed over the links as the column pass sums.
     pub(super) fn run(self) -> (f64, f64) {
         if !self.model.has_links() {
             return (0.0, 0.0);
@@ -493,8 +494,8 @@ struct Four<'a, 't> {
 
 /// The group of blocks j..j + 4 (j a multiple of four) of the column pass
 /// (`LINK` false) or the link pass, in four lanes: the four blocks' arms
-/// ([`arm::group_avx`], their coefficients broadcast where the four share
-/// a row, as they mostly do, transposed where they do not), then the
+/// ([`arm::group_avx`], their coefficients read four times over where the
+/// four share a row, as they mostly do, transposed where they do not), then the
 /// lumped fast arms, each lane the per-block code's operations in its
 /// order. `x` is [ds, the kernel's s ds, its 1/s, the block's 1/s, the
 /// block's s ds] per lane (a link's kernel runs at its scale times

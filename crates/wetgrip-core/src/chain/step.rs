@@ -129,6 +129,8 @@ impl Chain {
             "the chain is laid out for its table"
         );
         let n = self.n;
+        // The contact loop keeps these as the next step's old heights.
+        assert_eq!(w_new.len(), n, "one road height per node");
         let l0 = model.l0_m;
         let c_asp = model.c_asp;
         let m = model.mass_kg;
@@ -364,8 +366,8 @@ impl Chain {
 
         // Arms: exact update, dissipation, and next step's history, fused in
         // one pass over the arm states; columns and links are independent
-        // and may run on two threads. Each pass sums its own totals in ERE
-        // order, so the numbers do not depend on that choice.
+        // and may run on two threads. Each pass sums its own totals in a
+        // fixed order, so the numbers do not depend on that choice.
         let columns = ColumnPass {
             model,
             table,

@@ -944,6 +944,9 @@ fn a_lent_core_is_taken_back_only_between_steps() {
 #[test]
 fn the_thermal_update_avx_build_is_bitwise_its_portable_build() {
     use super::passes::PORTABLE;
+    if !super::arm::simd_available() {
+        eprintln!("no AVX and FMA here: both runs take the portable code");
+    }
     use super::thermal::Thermal;
     let material = Material::builtin();
     let s = ChainSettings {

@@ -215,7 +215,14 @@ fn windowed_resolves_equal_a_solve_from_scratch() {
 /// scratch gives.
 #[test]
 fn full_sweeps_reusing_pivots_equal_a_solve_from_scratch() {
-    let n = 4 * SUM_BLOCK + 3;
+    // Chains too short for the four-row path, just long enough (n = 5,
+    // rows 0-3), and long.
+    for n in [2, 4, 5, 6, 9, 4 * SUM_BLOCK + 3] {
+        full_sweeps_reusing_pivots_equal_a_solve_from_scratch_at(n);
+    }
+}
+
+fn full_sweeps_reusing_pivots_equal_a_solve_from_scratch_at(n: usize) {
     let mut sys = system(n, 5);
     let mut s = Solver::new(n);
     s.solve(&sys, None);
@@ -232,13 +239,17 @@ fn full_sweeps_reusing_pivots_equal_a_solve_from_scratch() {
         let mut fresh = Solver::new(n);
         let fresh_sums = fresh.solve(&sys, None);
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&s.p), bits(&fresh.p), "p, round {round}");
-        assert_eq!(bits(&s.q), bits(&fresh.q), "q, round {round}");
-        assert_eq!(bits(&s.inv), bits(&fresh.inv), "pivots, round {round}");
+        assert_eq!(bits(&s.p), bits(&fresh.p), "n {n}: p, round {round}");
+        assert_eq!(bits(&s.q), bits(&fresh.q), "n {n}: q, round {round}");
+        assert_eq!(
+            bits(&s.inv),
+            bits(&fresh.inv),
+            "n {n}: pivots, round {round}"
+        );
         assert_eq!(
             (sums.0.to_bits(), sums.1.to_bits()),
             (fresh_sums.0.to_bits(), fresh_sums.1.to_bits()),
-            "sums, round {round}"
+            "n {n}: sums, round {round}"
         );
     }
 }
