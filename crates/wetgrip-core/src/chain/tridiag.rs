@@ -27,11 +27,14 @@ pub(super) struct Sweep<'a> {
 /// Forward elimination of the Thomas algorithm for A p = b and A q = kc,
 /// contact springs `c_asp` added on the active rows. A is a diagonally
 /// dominant M-matrix: no pivoting. Each pivot's inverse is
-/// 1 / (d_j - kl_(j-1)^2 i_(j-1)), one fused multiply-add and the division
-/// on the rows' dependency chain (the square is off it): the sweep is
-/// bound by that chain's latency where the pivots are new. Compiled for
-/// FMA where the CPU has it (`f64::mul_add` is one rounding everywhere,
-/// so the numbers do not depend on it).
+/// 1 / (d_j - kl_(j-1)^2 i_(j-1)); the rows go in pairs from an even row,
+/// the second row's pivot, eliminated right sides and (in [`backward`])
+/// unknowns each computed from the row before the pair in one step
+/// ([`Elim::pair`], [`Elim::right_sides`]), so each dependency chain has
+/// one step per two rows: where the pivots are new the sweep is bound by
+/// the chain of one fused multiply-add and one division per pair.
+/// Compiled for FMA where the CPU has it (`f64::mul_add` is one rounding
+/// everywhere, so the numbers do not depend on it).
 ///
 /// The pivots depend on the diagonal and the links, and a link enters the
 /// diagonals of both its rows (a change of it that leaves them bitwise the
@@ -44,10 +47,11 @@ pub(super) struct Sweep<'a> {
 ///
 /// With `changes` (the rows whose contact flipped since the last sweep, in
 /// order; nothing else changed), only windows are swept: each starts at a
-/// changed row and ends at the first row past the changes it met whose
-/// outputs come out bitwise as before (every later row would too, up to
-/// the next change). The windows swept, `[start, end)` with `end` the
-/// matching row or n, are left in `windows`. Without, every row is swept.
+/// changed row's pair and ends at the first pair past the changes it met
+/// whose outputs come out bitwise as before (every later row would too, up
+/// to the next change). The windows swept, `[start, end)` with `start`
+/// even and `end` the matching pair's first row or n, are left in
+/// `windows`. Without, every row is swept.
 #[inline(never)]
 pub(super) fn forward(
     changes: Option<&[usize]>,
@@ -133,35 +137,42 @@ fn forward_with(
         while j < n {
             // Four rows whose pivots all stand (nothing carried in, every
             // diagonal bitwise the last solve's: most rows of most steps)
-            // take `Elim::row`'s reuse branch without its per-row tests:
+            // take `Elim::pair`'s reuse branch twice without its tests:
             // the same operations on the right sides, so the same numbers.
             if !carry && j + 4 < n && e.four_stand(j) {
-                for r in j..j + 4 {
-                    let i = e.inv[r];
-                    let cj = if active[r] { c_asp } else { 0.0 };
-                    let b = kl_prev * i;
-                    pf_prev = b.mul_add(pf_prev, (rhs[r] + cj * w[r]) * i);
-                    qf_prev = b.mul_add(qf_prev, kc[r] * i);
-                    pf[r] = pf_prev;
-                    qf[r] = qf_prev;
-                    kl_prev = kl[r];
+                for r in [j, j + 2] {
+                    let [p0, q0, p1, q1] =
+                        e.right_sides(r, kl_prev, e.inv[r], e.inv[r + 1], (pf_prev, qf_prev));
+                    (pf[r], qf[r], pf[r + 1], qf[r + 1]) = (p0, q0, p1, q1);
+                    (pf_prev, qf_prev) = (p1, q1);
+                    kl_prev = kl[r + 1];
                 }
                 i_prev = e.inv[j + 3];
                 j += 4;
                 continue;
             }
-            (pf_prev, qf_prev) = e.row(j, kl_prev, &mut i_prev, &mut carry, (pf_prev, qf_prev));
-            pf[j] = pf_prev;
-            qf[j] = qf_prev;
-            kl_prev = if j + 1 < n { kl[j] } else { 0.0 };
-            j += 1;
+            if j + 1 < n {
+                let [p0, q0, p1, q1] =
+                    e.pair(j, kl_prev, &mut i_prev, &mut carry, (pf_prev, qf_prev));
+                (pf[j], qf[j], pf[j + 1], qf[j + 1]) = (p0, q0, p1, q1);
+                (pf_prev, qf_prev) = (p1, q1);
+                kl_prev = if j + 2 < n { kl[j + 1] } else { 0.0 };
+                j += 2;
+            } else {
+                (pf_prev, qf_prev) = e.row(j, kl_prev, &mut i_prev, &mut carry, (pf_prev, qf_prev));
+                pf[j] = pf_prev;
+                qf[j] = qf_prev;
+                j += 1;
+            }
         }
         windows.push((0, n));
         return;
     };
     let mut next = 0;
     while next < starts.len() {
-        let start = starts[next];
+        // Rows are eliminated in pairs from an even row: a window starts
+        // at its change's pair.
+        let start = starts[next] & !1;
         let (mut i_prev, mut pf_prev, mut qf_prev, mut kl_prev) = if start == 0 {
             (0.0, 0.0, 0.0, 0.0)
         } else {
@@ -175,23 +186,41 @@ fn forward_with(
         // Whether the pivot or the factor of the row above changed in this sweep.
         let mut carry = start == 0 && e.dprev[0].is_nan();
         let mut end = n;
-        for j in start..n {
-            while next < starts.len() && starts[next] <= j {
+        let mut j = start;
+        while j < n {
+            let rows = if j + 1 < n { 2 } else { 1 };
+            let mut changed_here = false;
+            while next < starts.len() && starts[next] < j + rows {
+                changed_here = true;
                 next += 1;
             }
-            (pf_prev, qf_prev) = e.row(j, kl_prev, &mut i_prev, &mut carry, (pf_prev, qf_prev));
-            let changed_here = starts.get(next.wrapping_sub(1)) == Some(&j);
-            if !changed_here
-                && !carry
-                && pf_prev.to_bits() == pf[j].to_bits()
-                && qf_prev.to_bits() == qf[j].to_bits()
-            {
-                end = j;
-                break;
+            let same = |x: f64, y: f64| x.to_bits() == y.to_bits();
+            if rows == 2 {
+                let [p0, q0, p1, q1] =
+                    e.pair(j, kl_prev, &mut i_prev, &mut carry, (pf_prev, qf_prev));
+                if !changed_here
+                    && !carry
+                    && same(p0, pf[j])
+                    && same(q0, qf[j])
+                    && same(p1, pf[j + 1])
+                    && same(q1, qf[j + 1])
+                {
+                    end = j;
+                    break;
+                }
+                (pf[j], qf[j], pf[j + 1], qf[j + 1]) = (p0, q0, p1, q1);
+                (pf_prev, qf_prev) = (p1, q1);
+                kl_prev = if j + 2 < n { kl[j + 1] } else { 0.0 };
+            } else {
+                (pf_prev, qf_prev) = e.row(j, kl_prev, &mut i_prev, &mut carry, (pf_prev, qf_prev));
+                if !changed_here && !carry && same(pf_prev, pf[j]) && same(qf_prev, qf[j]) {
+                    end = j;
+                    break;
+                }
+                pf[j] = pf_prev;
+                qf[j] = qf_prev;
             }
-            pf[j] = pf_prev;
-            qf[j] = qf_prev;
-            kl_prev = if j + 1 < n { kl[j] } else { 0.0 };
+            j += rows;
         }
         windows.push((start, end));
         if end == n {
@@ -228,9 +257,93 @@ impl Elim<'_> {
         same
     }
 
-    /// Row j's pivot inverse (reused where its diagonal and the row above's
-    /// pivot and factor are bitwise what the last solve saw; `carry`: one
-    /// of those changed in this sweep; `i_prev`: the row above's, then
+    /// Rows j and j + 1 (j even, j + 1 < n) as [`Elim::row`] makes one,
+    /// their pivots reused where both diagonals and the row above's pivot
+    /// and factor are bitwise what the last solve saw. Where they are new,
+    /// row j + 1's pivot inverse comes from row j - 1's in one step: with
+    /// D_j = e_j - kl_(j-1)^2 i_(j-1) (e the diagonal with contact),
+    /// i_(j+1) = D_j / (e_(j+1) e_j - kl_j^2 - e_(j+1) kl_(j-1)^2 i_(j-1)),
+    /// two fused multiply-adds side by side and one division, so the
+    /// pivots' dependency chain has one division per two rows (row j's
+    /// 1 / D_j is divided alongside). `carry` is set when either row's
+    /// pivot or factor changed. Returns the two rows' eliminated right
+    /// sides ([`Elim::right_sides`]).
+    #[inline(always)]
+    fn pair(
+        &mut self,
+        j: usize,
+        kl_prev: f64,
+        i_prev: &mut f64,
+        carry: &mut bool,
+        (pf, qf): (f64, f64),
+    ) -> [f64; 4] {
+        let c0 = if self.active[j] { self.c_asp } else { 0.0 };
+        let c1 = if self.active[j + 1] { self.c_asp } else { 0.0 };
+        let (e0, e1) = (self.diag[j] + c0, self.diag[j + 1] + c1);
+        let kl0 = self.kl[j];
+        let (i0, i1) = if *carry
+            || e0.to_bits() != self.dprev[j].to_bits()
+            || e1.to_bits() != self.dprev[j + 1].to_bits()
+        {
+            let a = kl_prev * kl_prev;
+            let d0 = (-a).mul_add(*i_prev, e0);
+            let den = (-(e1 * a)).mul_add(*i_prev, e1.mul_add(e0, -(kl0 * kl0)));
+            let (i0, i1) = (1.0 / d0, d0 / den);
+            let f0 = -kl0 * i0;
+            let f1 = if j + 2 < self.n {
+                -self.kl[j + 1] * i1
+            } else {
+                0.0
+            };
+            *carry = f0.to_bits() != self.cp[j].to_bits()
+                || i0.to_bits() != self.inv[j].to_bits()
+                || f1.to_bits() != self.cp[j + 1].to_bits()
+                || i1.to_bits() != self.inv[j + 1].to_bits();
+            (self.cp[j], self.inv[j], self.dprev[j]) = (f0, i0, e0);
+            (self.cp[j + 1], self.inv[j + 1], self.dprev[j + 1]) = (f1, i1, e1);
+            (i0, i1)
+        } else {
+            *carry = false;
+            (self.inv[j], self.inv[j + 1])
+        };
+        *i_prev = i1;
+        self.right_sides(j, kl_prev, i0, i1, (pf, qf))
+    }
+
+    /// Rows j and j + 1's eliminated right sides from row j - 1's, with
+    /// their pivot inverses: pf_j = b_j pf_(j-1) + t_j, b_j = kl_(j-1) i_j,
+    /// t_j = (rhs_j + c_j w_j) i_j, and row j + 1's from row j - 1's too,
+    /// (b_(j+1) b_j) pf_(j-1) + (b_(j+1) t_j + t_(j+1)), so each chain has
+    /// one fused multiply-add per two rows (likewise qf with t_j = kc_j i_j).
+    #[inline(always)]
+    fn right_sides(
+        &self,
+        j: usize,
+        kl_prev: f64,
+        i0: f64,
+        i1: f64,
+        (pf, qf): (f64, f64),
+    ) -> [f64; 4] {
+        let c0 = if self.active[j] { self.c_asp } else { 0.0 };
+        let c1 = if self.active[j + 1] { self.c_asp } else { 0.0 };
+        let (b0, b1) = (kl_prev * i0, self.kl[j] * i1);
+        let b = b1 * b0;
+        let (t0, t1) = (
+            (self.rhs[j] + c0 * self.w[j]) * i0,
+            (self.rhs[j + 1] + c1 * self.w[j + 1]) * i1,
+        );
+        let (s0, s1) = (self.kc[j] * i0, self.kc[j + 1] * i1);
+        [
+            b0.mul_add(pf, t0),
+            b0.mul_add(qf, s0),
+            b.mul_add(pf, b1.mul_add(t0, t1)),
+            b.mul_add(qf, b1.mul_add(s0, s1)),
+        ]
+    }
+
+    /// Row j alone (the last row of an odd n): its pivot inverse (reused
+    /// where its diagonal and the row above's pivot and factor are bitwise
+    /// what the last solve saw; `carry`: one of those changed in this sweep; `i_prev`: the row above's, then
     /// this row's) and its two eliminated right sides from the row above's
     /// `(pf, qf)`.
     #[inline(always)]
@@ -322,10 +435,10 @@ unsafe fn backward_fma(
     backward_with(windows, kc, cp, pf, qf, b)
 }
 
-/// [`backward`]'s body: each row's p and q one fused multiply-add on
-/// their dependency chains (`f64::mul_add`, one rounding everywhere), and
-/// a block's rim sums in four partial sums, so neither sum is a chain of
-/// dependent adds.
+/// [`backward`]'s body: each pair of rows' p and q one fused multiply-add
+/// on their dependency chains (`f64::mul_add`, one rounding everywhere),
+/// and a block's rim sums in four partial sums, so neither sum is a chain
+/// of dependent adds.
 #[inline(always)]
 fn backward_with(
     windows: &[(usize, usize)],
@@ -344,41 +457,69 @@ fn backward_with(
         &mut b.p[..n],
         &mut b.q[..n],
     );
+    // Rows go in pairs from an even row, as the forward sweep's: row
+    // 2m + 1 from row 2m + 2 as in order, row 2m from row 2m + 2 too,
+    // p_2m = cp_2m cp_(2m+1) p_(2m+2) + (pf_2m - cp_2m pf_(2m+1)), so each
+    // chain has one fused multiply-add per two rows. The windows start at
+    // even rows and end at even rows or n; with n odd, row n - 1 (whose
+    // factor is 0) goes alone.
+    let pair = |j: usize, pn: f64, qn: f64| {
+        let (c0, c1) = (cp[j], cp[j + 1]);
+        let c = c0 * c1;
+        [
+            c.mul_add(pn, (-c0).mul_add(pf[j + 1], pf[j])),
+            c.mul_add(qn, (-c0).mul_add(qf[j + 1], qf[j])),
+            (-c1).mul_add(pn, pf[j + 1]),
+            (-c1).mul_add(qn, qf[j + 1]),
+        ]
+    };
     let mut wi = windows.len();
     while wi > 0 {
         wi -= 1;
         let (mut lo, hi) = windows[wi];
         debug_assert!(wi == 0 || windows[wi - 1].1 <= lo, "windows in order");
-        // cp[n - 1] is 0: the last row needs no value above it.
+        debug_assert!(lo % 2 == 0 && (hi % 2 == 0 || hi == n), "windows at pairs");
         let (mut pn, mut qn) = if hi == n { (0.0, 0.0) } else { (p[hi], q[hi]) };
-        // Inside the window every row is new (the windows are disjoint and
-        // in order, so none below is met here): no compare, no merge.
-        for j in (lo..hi).rev() {
+        let mut j = hi;
+        if j % 2 == 1 && j > lo {
+            // cp[n - 1] is 0: the last row needs no value above it.
+            j -= 1;
             pn = (-cp[j]).mul_add(pn, pf[j]);
             qn = (-cp[j]).mul_add(qn, qf[j]);
             p[j] = pn;
             q[j] = qn;
         }
+        // Inside the window every row is new (the windows are disjoint and
+        // in order, so none below is met here): no compare, no merge.
+        while j > lo {
+            j -= 2;
+            let [p0, q0, p1, q1] = pair(j, pn, qn);
+            (p[j], q[j], p[j + 1], q[j + 1]) = (p0, q0, p1, q1);
+            (pn, qn) = (p0, q0);
+        }
         if lo < hi {
             b.dirty[lo / SUM_BLOCK..=(hi - 1) / SUM_BLOCK].fill(true);
         }
-        let mut j = lo;
         while j > 0 {
-            j -= 1;
+            j -= 2;
             // Running into a lower window before settling: it merges.
             while wi > 0 && j < windows[wi - 1].1 {
                 wi -= 1;
                 lo = lo.min(windows[wi].0);
             }
-            let pj = (-cp[j]).mul_add(pn, pf[j]);
-            let qj = (-cp[j]).mul_add(qn, qf[j]);
-            if j < lo && pj.to_bits() == p[j].to_bits() && qj.to_bits() == q[j].to_bits() {
+            let [p0, q0, p1, q1] = pair(j, pn, qn);
+            let same = |x: f64, y: f64| x.to_bits() == y.to_bits();
+            if j < lo
+                && same(p0, p[j])
+                && same(q0, q[j])
+                && same(p1, p[j + 1])
+                && same(q1, q[j + 1])
+            {
                 break;
             }
-            pn = pj;
-            qn = qj;
-            p[j] = pn;
-            q[j] = qn;
+            (p[j], q[j], p[j + 1], q[j + 1]) = (p0, q0, p1, q1);
+            (pn, qn) = (p0, q0);
+            // A pair never straddles a block (SUM_BLOCK is even).
             b.dirty[j / SUM_BLOCK] = true;
         }
     }

@@ -209,6 +209,54 @@ fn windowed_resolves_equal_a_solve_from_scratch() {
     }
 }
 
+/// Rows go in pairs from an even row: windows that start at an odd row,
+/// at the first or last row, at both rows of a pair, or at the lone last
+/// row of an odd chain re-solve bitwise as a solve from scratch, in
+/// chains of even and odd length.
+#[test]
+fn windows_at_pairs_and_ends_equal_a_solve_from_scratch() {
+    for n in [2, 3, 8, 9, 2 * SUM_BLOCK, 2 * SUM_BLOCK + 1] {
+        let mut sys = system(n, 13);
+        let mut s = Solver::new(n);
+        s.solve(&sys, None);
+        let mid = n / 2 | 1;
+        for changes in [
+            vec![0],
+            vec![n - 1],
+            vec![n - 2, n - 1],
+            vec![1.min(n - 1)],
+            vec![mid.min(n - 1)],
+            vec![0, mid.min(n - 1), n - 1],
+        ] {
+            let mut changes = changes;
+            changes.dedup();
+            for &j in &changes {
+                sys.active[j] = !sys.active[j];
+            }
+            let sums = s.solve(&sys, Some(&changes));
+            let mut fresh = Solver::new(n);
+            let fresh_sums = fresh.solve(&sys, None);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let what = format!("n {n}, changes {changes:?}");
+            assert!(
+                s.windows
+                    .iter()
+                    .all(|&(a, b)| a % 2 == 0 && (b % 2 == 0 || b == n)),
+                "{what}: windows {:?}",
+                s.windows
+            );
+            assert_eq!(bits(&s.p), bits(&fresh.p), "{what}: p");
+            assert_eq!(bits(&s.q), bits(&fresh.q), "{what}: q");
+            assert_eq!(bits(&s.inv), bits(&fresh.inv), "{what}: pivots");
+            assert_eq!(
+                (sums.0.to_bits(), sums.1.to_bits()),
+                (fresh_sums.0.to_bits(), fresh_sums.1.to_bits()),
+                "{what}: sums"
+            );
+        }
+    }
+}
+
 /// A full sweep that reuses the standing pivots (a new right side every
 /// step, a few contacts flipped, most rows' diagonals as the last solve
 /// saw them: the sweep's four-row path) gives bitwise what a solve from
