@@ -219,7 +219,7 @@ fn windows_at_pairs_and_ends_equal_a_solve_from_scratch() {
         let mut sys = system(n, 13);
         let mut s = Solver::new(n);
         s.solve(&sys, None);
-        let mid = n / 2 | 1;
+        let mid = (n / 2) | 1;
         for changes in [
             vec![0],
             vec![n - 1],
