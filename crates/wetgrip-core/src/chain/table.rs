@@ -88,6 +88,11 @@ impl ArmTable {
         ((t_k - self.t0_k) * self.inv_bin_k + 0.5) as u32
     }
 
+    /// `bin_of`'s start temperature (K) and inverse bin width (1/K).
+    pub(super) fn bin_scale(&self) -> (f64, f64) {
+        (self.t0_k, self.inv_bin_k)
+    }
+
     /// The temperature a bin stands for, K.
     pub fn bin_temperature_k(&self, bin: u32) -> f64 {
         self.t0_k + bin as f64 * self.bin_k

@@ -969,6 +969,9 @@ fn the_thermal_update_avx_build_is_bitwise_its_portable_build() {
     for d in chain.diss_col.iter_mut().chain(chain.diss_link.iter_mut()) {
         *d = 2e-3 * rng.next_f64().powi(2);
     }
+    // A stretch that stays cold: whole groups of four keep their bins.
+    chain.diss_col[40..60].fill(0.0);
+    chain.diss_link[39..60].fill(0.0);
     let run = |portable: bool| {
         let (mut ch, mut tb) = (chain.clone(), table.clone());
         PORTABLE.with(|p| p.set(portable));
@@ -982,8 +985,15 @@ fn the_thermal_update_avx_build_is_bitwise_its_portable_build() {
     assert_eq!(bits(&a.temp), bits(&b.temp), "temperatures");
     assert_eq!(a.bin_col, b.bin_col, "column bins");
     assert_eq!(a.bin_link, b.bin_link, "link bins");
+    assert_eq!(a.ws.moved, b.ws.moved, "the bins that moved, in order");
+    assert_eq!(a.bin_hot, b.bin_hot, "the hottest bin");
     assert_eq!(bits(&a.hc), bits(&b.hc), "column history");
     assert_eq!(bits(&a.hl), bits(&b.hl), "link history");
     assert!(a.bin_col.iter().any(|&k| k > 0), "some EREs changed bin");
-    assert!(a.temp.iter().all(|&t| t > T20), "every ERE heated");
+    assert!(a.bin_col.contains(&0), "some EREs kept their bin");
+    assert!(a.bin_link.iter().any(|&k| k > 0), "some links changed bin");
+    assert!(
+        a.temp.iter().filter(|&&t| t > T20).count() == 203 - 20,
+        "every ERE but the cold stretch heated"
+    );
 }

@@ -62,7 +62,7 @@ impl Thermal {
             // SAFETY: AVX and FMA are present.
             return unsafe { self.apply_avx(chain, model, table, dt) };
         }
-        self.apply_with(chain, model, table, dt)
+        self.apply_with(chain, model, table, dt, false)
     }
 
     /// [`Thermal::apply`] compiled for AVX and FMA (the compiler's loops
@@ -79,10 +79,11 @@ impl Thermal {
         table: &mut ArmTable,
         dt: f64,
     ) -> Result<(), TooHot> {
-        self.apply_with(chain, model, table, dt)
+        self.apply_with(chain, model, table, dt, true)
     }
 
-    /// [`Thermal::apply`]'s body, thermal on.
+    /// [`Thermal::apply`]'s body, thermal on (`simd`: the bins in AVX
+    /// registers, only where the CPU has AVX).
     #[inline(always)]
     fn apply_with(
         &self,
@@ -90,6 +91,7 @@ impl Thermal {
         model: &ChainModel,
         table: &mut ArmTable,
         dt: f64,
+        simd: bool,
     ) -> Result<(), TooHot> {
         let relax = (-dt / self.tau_s).exp();
         let inv_capacity = 1.0 / self.heat_capacity;
@@ -132,22 +134,27 @@ impl Thermal {
         let (bin_col, bin_link) = (&mut chain.bin_col[..n], &mut chain.bin_link[..nl]);
         let moved = &mut chain.ws.moved;
         moved.clear();
-        let mut hot = 0;
-        for j in 0..n {
-            let bin = table.bin_of(temp[j]);
-            if bin != bin_col[j] {
-                bin_col[j] = bin;
-                moved.push((false, j as u32));
+        let scale = table.bin_scale();
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `simd` only from `apply_avx`, whose CPU has AVX.
+        let hot = if simd {
+            unsafe {
+                let hot = rebin_avx(temp, bin_col, false, scale, moved);
+                rebin_avx(temp, bin_link, true, scale, moved);
+                hot
             }
-            hot = hot.max(bin);
-        }
-        for j in 0..nl {
-            let bin = table.bin_of(0.5 * (temp[j] + temp[j + 1]));
-            if bin != bin_link[j] {
-                bin_link[j] = bin;
-                moved.push((true, j as u32));
-            }
-        }
+        } else {
+            let hot = rebin(temp, bin_col, false, scale, moved, 0);
+            rebin(temp, bin_link, true, scale, moved, 0);
+            hot
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let hot = {
+            let _ = simd;
+            let hot = rebin(temp, bin_col, false, scale, moved, 0);
+            rebin(temp, bin_link, true, scale, moved, 0);
+            hot
+        };
         chain.bin_hot = hot;
         // No row is made above the rubber's range: every temperature is in it.
         for k in 0..chain.ws.moved.len() {
@@ -163,4 +170,96 @@ impl Thermal {
         }
         Ok(())
     }
+}
+
+/// The temperature bins of the columns (`link` false: ERE j's temperature)
+/// or links (the mean of their two EREs'), `ArmTable::bin_of` with its
+/// `(t0_k, inv_bin_k)`, from `bins[from]` on: each bin that moved is
+/// stored and pushed to `moved` in order. Returns the largest bin met and
+/// `hot`.
+fn rebin(
+    temp: &[f64],
+    bins: &mut [u32],
+    link: bool,
+    (t0, inv): (f64, f64),
+    moved: &mut Vec<(bool, u32)>,
+    from: usize,
+) -> u32 {
+    let mut hot = 0;
+    for (j, b) in bins.iter_mut().enumerate().skip(from) {
+        let t = if link {
+            0.5 * (temp[j] + temp[j + 1])
+        } else {
+            temp[j]
+        };
+        // `ArmTable::bin_of`'s operations.
+        let bin = ((t - t0) * inv + 0.5) as u32;
+        if bin != *b {
+            *b = bin;
+            moved.push((link, j as u32));
+        }
+        hot = hot.max(bin);
+    }
+    hot
+}
+
+/// [`rebin`] four bins to a register, the same bins in the same order: the
+/// same operations, the saturating cast as a clamp at 0 and a truncation
+/// (bins stay far below 2^31: the temperatures are at most the material's
+/// range), and a group looked at bin by bin only when one of its four moved.
+///
+/// # Safety
+/// The CPU must have AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn rebin_avx(
+    temp: &[f64],
+    bins: &mut [u32],
+    link: bool,
+    (t0, inv): (f64, f64),
+    moved: &mut Vec<(bool, u32)>,
+) -> u32 {
+    use std::arch::x86_64::*;
+    let m = bins.len();
+    // The loads below read temp up to m (links: m + 1 <= temp.len()).
+    assert!(temp.len() >= m + usize::from(link));
+    let whole = m - m % 4;
+    let (vt0, vinv, half, zero) = (
+        _mm256_set1_pd(t0),
+        _mm256_set1_pd(inv),
+        _mm256_set1_pd(0.5),
+        _mm256_setzero_pd(),
+    );
+    let mut vhot = _mm_setzero_si128();
+    for j in (0..whole).step_by(4) {
+        // SAFETY: AVX is present; j + 4 <= whole <= m, and for links
+        // j + 5 <= m + 1 <= temp.len() (asserted); unaligned loads.
+        unsafe {
+            let ld = |k: usize| _mm256_loadu_pd(temp.as_ptr().add(k));
+            let t = if link {
+                _mm256_mul_pd(half, _mm256_add_pd(ld(j), ld(j + 1)))
+            } else {
+                ld(j)
+            };
+            let x = _mm256_add_pd(_mm256_mul_pd(_mm256_sub_pd(t, vt0), vinv), half);
+            let b = _mm256_cvttpd_epi32(_mm256_max_pd(x, zero));
+            vhot = _mm_max_epu32(vhot, b);
+            let old = _mm_loadu_si128(bins.as_ptr().add(j).cast());
+            if _mm_movemask_epi8(_mm_cmpeq_epi32(b, old)) != 0xFFFF {
+                let mut new = [0u32; 4];
+                _mm_storeu_si128(new.as_mut_ptr().cast(), b);
+                for (l, &bin) in new.iter().enumerate() {
+                    if bin != bins[j + l] {
+                        bins[j + l] = bin;
+                        moved.push((link, (j + l) as u32));
+                    }
+                }
+            }
+        }
+    }
+    let mut lanes = [0u32; 4];
+    // SAFETY: AVX is present; a store of four u32 to a local array.
+    unsafe { _mm_storeu_si128(lanes.as_mut_ptr().cast(), vhot) };
+    let hot = lanes.into_iter().max().unwrap_or(0);
+    hot.max(rebin(temp, bins, link, (t0, inv), moved, whole))
 }
