@@ -96,7 +96,7 @@ pub mod internals {
     pub use crate::chain::integrator::GenAlpha;
     pub use crate::chain::model::ChainModel;
     pub use crate::chain::road::Road;
-    pub use crate::chain::state::Chain;
+    pub use crate::chain::state::{Chain, RampScales};
     pub use crate::chain::step::{RimDrive, StepParams};
     pub use crate::chain::table::ArmTable;
 }

@@ -4,7 +4,7 @@
 
 use super::model::ChainModel;
 use super::run::{fail, strain_scales, Velocity};
-use super::state::Chain;
+use super::state::{Chain, RampScales};
 use super::step::{RimDrive, StepOutcome};
 use super::table::ArmTable;
 use super::{Balance, ChainError, Conditions, FrictionResult, RimControl, Stage, Window};
@@ -134,7 +134,6 @@ pub(super) fn run(
     // step's solve, every change booked as softening.
     let mut ramp_from = chain.scale.clone();
     let mut ramp_to = chain.scale.clone();
-    let mut scales = vec![1.0; n];
     let mut ramping = false;
     let mut total_diss = 0.0;
     let (mut max_it, mut it_sum) = (0usize, 0usize);
@@ -146,10 +145,14 @@ pub(super) fn run(
         if ramping {
             let steps_in = (ends[windows.len()] - book.start_step) as f64;
             let part = (step - book.start_step) as f64 / steps_in;
-            for ((s, a), b) in scales.iter_mut().zip(&ramp_from).zip(&ramp_to) {
-                *s = a + (b - a) * part;
-            }
-            book.softening += chain.ramp_rescale(model, &scales);
+            book.softening += chain.ramp_rescale(
+                model,
+                RampScales {
+                    from: &ramp_from,
+                    to: &ramp_to,
+                    part,
+                },
+            );
         }
         let heights = match v.road.heights(step, n) {
             Some(h) => h,

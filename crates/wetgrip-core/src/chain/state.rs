@@ -160,6 +160,37 @@ pub(super) struct Workspace {
     pub(super) has_previous: bool,
 }
 
+/// A Kraus ramp's new scales (MODEL.md 2.3), ERE by ERE `from + (to -
+/// from) part`: the scales at the window's start, their targets, and the
+/// fraction of the window done (0 to 1). Read where the ramp step loads
+/// them, so no array of the step's scales is written first.
+#[derive(Debug, Clone, Copy)]
+pub struct RampScales<'a> {
+    /// Scales at the ramp's start, one per ERE (dimensionless).
+    pub from: &'a [f64],
+    /// Scales at its end, one per ERE (dimensionless).
+    pub to: &'a [f64],
+    /// Fraction of the ramp done, 0 to 1.
+    pub part: f64,
+}
+
+impl RampScales<'_> {
+    /// The same scales everywhere along the ramp: `scales` itself.
+    pub fn fixed(scales: &[f64]) -> RampScales<'_> {
+        RampScales {
+            from: scales,
+            to: scales,
+            part: 0.0,
+        }
+    }
+
+    /// ERE j's scale.
+    #[inline(always)]
+    pub fn at(&self, j: usize) -> f64 {
+        self.from[j] + (self.to[j] - self.from[j]) * self.part
+    }
+}
+
 impl Chain {
     /// Arms lumped as pure dampers.
     pub fn fast(&self) -> usize {
@@ -620,7 +651,7 @@ impl Chain {
     /// With inertia the scaling is settled at once (its internal forces
     /// need the scaled forces) and the whole softening work returned.
     /// [`Chain::settle_ramp`] applies a pending scaling without a step.
-    pub fn ramp_rescale(&mut self, model: &ChainModel, new_scale: &[f64]) -> f64 {
+    pub fn ramp_rescale(&mut self, model: &ChainModel, new_scale: RampScales<'_>) -> f64 {
         debug_assert!(!self.ramp.pending, "a ramp is settled by a step first");
         if !self.col_total_valid {
             for j in 0..self.n {
@@ -657,11 +688,11 @@ impl Chain {
     /// The CPU must have AVX.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx")]
-    unsafe fn ramp_lanes_avx(&mut self, model: &ChainModel, new_scale: &[f64]) -> (f64, f64) {
+    unsafe fn ramp_lanes_avx(&mut self, model: &ChainModel, new: RampScales<'_>) -> (f64, f64) {
         use std::arch::x86_64::*;
         let (n, nl) = (self.n, self.n.saturating_sub(1));
-        // The unchecked loads below read it up to n: a shorter one panics here.
-        let new_scale = &new_scale[..n];
+        // The unchecked loads below read them up to n: a shorter one panics here.
+        let (from, to) = (&new.from[..n], &new.to[..n]);
         let (c0, ck0) = (model.c0, model.ck0);
         let (fs1, fs3) = (self.fast_sums[1], self.fast_sums[3]);
         let (links, half_inv_ratio) = (model.has_links(), 0.5 / model.link_ratio);
@@ -719,10 +750,12 @@ impl Chain {
                 _mm256_add_pd(_mm256_add_pd(spring, lumped), energy(sl, old, x, g))
             };
             let (mut v_soft, mut v_rf) = (_mm256_setzero_pd(), _mm256_setzero_pd());
-            let (vc0, vfs1) = (set(c0), set(fs1));
+            let (vc0, vfs1, vpart) = (set(c0), set(fs1), set(new.part));
             for j in (0..whole).step_by(LANES) {
-                let (old, inv_old, ns) =
-                    (ld(&self.scale, j), ld(&self.inv_scale, j), ld(new_scale, j));
+                let (old, inv_old) = (ld(&self.scale, j), ld(&self.inv_scale, j));
+                // `RampScales::at`'s operations.
+                let (a, b) = (ld(from, j), ld(to, j));
+                let ns = _mm256_add_pd(a, _mm256_mul_pd(_mm256_sub_pd(b, a), vpart));
                 let r = ratio(ns, old, inv_old);
                 let (u, w) = (ld(&self.u, j), ld(&self.w_col, j));
                 let e = springs(old, inv_old, vc0, u, w, vfs1, &slow_col, ld(&self.g_col, j));
@@ -749,7 +782,7 @@ impl Chain {
             _mm256_storeu_pd(rf.as_mut_ptr(), v_rf);
             // The last columns, then the links' sums on the columns' lanes,
             // in the per-lane code's order.
-            self.ramp_columns(model, new_scale, whole, &mut soft, &mut rf);
+            self.ramp_columns(model, new, whole, &mut soft, &mut rf);
             let mut v_soft = _mm256_loadu_pd(soft.as_ptr());
             let (vck0, vfs3, vhir) = (set(ck0), set(fs3), set(half_inv_ratio));
             for l in (0..whole_l).step_by(LANES) {
@@ -800,9 +833,9 @@ impl Chain {
     /// new scales' reciprocals: each ratio multiplies by the old one kept in
     /// `inv_scale` or `inv_link_s`). A block whose scale stays gets r = 1 and
     /// weight 0, which change nothing.
-    fn ramp_lanes(&mut self, model: &ChainModel, new_scale: &[f64]) -> (f64, f64) {
+    fn ramp_lanes(&mut self, model: &ChainModel, new: RampScales<'_>) -> (f64, f64) {
         let (mut soft, mut rf) = ([0.0f64; LANES], [0.0f64; LANES]);
-        self.ramp_columns(model, new_scale, 0, &mut soft, &mut rf);
+        self.ramp_columns(model, new, 0, &mut soft, &mut rf);
         self.ramp_links(model, 0, &mut soft);
         let sum = |v: [f64; LANES]| (v[0] + v[1]) + (v[2] + v[3]);
         (sum(soft), sum(rf))
@@ -815,7 +848,7 @@ impl Chain {
     fn ramp_columns(
         &mut self,
         model: &ChainModel,
-        new_scale: &[f64],
+        new: RampScales<'_>,
         from: usize,
         soft: &mut [f64; LANES],
         rf: &mut [f64; LANES],
@@ -827,11 +860,7 @@ impl Chain {
         {
             // Every array cut to whole groups of four up front: no index
             // check inside a group.
-            let (ns, sc, isc) = (
-                &new_scale[..n],
-                &mut self.scale[..n],
-                &mut self.inv_scale[..n],
-            );
+            let (sc, isc) = (&mut self.scale[..n], &mut self.inv_scale[..n]);
             let (u, g, w) = (&self.u[..n], &self.g_col[..n], &mut self.w_col[..n]);
             let (hc, kc, total) = (
                 &mut self.hc[..n],
@@ -846,8 +875,9 @@ impl Chain {
                 ($ns:expr, $sc:expr, $isc:expr, $u:expr, $g:expr, $w:expr, $hc:expr,
                  $kc:expr, $total:expr, $rr:expr, $kk:expr, $j:expr, $l:expr) => {{
                     let (j, l): (usize, usize) = ($j, $l);
+                    let ns: f64 = $ns;
                     let (old, inv_old) = ($sc[j], $isc[j]);
-                    let r = ratio($ns[j], old, inv_old);
+                    let r = ratio(ns, old, inv_old);
                     let (uj, wj) = ($u[j], $w[j]);
                     let e = 0.5 * old * c0 * uj * uj
                         + 0.5 * (wj * wj * fs1) * inv_old
@@ -860,14 +890,14 @@ impl Chain {
                     $kc[j] *= r;
                     $total[j] *= r;
                     rf[l] += $total[j];
-                    $sc[j] = $ns[j];
-                    $isc[j] = 1.0 / $ns[j];
+                    $sc[j] = ns;
+                    $isc[j] = 1.0 / ns;
                 }};
             }
             let whole = n - n % LANES;
             for j in (from..whole).step_by(LANES) {
                 let q = j..j + LANES;
-                let (ns4, sc4, isc4) = (&ns[q.clone()], &mut sc[q.clone()], &mut isc[q.clone()]);
+                let (sc4, isc4) = (&mut sc[q.clone()], &mut isc[q.clone()]);
                 let (u4, g4, w4) = (&u[q.clone()], &g[q.clone()], &mut w[q.clone()]);
                 let (hc4, kc4, t4) = (
                     &mut hc[q.clone()],
@@ -876,11 +906,39 @@ impl Chain {
                 );
                 let (rr4, kk4) = (&mut rr[q.clone()], &mut kk[q]);
                 for l in 0..LANES {
-                    col!(ns4, sc4, isc4, u4, g4, w4, hc4, kc4, t4, rr4, kk4, l, l);
+                    col!(
+                        new.at(j + l),
+                        sc4,
+                        isc4,
+                        u4,
+                        g4,
+                        w4,
+                        hc4,
+                        kc4,
+                        t4,
+                        rr4,
+                        kk4,
+                        l,
+                        l
+                    );
                 }
             }
             for j in whole.max(from)..n {
-                col!(ns, sc, isc, u, g, w, hc, kc, total, rr, kk, j, j - whole);
+                col!(
+                    new.at(j),
+                    sc,
+                    isc,
+                    u,
+                    g,
+                    w,
+                    hc,
+                    kc,
+                    total,
+                    rr,
+                    kk,
+                    j,
+                    j - whole
+                );
             }
         }
     }

@@ -188,7 +188,7 @@ fn ramp_rescale_equals_rescale_and_refresh_with(slow: usize) {
         let mut two = chain.clone();
         let soft_two = two.rescale(&model, &scales);
         two.refresh_history(&model, &table);
-        let soft = chain.ramp_rescale(&model, &scales);
+        let soft = chain.ramp_rescale(&model, RampScales::fixed(&scales));
         assert!(chain.ramp.pending);
         let soft = soft + chain.settle_ramp();
         close(&[soft], &[soft_two], "softening");
@@ -241,7 +241,7 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow: usize) {
     let drive = RimDrive::Position(chain.rim);
     let run = |mut c: Chain, lazy: bool, two_threads: bool| {
         // Settled before the step: the scaling made in a pass of its own.
-        let soft = c.ramp_rescale(&model, &scales);
+        let soft = c.ramp_rescale(&model, RampScales::fixed(&scales));
         let soft = if lazy { soft } else { soft + c.settle_ramp() };
         let params = step_params(&model, &table, two_threads);
         let out = c.step(&params, &w, drive).unwrap();
@@ -313,7 +313,15 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize) {
     }
     chain.refresh_history(&model, &table);
     chain.reset_range();
-    let scales = ramp_scales(&mut rng, n, 3);
+    // A ramp part of the way from the chain's scales to new ones: the
+    // scales are made where the ramp loads them.
+    let targets = ramp_scales(&mut rng, n, 3);
+    let starts = chain.scale.clone();
+    let ramped = RampScales {
+        from: &starts,
+        to: &targets,
+        part: 0.37,
+    };
     // Every third node pressed by the road (the step's contact code too).
     let w: Vec<f64> = (0..n)
         .map(|j| if j % 3 == 0 { chain.y[j] + 1e-4 } else { -1.0 })
@@ -326,7 +334,7 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize) {
             let mut c = chain.clone();
             PORTABLE.with(|p| p.set(portable));
             let soft = if ramp {
-                c.ramp_rescale(&model, &scales)
+                c.ramp_rescale(&model, ramped)
             } else {
                 0.0
             };
@@ -448,4 +456,60 @@ fn softening_is_the_stored_energy_a_rescale_releases() {
         "released {:e} J, softening {soft:e} J",
         e0 - e1
     );
+}
+
+/// A ramp step given the window's start and target scales and its part
+/// is bitwise the ramp step given the scales made from them first (the
+/// friction module's old way, `from + (to - from) part` per ERE), in the
+/// AVX build and the portable one.
+#[test]
+fn a_ramp_made_where_it_is_loaded_is_the_ramp_of_its_scales() {
+    use crate::chain::passes::PORTABLE;
+    let (model, _table, chain, mut rng) = random_chain(17, 0);
+    let n = model.n;
+    let targets = ramp_scales(&mut rng, n, 3);
+    let starts = chain.scale.clone();
+    let part = 0.61;
+    let made: Vec<f64> = starts
+        .iter()
+        .zip(&targets)
+        .map(|(a, b)| a + (b - a) * part)
+        .collect();
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for portable in [false, true] {
+        PORTABLE.with(|p| p.set(portable));
+        let (mut a, mut b) = (chain.clone(), chain.clone());
+        let soft_a = a.ramp_rescale(
+            &model,
+            RampScales {
+                from: &starts,
+                to: &targets,
+                part,
+            },
+        );
+        let soft_b = b.ramp_rescale(&model, RampScales::fixed(&made));
+        PORTABLE.with(|p| p.set(false));
+        assert_eq!(
+            soft_a.to_bits(),
+            soft_b.to_bits(),
+            "portable {portable}: softening"
+        );
+        for (x, y, what) in [
+            (&a.scale, &b.scale, "scales"),
+            (&a.inv_scale, &b.inv_scale, "inverse scales"),
+            (&a.link_s, &b.link_s, "link scales"),
+            (&a.kc, &b.kc, "column stiffness"),
+            (&a.hl, &b.hl, "link history"),
+            (&a.ramp.r_col, &b.ramp.r_col, "column ratios"),
+            (&a.ramp.k_link, &b.ramp.k_link, "link factors"),
+        ] {
+            assert_eq!(bits(x), bits(y), "portable {portable}: {what}");
+        }
+        assert_eq!(
+            a.rim_force.to_bits(),
+            b.rim_force.to_bits(),
+            "portable {portable}: rim force"
+        );
+        assert_ne!(bits(&a.scale), bits(&starts), "the scales moved");
+    }
 }
