@@ -154,15 +154,9 @@ pub(super) fn run(
                 },
             );
         }
-        let heights = match v.road.heights(step, n) {
-            Some(h) => h,
-            None => {
-                v.road.fill(step, w);
-                &*w
-            }
-        };
+        v.road.fill(step, w);
         let out = v
-            .step(&mut chain, &table, heights, drive, dt)
+            .step(&mut chain, &table, w, drive, dt)
             .map_err(|e| fail(c.velocity_m_s, Stage::Friction, step as f64 * dt, e))?;
         book.softening += out.softening;
         max_it = max_it.max(out.iterations);

@@ -13,10 +13,6 @@ pub struct Road {
     stride: f64,
     periodic: bool,
     base: std::sync::OnceLock<Vec<(u32, f64)>>,
-    /// With a whole stride s and no wrap, the grid split by position
-    /// modulo s: the heights of a step are one contiguous run of one of
-    /// them ([`Road::heights`]), no copy.
-    phases: Vec<Vec<f64>>,
 }
 
 impl Road {
@@ -59,37 +55,13 @@ impl Road {
                 }
             })
             .collect();
-        let stride = dx_m / step_m;
-        let whole = stride.round();
-        let phases = if !periodic && whole >= 1.0 && (stride - whole).abs() < 1e-9 {
-            let s = whole as usize;
-            (0..s)
-                .map(|p| grid.iter().skip(p).step_by(s).copied().collect())
-                .collect()
-        } else {
-            Vec::new()
-        };
         Ok(Road {
             grid,
             step_m,
-            stride,
+            stride: dx_m / step_m,
             periodic,
             base: std::sync::OnceLock::new(),
-            phases,
         })
-    }
-
-    /// Heights under `nodes` EREs after `shift_steps` friction steps, m, as
-    /// [`Road::fill`] writes them, without a copy where the EREs sit on
-    /// the grid (a whole stride) and the profile does not wrap; `None`
-    /// elsewhere (then `fill`).
-    pub fn heights(&self, shift_steps: usize, nodes: usize) -> Option<&[f64]> {
-        let s = self.phases.len();
-        if s == 0 {
-            return None;
-        }
-        let start = shift_steps / s;
-        self.phases[shift_steps % s].get(start..start + nodes)
     }
 
     /// Heights under the `out.len()` EREs after `shift_steps` friction steps, m.
@@ -161,6 +133,3 @@ impl Road {
         self.step_m
     }
 }
-
-#[cfg(test)]
-mod tests;
