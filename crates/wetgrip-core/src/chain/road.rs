@@ -97,6 +97,12 @@ impl Road {
             let last = base.last().map_or(0, |b| b.0 as usize) + shift_steps + 1;
             if !self.periodic && last < n {
                 let g = &self.grid[shift_steps..];
+                #[cfg(target_arch = "x86_64")]
+                if self.stride.floor() == 2.0 && super::passes::simd() {
+                    // SAFETY: AVX is present.
+                    unsafe { fill_two_avx(g, base, out) };
+                    return;
+                }
                 for (w, &(k, f)) in out.iter_mut().zip(base.iter()) {
                     let (a, b) = (g[k as usize], g[k as usize + 1]);
                     *w = a + f * (b - a);
@@ -133,3 +139,46 @@ impl Road {
         self.step_m
     }
 }
+
+/// [`Road::fill`]'s interpolation where the stride is between 2 and 3 grid
+/// steps (the defaults': 2.00046), four nodes to a register: nodes j..j + 4
+/// whose cells are k, k + 2, k + 4, k + 6 read their two heights from the
+/// eight grid values from k on, split into even and odd ones; the others
+/// (where a cell is 3 past the last) go one by one. The same operations
+/// per node, so the same heights.
+///
+/// # Safety
+/// The CPU must have AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn fill_two_avx(g: &[f64], base: &[(u32, f64)], out: &mut [f64]) {
+    use std::arch::x86_64::*;
+    let nodes = out.len().min(base.len());
+    let mut j = 0;
+    while j < nodes {
+        let k = base[j].0 as usize;
+        // The caller checked the last node's k + 1 < g.len(): four evenly
+        // spaced cells from k reach k + 7 only if the fourth node is in range.
+        if j + 4 <= nodes && base[j + 3].0 as usize == k + 6 && k + 8 <= g.len() {
+            // SAFETY: AVX is present; g[k..k + 8] is in range (checked).
+            unsafe {
+                let v0 = _mm256_loadu_pd(g.as_ptr().add(k));
+                let v1 = _mm256_loadu_pd(g.as_ptr().add(k + 4));
+                let t0 = _mm256_permute2f128_pd::<0x20>(v0, v1);
+                let t1 = _mm256_permute2f128_pd::<0x31>(v0, v1);
+                let (a, b) = (_mm256_unpacklo_pd(t0, t1), _mm256_unpackhi_pd(t0, t1));
+                let f = _mm256_set_pd(base[j + 3].1, base[j + 2].1, base[j + 1].1, base[j].1);
+                let w = _mm256_add_pd(a, _mm256_mul_pd(f, _mm256_sub_pd(b, a)));
+                _mm256_storeu_pd(out.as_mut_ptr().add(j), w);
+            }
+            j += 4;
+        } else {
+            let (a, b) = (g[k], g[k + 1]);
+            out[j] = a + base[j].1 * (b - a);
+            j += 1;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

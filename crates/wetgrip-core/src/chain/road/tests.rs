@@ -1,0 +1,59 @@
+use super::*;
+use crate::texture::synth::SelfAffine;
+use crate::texture::Profile;
+
+fn profile(length_m: f64, dx_m: f64) -> PreparedProfile {
+    let n = (length_m / dx_m) as usize + 1;
+    let h = SelfAffine {
+        n,
+        dx_m,
+        hurst: 0.8,
+        rolloff_wavelength_m: 5e-3,
+        rms_m: 0.5e-3,
+        seed: 17,
+    }
+    .generate();
+    let p = Profile::from_pairs((0..n).map(|i| i as f64 * dx_m).collect(), h).unwrap();
+    PreparedProfile::new(&p, 0.1).unwrap()
+}
+
+/// The heights `fill` interpolates where the nodes fall between grid
+/// points are bitwise the same in its AVX build (strides between 2 and 3
+/// grid steps, the defaults' 2.00046 among them) and its portable one, at
+/// every step of the slide, for node counts that leave a tail; and they
+/// are the interpolation of the grid, node by node.
+#[test]
+fn the_road_fill_avx_build_is_bitwise_its_portable_build() {
+    use crate::chain::passes::PORTABLE;
+    if !crate::chain::arm::simd_available() {
+        eprintln!("no AVX and FMA here: both runs take the portable code");
+    }
+    let p = profile(20e-3, 10e-6);
+    let dx = 3.3e-6;
+    for (stride, nodes) in [(2.00046, 3001), (2.5, 302), (2.9, 57), (1.7, 100)] {
+        let step = dx / stride;
+        let length = nodes as f64 * dx + 1e-3;
+        let road = Road::new(&p, 1e-3, length, step, dx, false).unwrap();
+        let steps = ((length - nodes as f64 * dx) / step) as usize - 2;
+        let (mut fast, mut slow) = (vec![0.0; nodes], vec![0.0; nodes]);
+        for k in (0..steps).step_by(7) {
+            road.fill(k, &mut fast);
+            PORTABLE.with(|p| p.set(true));
+            road.fill(k, &mut slow);
+            PORTABLE.with(|p| p.set(false));
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&fast), bits(&slow), "stride {stride}, step {k}");
+            for (j, &w) in fast.iter().enumerate() {
+                let pos = j as f64 * road.stride;
+                let cell = pos as usize + k;
+                let f = pos - pos.floor();
+                let (a, b) = (road.grid[cell], road.grid[cell + 1]);
+                assert_eq!(
+                    w.to_bits(),
+                    (a + f * (b - a)).to_bits(),
+                    "stride {stride}, step {k}, node {j}"
+                );
+            }
+        }
+    }
+}
