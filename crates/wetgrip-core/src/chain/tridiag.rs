@@ -343,9 +343,9 @@ impl Elim<'_> {
 
     /// Row j alone (the last row of an odd n): its pivot inverse (reused
     /// where its diagonal and the row above's pivot and factor are bitwise
-    /// what the last solve saw; `carry`: one of those changed in this sweep; `i_prev`: the row above's, then
-    /// this row's) and its two eliminated right sides from the row above's
-    /// `(pf, qf)`.
+    /// what the last solve saw; `carry`: one of those changed in this
+    /// sweep; `i_prev`: the row above's, then this row's) and its two
+    /// eliminated right sides from the row above's `(pf, qf)`.
     #[inline(always)]
     fn row(
         &mut self,
