@@ -639,7 +639,8 @@ impl Chain {
     }
 
     /// The friction module's ramp step (MODEL.md 2.3: [`Chain::rescale`]
-    /// followed by [`Chain::refresh_history`], every step of a ramped
+    /// to the scales `new_scale` makes, followed by
+    /// [`Chain::refresh_history`], every step of a ramped
     /// window), in O(1) per column and link: scales, stiffnesses, history
     /// terms, lumped factors and the rim force are scaled now (a block's
     /// history h - s k u and stiffness s (c0 + k) are linear in its forces

@@ -175,8 +175,7 @@ impl Thermal {
 /// The temperature bins of the columns (`link` false: ERE j's temperature)
 /// or links (the mean of their two EREs'), `ArmTable::bin_of` with its
 /// `(t0_k, inv_bin_k)`, from `bins[from]` on: each bin that moved is
-/// stored and pushed to `moved` in order. Returns the largest bin met and
-/// `hot`.
+/// stored and pushed to `moved` in order. Returns the largest bin met.
 fn rebin(
     temp: &[f64],
     bins: &mut [u32],
