@@ -152,8 +152,6 @@ pub const SLOW_XI: f64 = 3e-3;
 pub struct SlowSums {
     /// sum c_i tau_ref_i^-k for k = 0..3: N/m, N/(m s), N/(m s^2), N/(m s^3).
     pub b: [f64; 4],
-    /// 2 b[2].
-    pub b2x2: f64,
 }
 
 #[cfg(test)]
@@ -164,10 +162,41 @@ impl SlowSums {
         let b = |k: i32| c.iter().zip(tau).map(|(c, t)| c / t.powi(k)).sum::<f64>();
         SlowSums::new([b(0), b(1), b(2), b(3)])
     }
+
+    /// The slow arms' dissipation over a step (J) in which u goes linearly
+    /// from `u0` to `u1` (m) and G starts at `g0`, reduced step `2 half_h`:
+    /// `s h int_0^1 sum (c_i / tau_i)(u - G / tau_i)^2 dtheta`, each arm's
+    /// f^2 / (s c_i tau_i) with the lumped force, so never negative. The
+    /// integrand is of degree 4 in theta: three Gauss points are exact.
+    /// (The lump's own power balance would have f u / tau where this has
+    /// f (u - G / tau) / tau, the exact arm's: the difference, xi / tau of
+    /// the slow arms' dissipation, shows in the energy residual.) NaN stays
+    /// NaN, for the step's check. The definition the passes' closed form
+    /// ([`SlowStep`]) is tested against.
+    pub(crate) fn dissipation(&self, s: f64, half_h: f64, u0: f64, u1: f64, g0: f64) -> f64 {
+        let h = 2.0 * half_h;
+        let du = u1 - u0;
+        let mut acc = 0.0;
+        for (t, t2, wk) in GAUSS3 {
+            let u = u0 + t * du;
+            let g = g0 + h * (t * u0 + t2 * du);
+            let q = u * (self.b[1] * u - 2.0 * self.b[2] * g) + self.b[3] * (g * g);
+            acc += wk * q;
+        }
+        let d = (s * h) * acc;
+        // Not f64::max: its choice between -0 and +0 is not the AVX one's,
+        // and it would hide a NaN.
+        if d < 0.0 {
+            0.0
+        } else {
+            d
+        }
+    }
 }
 
 /// Gauss-Legendre nodes and weights on [0, 1]: (theta, theta^2 / 2, weight),
 /// exact for polynomials of degree 5.
+#[cfg(test)]
 const GAUSS3: [(f64, f64, f64); 3] = {
     // sqrt(15) / 10 (sqrt is not const).
     const R: f64 = 0.387_298_334_620_741_7;
@@ -183,10 +212,7 @@ const GAUSS3: [(f64, f64, f64); 3] = {
 impl SlowSums {
     /// The sums `b` (see [`ChainModel::slow_sums`](super::model::ChainModel::slow_sums)).
     pub fn new(b: [f64; 4]) -> SlowSums {
-        SlowSums {
-            b,
-            b2x2: 2.0 * b[2],
-        }
+        SlowSums { b }
     }
 
     /// The slow arms' total force at strain scale `s`, compression `u` (m)
@@ -206,36 +232,6 @@ impl SlowSums {
     #[inline]
     pub fn advance(half_h: f64, g0: f64, u0: f64, u1: f64) -> f64 {
         g0 + half_h * (u0 + u1)
-    }
-
-    /// The slow arms' dissipation over a step (J) in which u goes linearly
-    /// from `u0` to `u1` (m) and G starts at `g0`, reduced step `2 half_h`:
-    /// `s h int_0^1 sum (c_i / tau_i)(u - G / tau_i)^2 dtheta`, each arm's
-    /// f^2 / (s c_i tau_i) with the lumped force, so never negative. The
-    /// integrand is of degree 4 in theta: three Gauss points are exact.
-    /// (The lump's own power balance would have f u / tau where this has
-    /// f (u - G / tau) / tau, the exact arm's: the difference, xi / tau of
-    /// the slow arms' dissipation, shows in the energy residual.) NaN stays
-    /// NaN, for the step's check.
-    #[inline]
-    pub fn dissipation(&self, s: f64, half_h: f64, u0: f64, u1: f64, g0: f64) -> f64 {
-        let h = 2.0 * half_h;
-        let du = u1 - u0;
-        let mut acc = 0.0;
-        for (t, t2, wk) in GAUSS3 {
-            let u = u0 + t * du;
-            let g = g0 + h * (t * u0 + t2 * du);
-            let q = u * (self.b[1] * u - self.b2x2 * g) + self.b[3] * (g * g);
-            acc += wk * q;
-        }
-        let d = (s * h) * acc;
-        // Not f64::max: its choice between -0 and +0 is not the AVX one's,
-        // and it would hide a NaN.
-        if d < 0.0 {
-            0.0
-        } else {
-            d
-        }
     }
 
     /// A block's step of its slow arms, as the passes make it: from `u0` to
@@ -306,8 +302,10 @@ impl SlowSums {
 }
 
 /// One temperature bin's step of a column's (or link's) slow arms: their
-/// dissipation over the step ([`SlowSums::dissipation`], the integral of a
-/// polynomial of degree 4 in the step's fraction) in closed form, a
+/// dissipation over the step, s h int_0^1 sum (c_i / tau_i)(u - G /
+/// tau_i)^2 dtheta (the integral of a polynomial of degree 4 in the
+/// step's fraction, which the tests evaluate by three Gauss points as
+/// `SlowSums::dissipation`), in closed form, a
 /// quadratic form in the compression at the step's start A = u0, its
 /// increment B = u1 - u0 and the integral at the start P = G0, the
 /// reduced step h folded into its six coefficients: ten multiplies (five
@@ -343,11 +341,12 @@ impl SlowStep {
 
     /// The slow arms' dissipation (J) over a step in which u goes linearly
     /// from `u0` to `u1` (m) at strain scale `s`, G starting at `g0` (m s):
-    /// [`SlowSums::dissipation`] to rounding (the unit tests bound the
-    /// difference), s (A (k0 A + k1 B + k3 P) + B (k2 B + k4 P) + k5 P^2),
-    /// five of its products fused with the sum they feed (`f64::mul_add`,
-    /// one rounding everywhere: the AVX code's `vfmadd`s). Below zero (rounding, where the arms barely
-    /// move) it is 0; NaN stays NaN, for the step's check.
+    /// s (A (k0 A + k1 B + k3 P) + B (k2 B + k4 P) + k5 P^2), the Gauss
+    /// integral to rounding (`the_slow_step_closed_form_is_the_gauss_integral`
+    /// bounds the difference), five of its products fused with the sum they
+    /// feed (`f64::mul_add`, one rounding everywhere: the AVX code's
+    /// `vfmadd`s). Below zero (rounding, where the arms barely move) it is
+    /// 0; NaN stays NaN, for the step's check.
     #[inline(always)]
     pub fn dissipation(&self, s: f64, u0: f64, u1: f64, g0: f64) -> f64 {
         let [k0, k1, k2, k3, k4, k5] = self.k;
