@@ -85,6 +85,7 @@ impl ArmTable {
     pub fn bin_of(&self, t_k: f64) -> u32 {
         // Nearest bin; the cast truncates and saturates (negative -> 0),
         // cheaper than a libm round in this per-ERE, per-step call.
+        // (`thermal::rebin_avx` makes these operations in lanes: change both.)
         ((t_k - self.t0_k) * self.inv_bin_k + 0.5) as u32
     }
 

@@ -134,27 +134,8 @@ impl Thermal {
         let (bin_col, bin_link) = (&mut chain.bin_col[..n], &mut chain.bin_link[..nl]);
         let moved = &mut chain.ws.moved;
         moved.clear();
-        let scale = table.bin_scale();
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `simd` only from `apply_avx`, whose CPU has AVX.
-        let hot = if simd {
-            unsafe {
-                let hot = rebin_avx(temp, bin_col, false, scale, moved);
-                rebin_avx(temp, bin_link, true, scale, moved);
-                hot
-            }
-        } else {
-            let hot = rebin(temp, bin_col, false, scale, moved, 0);
-            rebin(temp, bin_link, true, scale, moved, 0);
-            hot
-        };
-        #[cfg(not(target_arch = "x86_64"))]
-        let hot = {
-            let _ = simd;
-            let hot = rebin(temp, bin_col, false, scale, moved, 0);
-            rebin(temp, bin_link, true, scale, moved, 0);
-            hot
-        };
+        let hot = rebin(simd, temp, bin_col, false, table, moved);
+        rebin(simd, temp, bin_link, true, table, moved);
         chain.bin_hot = hot;
         // No row is made above the rubber's range: every temperature is in it.
         for k in 0..chain.ws.moved.len() {
@@ -172,15 +153,35 @@ impl Thermal {
     }
 }
 
-/// The temperature bins of the columns (`link` false: ERE j's temperature)
-/// or links (the mean of their two EREs'), `ArmTable::bin_of` with its
-/// `(t0_k, inv_bin_k)`, from `bins[from]` on: each bin that moved is
-/// stored and pushed to `moved` in order. Returns the largest bin met.
+/// The temperature bins (`ArmTable::bin_of`) of the columns (`link`
+/// false: ERE j's temperature) or links (the mean of their two EREs'):
+/// each bin that moved is stored and pushed to `moved` in order. Returns
+/// the largest bin met. `simd`: in AVX registers ([`rebin_avx`]), only
+/// where the CPU has AVX.
+#[inline(always)]
 fn rebin(
+    simd: bool,
     temp: &[f64],
     bins: &mut [u32],
     link: bool,
-    (t0, inv): (f64, f64),
+    table: &ArmTable,
+    moved: &mut Vec<(bool, u32)>,
+) -> u32 {
+    #[cfg(target_arch = "x86_64")]
+    if simd {
+        // SAFETY: `simd` only from `Thermal::apply_avx`, whose CPU has AVX.
+        return unsafe { rebin_avx(temp, bins, link, table, moved) };
+    }
+    let _ = simd;
+    rebin_from(temp, bins, link, table, moved, 0)
+}
+
+/// [`rebin`]'s portable code from `bins[from]` on.
+fn rebin_from(
+    temp: &[f64],
+    bins: &mut [u32],
+    link: bool,
+    table: &ArmTable,
     moved: &mut Vec<(bool, u32)>,
     from: usize,
 ) -> u32 {
@@ -191,8 +192,7 @@ fn rebin(
         } else {
             temp[j]
         };
-        // `ArmTable::bin_of`'s operations.
-        let bin = ((t - t0) * inv + 0.5) as u32;
+        let bin = table.bin_of(t);
         if bin != *b {
             *b = bin;
             moved.push((link, j as u32));
@@ -202,8 +202,8 @@ fn rebin(
     hot
 }
 
-/// [`rebin`] four bins to a register, the same bins in the same order: the
-/// same operations, the saturating cast as a clamp at 0 and a truncation
+/// [`rebin`] four bins to a register, the same bins in the same order:
+/// `ArmTable::bin_of`'s operations, its saturating cast as a clamp at 0 and a truncation
 /// (bins stay far below 2^31: the temperatures are at most the material's
 /// range), and a group looked at bin by bin only when one of its four moved.
 ///
@@ -215,10 +215,11 @@ unsafe fn rebin_avx(
     temp: &[f64],
     bins: &mut [u32],
     link: bool,
-    (t0, inv): (f64, f64),
+    table: &ArmTable,
     moved: &mut Vec<(bool, u32)>,
 ) -> u32 {
     use std::arch::x86_64::*;
+    let (t0, inv) = table.bin_scale();
     let m = bins.len();
     // The loads below read temp up to m (links: m + 1 <= temp.len()).
     assert!(temp.len() >= m + usize::from(link));
@@ -260,5 +261,5 @@ unsafe fn rebin_avx(
     // SAFETY: AVX is present; a store of four u32 to a local array.
     unsafe { _mm_storeu_si128(lanes.as_mut_ptr().cast(), vhot) };
     let hot = lanes.into_iter().max().unwrap_or(0);
-    hot.max(rebin(temp, bins, link, (t0, inv), moved, whole))
+    hot.max(rebin_from(temp, bins, link, table, moved, whole))
 }
