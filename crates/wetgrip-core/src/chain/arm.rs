@@ -665,38 +665,37 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
                 _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
                 arm!(i, coef!(i));
             }
-            let d = _mm256_add_pd(_mm256_mul_pd(ds, s_db), _mm256_mul_pd(inv_s, s_dc));
-            return [d, s_h, s_e];
-        }
-        let co = passes.map(|p| &p.coef[..arms]);
-        for i in 0..arms {
-            let ld = |c: usize| co[c].as_ptr().add(i) as *const f64;
-            let q = [
-                _mm256_loadu_pd(ld(0)),
-                _mm256_loadu_pd(ld(1)),
-                _mm256_loadu_pd(ld(2)),
-                _mm256_loadu_pd(ld(3)),
-            ];
-            // [a0 a1 db0 db1], [cg0 cg1 dc0 dc1], and the same of 2, 3.
-            let (t0, t1) = (
-                _mm256_unpacklo_pd(q[0], q[1]),
-                _mm256_unpackhi_pd(q[0], q[1]),
-            );
-            let (t2, t3) = (
-                _mm256_unpacklo_pd(q[2], q[3]),
-                _mm256_unpackhi_pd(q[2], q[3]),
-            );
-            let p = f.as_ptr().add(GROUP * i);
-            _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
-            arm!(
-                i,
-                [
-                    _mm256_permute2f128_pd::<0x20>(t0, t2),
-                    _mm256_permute2f128_pd::<0x20>(t1, t3),
-                    _mm256_permute2f128_pd::<0x31>(t0, t2),
-                    _mm256_permute2f128_pd::<0x31>(t1, t3),
-                ]
-            );
+        } else {
+            let co = passes.map(|p| &p.coef[..arms]);
+            for i in 0..arms {
+                let ld = |c: usize| co[c].as_ptr().add(i) as *const f64;
+                let q = [
+                    _mm256_loadu_pd(ld(0)),
+                    _mm256_loadu_pd(ld(1)),
+                    _mm256_loadu_pd(ld(2)),
+                    _mm256_loadu_pd(ld(3)),
+                ];
+                // [a0 a1 db0 db1], [cg0 cg1 dc0 dc1], and the same of 2, 3.
+                let (t0, t1) = (
+                    _mm256_unpacklo_pd(q[0], q[1]),
+                    _mm256_unpackhi_pd(q[0], q[1]),
+                );
+                let (t2, t3) = (
+                    _mm256_unpacklo_pd(q[2], q[3]),
+                    _mm256_unpackhi_pd(q[2], q[3]),
+                );
+                let p = f.as_ptr().add(GROUP * i);
+                _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
+                arm!(
+                    i,
+                    [
+                        _mm256_permute2f128_pd::<0x20>(t0, t2),
+                        _mm256_permute2f128_pd::<0x20>(t1, t3),
+                        _mm256_permute2f128_pd::<0x31>(t0, t2),
+                        _mm256_permute2f128_pd::<0x31>(t1, t3),
+                    ]
+                );
+            }
         }
         let d = _mm256_add_pd(_mm256_mul_pd(ds, s_db), _mm256_mul_pd(inv_s, s_dc));
         [d, s_h, s_e]

@@ -175,8 +175,10 @@ pub struct RampScales<'a> {
 }
 
 impl RampScales<'_> {
-    /// The same scales everywhere along the ramp: `scales` itself.
-    pub fn fixed(scales: &[f64]) -> RampScales<'_> {
+    /// The same scales everywhere along the ramp: `scales` itself (the
+    /// tests' way to ramp to given scales).
+    #[cfg(test)]
+    pub(crate) fn fixed(scales: &[f64]) -> RampScales<'_> {
         RampScales {
             from: scales,
             to: scales,
@@ -860,7 +862,9 @@ impl Chain {
         let slow_col = self.slow_sums[0];
         {
             // Every array cut to whole groups of four up front: no index
-            // check inside a group.
+            // check inside a group (but the ramp's scales, read through
+            // `RampScales::at`: this is the portable code and the AVX
+            // build's last n % 4 columns).
             let (sc, isc) = (&mut self.scale[..n], &mut self.inv_scale[..n]);
             let (u, g, w) = (&self.u[..n], &self.g_col[..n], &mut self.w_col[..n]);
             let (hc, kc, total) = (
