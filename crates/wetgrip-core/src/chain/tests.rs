@@ -29,7 +29,8 @@ fn flat(length_m: f64) -> PreparedProfile {
     }
 }
 
-fn synthetic(length_m: f64, dx_m: f64, seed: u64) -> PreparedProfile {
+/// A self-affine profile (the tests' road; also the road module's).
+pub(super) fn synthetic(length_m: f64, dx_m: f64, seed: u64) -> PreparedProfile {
     let n = (length_m / dx_m) as usize + 1;
     let s = SelfAffine {
         n,

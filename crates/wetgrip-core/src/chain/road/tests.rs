@@ -1,21 +1,5 @@
 use super::*;
-use crate::texture::synth::SelfAffine;
-use crate::texture::Profile;
-
-fn profile(length_m: f64, dx_m: f64) -> PreparedProfile {
-    let n = (length_m / dx_m) as usize + 1;
-    let h = SelfAffine {
-        n,
-        dx_m,
-        hurst: 0.8,
-        rolloff_wavelength_m: 5e-3,
-        rms_m: 0.5e-3,
-        seed: 17,
-    }
-    .generate();
-    let p = Profile::from_pairs((0..n).map(|i| i as f64 * dx_m).collect(), h).unwrap();
-    PreparedProfile::new(&p, 0.1).unwrap()
-}
+use crate::chain::tests::synthetic;
 
 /// The heights `fill` interpolates where the nodes fall between grid
 /// points are bitwise the same in its AVX build (strides between 2 and 3
@@ -28,7 +12,7 @@ fn the_road_fill_avx_build_is_bitwise_its_portable_build() {
     if !crate::chain::arm::simd_available() {
         eprintln!("no AVX and FMA here: both runs take the portable code");
     }
-    let p = profile(20e-3, 10e-6);
+    let p = synthetic(20e-3, 10e-6, 17);
     let dx = 3.3e-6;
     for (stride, nodes) in [(2.00046, 3001), (2.5, 302), (2.9, 57), (1.7, 100)] {
         let step = dx / stride;
