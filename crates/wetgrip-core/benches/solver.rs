@@ -98,7 +98,7 @@ fn main() {
                     dt_s: dt_p,
                     integrator: ga,
                     max_iterations: 100,
-                    two_threads: false,
+                    helper: None,
                 },
                 &w,
                 RimDrive::Load(force),
@@ -116,7 +116,7 @@ fn main() {
         dt_s: dt,
         integrator: ga,
         max_iterations: 100,
-        two_threads: false,
+        helper: None,
     };
     let steps = 400;
     let mut iterations = 0;

@@ -93,6 +93,7 @@ pub mod plots {
 #[doc(hidden)]
 pub mod internals {
     pub use crate::chain::full::FullSystem;
+    pub use crate::chain::helper::Helper;
     pub use crate::chain::integrator::GenAlpha;
     pub use crate::chain::model::ChainModel;
     pub use crate::chain::road::Road;

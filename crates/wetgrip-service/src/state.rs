@@ -160,7 +160,8 @@ pub struct AppState {
     /// The Host values requests may carry.
     pub hosts: std::collections::HashSet<String>,
     /// Cores that idle workers lend to the units running here: a running
-    /// unit's step borrows one to update its links on a second thread, so
+    /// unit borrows one, step after step, to update its links on a helper
+    /// thread, so
     /// the last unit of a job does not run on one core while the others
     /// wait (the numbers do not depend on it).
     pub cores: Arc<wetgrip_core::Cores>,

@@ -159,8 +159,9 @@ pub async fn worker(state: Arc<AppState>, index: usize) {
     tracing::info!(worker = index, "worker stopped");
 }
 
-/// Takes back the core this worker lent, waiting for the step that
-/// borrowed it (if any) to end: a step holds a lent core for one step only.
+/// Takes back the core this worker lent, waiting for the velocity that
+/// borrowed it (if any) to give it back: it does at its next step's start
+/// (within a step's time, under a millisecond at the defaults).
 async fn take_back_core(state: &AppState) {
     let _waiting = state.cores.want_back();
     while !state.cores.withdraw() {

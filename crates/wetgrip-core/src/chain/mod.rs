@@ -24,6 +24,7 @@
 pub mod arm;
 mod friction;
 pub mod full;
+pub mod helper;
 pub mod integrator;
 pub mod model;
 mod passes;
@@ -102,11 +103,12 @@ pub struct ChainSettings {
     /// 1 / [`arm::SLOW_XI`], its force then off by at most 4.5e-6 of
     /// c_i max|u| (the arms get their state back as heating shortens them).
     pub lump_slow_arms: bool,
-    /// Least EREs at which a step borrows an idle core for its link pass
-    /// (20,000): the helper thread is spawned per step, about 50 us, which
-    /// a smaller chain's link pass does not pay back (measured on a 2-core
-    /// EPYC: N = 10,000 took 18 % longer with the core than without,
-    /// N = 30,000 7 % less time).
+    /// Least EREs at which a velocity borrows an idle core for its link
+    /// passes (3,000), run on a helper thread kept for the velocity
+    /// ([`helper::Helper`]). Measured on a 2-core EPYC, one velocity at
+    /// 3 m/s with the core against without: N = 3,000 0.71 s against
+    /// 0.86 s, N = 10,000 2.05 s against 2.50 s; N = 1,000 gained nothing
+    /// (0.39 s both).
     pub lend_min_elements: usize,
 }
 
@@ -135,7 +137,7 @@ impl Default for ChainSettings {
             max_active_set_iterations: 100,
             shape_points: run::SHAPE_POINTS,
             lump_slow_arms: true,
-            lend_min_elements: 20_000,
+            lend_min_elements: 3_000,
         }
     }
 }

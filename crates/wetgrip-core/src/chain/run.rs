@@ -2,6 +2,7 @@
 //! module and the friction module from its end state (MODEL.md 4, 5, 7),
 //! and the parallel run over velocities.
 
+use super::helper::Helper;
 use super::integrator::GenAlpha;
 use super::model::ChainModel;
 use super::road::Road;
@@ -13,6 +14,7 @@ use super::{friction, penetration};
 use super::{invalid, ChainError, ChainSettings, Conditions, VelocityResult};
 use crate::material::Material;
 use crate::texture::PreparedProfile;
+use std::cell::RefCell;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Mutex;
 
@@ -371,12 +373,25 @@ pub(super) struct Velocity<'a> {
     pub(super) control: &'a Control<'a>,
     /// Idle cores a step may borrow.
     pub(super) cores: &'a Cores,
+    /// The core this velocity holds and the thread it runs on.
+    pub(super) lent: RefCell<Lent<'a>>,
+}
+
+/// A velocity's borrowed core: the lease and the helper thread that works
+/// on it. The helper is started with the first lease and kept, parked,
+/// while the velocity holds none.
+#[derive(Default)]
+pub(super) struct Lent<'a> {
+    lease: Option<CoreLease<'a>>,
+    helper: Option<Helper>,
 }
 
 impl Velocity<'_> {
-    /// One step of `chain` on `table`, borrowing an idle core for the link
-    /// pass when there is one and the chain is long enough to gain by it
-    /// ([`ChainSettings::lend_min_elements`]).
+    /// One step of `chain` on `table`, on an idle core's helper thread too
+    /// when there is one and the chain is long enough to gain by it
+    /// ([`ChainSettings::lend_min_elements`]). The velocity keeps a core
+    /// from step to step and gives it back at the next step's start when a
+    /// lender waits for it ([`Cores::want_back`]).
     pub(super) fn step(
         &self,
         chain: &mut Chain,
@@ -385,10 +400,28 @@ impl Velocity<'_> {
         drive: RimDrive,
         dt_s: f64,
     ) -> Result<StepOutcome, StepFailure> {
-        let lease = if self.model.n >= self.s.lend_min_elements {
-            self.cores.take()
-        } else {
-            None
+        let mut lent = self.lent.borrow_mut();
+        if self.model.n >= self.s.lend_min_elements {
+            if lent.lease.is_some() && self.cores.is_wanted() {
+                lent.lease = None;
+            }
+            if lent.lease.is_none() {
+                lent.lease = self.cores.take();
+            }
+            if lent.lease.is_some() && lent.helper.is_none() {
+                // Without a thread to run on, the core goes back unused.
+                lent.helper = Helper::new().ok();
+                if lent.helper.is_none() {
+                    lent.lease = None;
+                }
+            }
+        }
+        let helper = match &*lent {
+            Lent {
+                lease: Some(_),
+                helper: Some(h),
+            } => Some(h),
+            _ => None,
         };
         #[cfg(test)]
         let before = STEP_HOOK.with(|h| h.get()).map(|hook| {
@@ -404,7 +437,7 @@ impl Velocity<'_> {
                 dt_s,
                 integrator: self.integrator,
                 max_iterations: self.s.max_active_set_iterations,
-                two_threads: lease.is_some(),
+                helper,
             },
             w,
             drive,
@@ -512,6 +545,12 @@ impl Cores {
         }
     }
 
+    /// Whether a lender waits for its core ([`Cores::want_back`]): a
+    /// velocity holding a lease gives it back.
+    pub fn is_wanted(&self) -> bool {
+        self.wanted.load(Ordering::Acquire) > 0
+    }
+
     /// Borrows an idle core if there is one and no lender is waiting for
     /// its own back.
     pub fn take(&self) -> Option<CoreLease<'_>> {
@@ -609,6 +648,7 @@ pub fn run_velocity_on(
         f_n: c.pressure_pa * l,
         control,
         cores,
+        lent: RefCell::default(),
     };
     let mut w = vec![0.0; velocity.model.n];
     velocity.road.fill(0, &mut w);

@@ -5,6 +5,7 @@
 // The node arrays are index-parallel.
 #![allow(clippy::needless_range_loop)]
 
+use super::helper::Helper;
 use super::integrator::GenAlpha;
 use super::model::ChainModel;
 use super::passes::{ColumnPass, LinkPass};
@@ -26,8 +27,9 @@ pub struct StepParams<'a> {
     pub integrator: GenAlpha,
     /// Most active-set solves before the step fails.
     pub max_iterations: usize,
-    /// Run the link pass on a second thread.
-    pub two_threads: bool,
+    /// A second thread for the link pass (the column pass runs on the
+    /// caller's); the numbers do not depend on it.
+    pub helper: Option<&'a Helper>,
 }
 
 /// How the rim is driven in a step.
@@ -120,7 +122,7 @@ impl Chain {
             dt_s: dt,
             ref integrator,
             max_iterations,
-            two_threads,
+            helper,
         } = *params;
         let ga = integrator;
         assert_eq!(
@@ -416,12 +418,8 @@ impl Chain {
             g: &mut self.g_link,
             slow: (self.slow > 0).then_some(self.slow_sums[1]),
         };
-        let (col, (diss_link, soft_link)) = if two_threads {
-            std::thread::scope(|sc| {
-                let l = sc.spawn(move || links.run());
-                let c = columns.run();
-                (c, l.join().expect("the link pass does not panic"))
-            })
+        let (col, (diss_link, soft_link)) = if let Some(helper) = helper {
+            helper.join(move || columns.run(), move || links.run())
         } else {
             (columns.run(), links.run())
         };

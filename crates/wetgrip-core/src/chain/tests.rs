@@ -115,7 +115,7 @@ fn single_ere_harmonic_dissipation_matches_loss_modulus() {
                     dt_s,
                     integrator: ga,
                     max_iterations: 10,
-                    two_threads: false,
+                    helper: None,
                 },
                 &[w],
                 rim,
@@ -267,6 +267,7 @@ fn structured_matches_full(inertia: bool) {
     chain.refresh_history(&model, &table);
     let mut full = FullSystem::new(n, model.arms()).unwrap();
     let f_n = 0.2e6 * n as f64 * s.spacing_m;
+    let helper = crate::chain::helper::Helper::new().unwrap();
     let mut compared = 0;
     let mut contacts = 0;
     for k in 1..=60 {
@@ -287,7 +288,7 @@ fn structured_matches_full(inertia: bool) {
                     dt_s: dt,
                     integrator: ga,
                     max_iterations: 100,
-                    two_threads: k % 2 == 0,
+                    helper: (k % 2 == 0).then_some(&helper),
                 },
                 &w,
                 drive,
@@ -936,6 +937,56 @@ fn a_lent_core_is_taken_back_only_between_steps() {
     drop(waiting);
     cores.release();
     assert!(cores.take().is_some(), "lendable again");
+}
+
+/// A velocity keeps a lent core (and its helper thread) from step to step,
+/// gives it back at the next step's start once its lender wants it, and
+/// computes the same numbers as without it.
+#[test]
+fn a_velocity_keeps_a_lent_core_until_its_lender_wants_it_back() {
+    use super::run::{run_velocity_on, Cores};
+    use std::cell::RefCell;
+    let m = Material::builtin();
+    let s = ChainSettings {
+        elements: 400,
+        spacing_m: 10e-6,
+        slide_m: 0.3e-3,
+        windows: 3,
+        lend_min_elements: 0,
+        ..ChainSettings::default()
+    };
+    let p = synthetic(30e-3, 5e-6, 11);
+    let c = Conditions {
+        velocity_m_s: 3.0,
+        temperature_k: T20,
+        pressure_pa: 0.2e6,
+    };
+    let alone = run_velocity(&p, &m, &s, &c, &Control::default(), &mut |_, _, _| {}).unwrap();
+    let cores = Cores::new(1);
+    let waiting = RefCell::new(None);
+    let (mut held, mut wanted_at, mut back_at) = (0, 0, None);
+    let mut on_step = |stage: Stage, k: usize, _: usize| {
+        if stage != Stage::Friction || back_at.is_some() {
+            return;
+        }
+        if waiting.borrow().is_none() {
+            // Between steps the velocity still holds the core.
+            assert!(cores.take().is_none(), "held after step {k}");
+            held += 1;
+            if held == 5 {
+                *waiting.borrow_mut() = Some(cores.want_back());
+                wanted_at = k;
+            }
+        } else if cores.withdraw() {
+            back_at = Some(k);
+        }
+    };
+    let lent = run_velocity_on(&p, &m, &s, &c, &Control::default(), &mut on_step, &cores).unwrap();
+    drop(waiting);
+    assert_eq!(held, 5);
+    // The step after the want is the first without the core.
+    assert_eq!(back_at, Some(wanted_at + 1));
+    assert_eq!(lent, alone, "the same numbers with the helper");
 }
 
 /// The flash-layer update compiled for AVX (`Thermal::apply`) gives

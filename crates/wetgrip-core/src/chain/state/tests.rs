@@ -63,7 +63,7 @@ fn ramp_scales(rng: &mut SplitMix64, n: usize, stay_every: usize) -> Vec<f64> {
 fn step_params<'a>(
     model: &'a ChainModel,
     table: &'a ArmTable,
-    two_threads: bool,
+    helper: Option<&'a crate::chain::helper::Helper>,
 ) -> crate::chain::step::StepParams<'a> {
     crate::chain::step::StepParams {
         model,
@@ -71,7 +71,7 @@ fn step_params<'a>(
         dt_s: 2e-6,
         integrator: crate::chain::integrator::GenAlpha::new(0.8),
         max_iterations: 50,
-        two_threads,
+        helper,
     }
 }
 
@@ -239,11 +239,12 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow: usize) {
     // The road far below: no contact, the rim held where it is.
     let w = vec![-1.0; n];
     let drive = RimDrive::Position(chain.rim);
+    let helper = crate::chain::helper::Helper::new().unwrap();
     let run = |mut c: Chain, lazy: bool, two_threads: bool| {
         // Settled before the step: the scaling made in a pass of its own.
         let soft = c.ramp_rescale(&model, RampScales::fixed(&scales));
         let soft = if lazy { soft } else { soft + c.settle_ramp() };
-        let params = step_params(&model, &table, two_threads);
+        let params = step_params(&model, &table, two_threads.then_some(&helper));
         let out = c.step(&params, &w, drive).unwrap();
         assert!(!c.ramp.pending);
         (c, soft + out.softening, out)
@@ -327,7 +328,7 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize) {
         .map(|j| if j % 3 == 0 { chain.y[j] + 1e-4 } else { -1.0 })
         .collect();
     let drive = RimDrive::Position(chain.rim - 1e-5);
-    let params = step_params(&model, &table, false);
+    let params = step_params(&model, &table, None);
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     for ramp in [false, true] {
         let run = |portable: bool| {

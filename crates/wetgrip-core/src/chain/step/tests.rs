@@ -59,7 +59,7 @@ fn local_resolves_equal_a_solve_from_scratch() {
                     dt_s: 1e-6,
                     integrator: ga,
                     max_iterations: 100,
-                    two_threads: false,
+                    helper: None,
                 },
                 &w,
                 RimDrive::Load(force),
