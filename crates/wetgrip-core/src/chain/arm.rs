@@ -652,15 +652,17 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
                     ]
                 }};
             }
-            let mut i = 0;
-            while i + 2 <= arms {
+            // Counted in pairs (one induction variable: a loop test of
+            // i + 2 <= arms cost three instructions more per pair).
+            for k in 0..arms / 2 {
+                let i = 2 * k;
                 let p = f.as_ptr().add(GROUP * i);
                 _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
                 arm!(i, coef!(i));
                 arm!(i + 1, coef!(i + 1));
-                i += 2;
             }
-            if i < arms {
+            if arms % 2 == 1 {
+                let i = arms - 1;
                 let p = f.as_ptr().add(GROUP * i);
                 _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
                 arm!(i, coef!(i));

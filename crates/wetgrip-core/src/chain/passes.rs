@@ -168,6 +168,8 @@ impl ColumnPass<'_> {
             // SAFETY: AVX and FMA are present (the caller's contract); every
             // load and store is of four values inside the sliced arrays
             // (j + 4 <= n), unaligned.
+            // four_blocks takes each group's forces without a check.
+            assert!(f.len() >= whole * stride, "the arm state holds every group");
             unsafe {
                 let (vrim, vl0) = (_mm256_set1_pd(rim), _mm256_set1_pd(l0));
                 let (mut vdiss, mut vforce) = (_mm256_setzero_pd(), _mm256_setzero_pd());
@@ -387,6 +389,8 @@ impl LinkPass<'_> {
             // SAFETY: AVX and FMA are present (the caller's contract); every
             // load and store is of four values inside the sliced arrays
             // (j + 4 <= nl, and y, y_new have nl + 1), unaligned.
+            // four_blocks takes each group's forces without a check.
+            assert!(f.len() >= whole * stride, "the arm state holds every group");
             unsafe {
                 let (vratio, vinv_ratio) = (_mm256_set1_pd(ratio), _mm256_set1_pd(inv_ratio));
                 let mut vdiss = _mm256_setzero_pd();
@@ -507,7 +511,8 @@ struct Four<'a, 't> {
 /// factors.
 ///
 /// # Safety
-/// The CPU must have AVX and FMA, and j + 4 blocks must be in the arrays.
+/// The CPU must have AVX and FMA, and blocks j..j + 4 must be in the
+/// arrays (their forces in `f`, which is not checked here).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
@@ -527,11 +532,16 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
     // SAFETY: passed on from the caller.
     unsafe {
         let mut rows = [*row; 4];
-        let four = &b.bins[j..j + 4];
-        // Most groups lie in the last group's bin: one compare of the four.
-        let same = if four == [*bin; 4] {
+        // Most groups lie in the last group's bin: one compare of the four
+        // in a register (the four u32 are in `bins`: j + 4 <= its length).
+        let in_bin = _mm_movemask_epi8(_mm_cmpeq_epi32(
+            _mm_loadu_si128(b.bins.as_ptr().add(j) as *const __m128i),
+            _mm_set1_epi32(*bin as i32),
+        )) == 0xFFFF;
+        let same = if in_bin {
             true
         } else {
+            let four = &b.bins[j..j + 4];
             for c in 0..4 {
                 if four[c] != *bin {
                     *bin = four[c];
@@ -548,7 +558,9 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
         } else {
             _mm256_set1_pd(1.0)
         };
-        let group = &mut b.f[j * b.stride..(j + 4) * b.stride];
+        // The caller checked that every group's forces are in `f`.
+        let group =
+            std::slice::from_raw_parts_mut(b.f.as_mut_ptr().add(j * b.stride), GROUP * b.stride);
         let passes = rows.map(|r| &r.column);
         let [kd, kh, ke] = if same {
             arm::group_avx::<RAMP, true>(passes, group, ds, sds, inv_k, r, b.inv_c)
