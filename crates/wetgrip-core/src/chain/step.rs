@@ -446,22 +446,17 @@ impl Chain {
             &self.ws.fc_prev[..n],
             &self.ws.w_prev[..n],
         );
-        // Four rows at a time on slices of four (the partial sums stay in
-        // registers, not in memory between rows), the force chosen without
-        // a branch, the new heights kept as the loop reads them (no copy
-        // of its own); the same operations per row, the same sums.
-        // (A macro, not a closure: a closure this long is not inlined, and
-        // a closure does not inherit the step's target features.)
+        // Four rows at a time on arrays of four (the partial sums stay in
+        // registers, not in memory between rows; arrays, not slices, so the
+        // compiler knows the four and puts them in one register), the force
+        // chosen without a branch, the new heights kept as the loop reads
+        // them (no copy of its own); the same operations per row, the same
+        // sums. (A macro, not a closure: a closure this long is not
+        // inlined, and a closure does not inherit the step's target
+        // features.)
         macro_rules! contact {
-            ($r:expr) => {{
-                let r = $r;
-                let (fc, w, wn, y) = (
-                    &mut fc[r.clone()],
-                    &mut w[r.clone()],
-                    &w_new[r.clone()],
-                    &y[r.clone()],
-                );
-                let (a, fp, wp) = (&active[r.clone()], &fc_prev[r.clone()], &w_prev[r]);
+            ($fc:expr, $w:expr, $wn:expr, $y:expr, $a:expr, $fp:expr, $wp:expr) => {{
+                let (fc, w, wn, y, a, fp, wp) = ($fc, $w, $wn, $y, $a, $fp, $wp);
                 for l in 0..fc.len() {
                     w[l] = wn[l];
                     let f = c_asp * (wn[l] - y[l]);
@@ -471,10 +466,25 @@ impl Chain {
             }};
         }
         let whole = n - n % 4;
-        for j in (0..whole).step_by(4) {
-            contact!(j..j + 4);
+        let (fc4, fc_t) = fc.as_chunks_mut::<4>();
+        let (w4, w_t) = w.as_chunks_mut::<4>();
+        let (wn4, wn_t) = w_new.as_chunks::<4>();
+        let (y4, y_t) = y.as_chunks::<4>();
+        let (a4, a_t) = active.as_chunks::<4>();
+        let (fp4, fp_t) = fc_prev.as_chunks::<4>();
+        let (wp4, wp_t) = w_prev.as_chunks::<4>();
+        for k in 0..whole / 4 {
+            contact!(
+                &mut fc4[k],
+                &mut w4[k],
+                &wn4[k],
+                &y4[k],
+                &a4[k],
+                &fp4[k],
+                &wp4[k]
+            );
         }
-        contact!(whole..n);
+        contact!(fc_t, w_t, wn_t, y_t, a_t, fp_t, wp_t);
         let road_work = (part[0] + part[1]) + (part[2] + part[3]);
         if m > 0.0 {
             self.update_internal_forces(model);
