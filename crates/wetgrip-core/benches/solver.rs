@@ -1,7 +1,9 @@
 //! `cargo bench --bench solver`: the structured step's cost per ERE, arm and
 //! step, the faer full-system step at the same size and the ratio, and the
 //! wall times of a small job, the same with 8 patches, and the paper-default
-//! single-patch job with its peak RSS. Pass `--quick` to skip the paper-default job.
+//! single-patch job with its peak RSS; the structured step also with its
+//! link passes on a second core (a lent core's helper). Pass `--quick` to
+//! skip the paper-default job.
 
 use std::time::Instant;
 use wetgrip_core::example;
@@ -138,6 +140,43 @@ fn main() {
         per_step / (n * arms) as f64 * 1e9,
         iterations as f64 / steps as f64
     );
+
+    // The same steps from the same state with the link passes on a helper
+    // thread (what a velocity does on a lent core): the same numbers.
+    if std::thread::available_parallelism().map_or(1, |n| n.get()) >= 2 {
+        let helper = wetgrip_core::internals::Helper::new().unwrap();
+        let two = StepParams {
+            helper: Some(&helper),
+            ..friction
+        };
+        let mut lent = before_full.clone();
+        let (mut d1, mut d2) = (0.0, 0.0);
+        let mut one = before_full.clone();
+        for k in 1..=20 {
+            road.fill(k, &mut w);
+            d1 += one
+                .step(&friction, &w, RimDrive::Load(f_n))
+                .unwrap()
+                .dissipation;
+            d2 += lent
+                .step(&two, &w, RimDrive::Load(f_n))
+                .unwrap()
+                .dissipation;
+        }
+        assert_eq!(d1.to_bits(), d2.to_bits(), "the helper changes no number");
+        let mut lent = before_full.clone();
+        let t = Instant::now();
+        for k in 1..=steps {
+            road.fill(k, &mut w);
+            lent.step(&two, &w, RimDrive::Load(f_n)).unwrap();
+        }
+        let per_step_two = t.elapsed().as_secs_f64() / steps as f64;
+        println!(
+            "the same step with its link passes on a second core (the helper a lone velocity borrows): {:.3} ms per step ({:.2} of one core's)",
+            per_step_two * 1e3,
+            per_step_two / per_step
+        );
+    }
 
     // Jobs through the production path (`run_job`: units of work on
     // `threads` threads), each the best of a few runs where it is short.
