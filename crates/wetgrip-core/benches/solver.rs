@@ -123,13 +123,16 @@ fn main() {
     let steps = 400;
     let mut iterations = 0;
     let before_full = chain.clone();
+    // The first steps' dissipation, for the run on two cores below.
+    let (check_steps, mut check_one) = (20, 0.0);
     let t = Instant::now();
     for k in 1..=steps {
         road.fill(k, &mut w);
-        iterations += chain
-            .step(&friction, &w, RimDrive::Load(f_n))
-            .unwrap()
-            .iterations;
+        let out = chain.step(&friction, &w, RimDrive::Load(f_n)).unwrap();
+        iterations += out.iterations;
+        if k <= check_steps {
+            check_one += out.dissipation;
+        }
     }
     let per_step = t.elapsed().as_secs_f64() / steps as f64;
     println!(
@@ -143,6 +146,7 @@ fn main() {
 
     // The same steps from the same state with the link passes on a helper
     // thread (what a velocity does on a lent core): the same numbers.
+    drop(chain);
     if std::thread::available_parallelism().map_or(1, |n| n.get()) >= 2 {
         let helper = wetgrip_core::internals::Helper::new().unwrap();
         let two = StepParams {
@@ -150,27 +154,21 @@ fn main() {
             ..friction
         };
         let mut lent = before_full.clone();
-        let (mut d1, mut d2) = (0.0, 0.0);
-        let mut one = before_full.clone();
-        for k in 1..=20 {
-            road.fill(k, &mut w);
-            d1 += one
-                .step(&friction, &w, RimDrive::Load(f_n))
-                .unwrap()
-                .dissipation;
-            d2 += lent
-                .step(&two, &w, RimDrive::Load(f_n))
-                .unwrap()
-                .dissipation;
-        }
-        assert_eq!(d1.to_bits(), d2.to_bits(), "the helper changes no number");
-        let mut lent = before_full.clone();
+        let mut check_two = 0.0;
         let t = Instant::now();
         for k in 1..=steps {
             road.fill(k, &mut w);
-            lent.step(&two, &w, RimDrive::Load(f_n)).unwrap();
+            let out = lent.step(&two, &w, RimDrive::Load(f_n)).unwrap();
+            if k <= check_steps {
+                check_two += out.dissipation;
+            }
         }
         let per_step_two = t.elapsed().as_secs_f64() / steps as f64;
+        assert_eq!(
+            check_one.to_bits(),
+            check_two.to_bits(),
+            "the helper changes no number"
+        );
         println!(
             "the same step with its link passes on a second core (the helper a lone velocity borrows): {:.3} ms per step ({:.2} of one core's)",
             per_step_two * 1e3,

@@ -122,9 +122,9 @@ impl Helper {
         }
         let finish = Finish { shared, number };
         let mine = here();
+        // After this wait the helper has made its last use of `task`, so
+        // `out` may be read.
         drop(finish);
-        // `task` (and its borrows) ends here, after the helper's last use.
-        let _ = task;
         match out.expect("the helper ran the task") {
             Ok(theirs) => (mine, theirs),
             Err(panic) => resume_unwind(panic),
