@@ -161,7 +161,8 @@ pub async fn worker(state: Arc<AppState>, index: usize) {
 
 /// Takes back the core this worker lent, waiting for the velocity that
 /// borrowed it (if any) to give it back: it does at its next step's start
-/// (within a step's time, under a millisecond at the defaults).
+/// (within about a step's time, 0.6-1.3 ms at the defaults) or at the end
+/// of a module.
 async fn take_back_core(state: &AppState) {
     let _waiting = state.cores.want_back();
     while !state.cores.withdraw() {

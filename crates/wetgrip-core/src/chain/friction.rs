@@ -181,6 +181,7 @@ pub(super) fn run(
             book = WindowBook::new(step, energy_end);
         }
     }
+    v.give_back_core();
     Ok(friction_result(
         &chain, model, c, windows, total_diss, n_s, dt, max_it, it_sum,
     ))

@@ -1,27 +1,28 @@
 //! A second thread for one velocity's steps, so a velocity left running
 //! alone uses a lent core every step (issue 15: both cores on the critical
 //! path). It is started once, when the velocity first borrows a core, and
-//! waits spinning between tasks: handing a task over costs a cache line's
-//! round trip between the cores instead of a thread's spawn (about 50 us on
-//! this machine's EPYC, a third of the link pass it used to carry).
+//! spins between tasks for up to [`SPIN`] before it parks: handing a task
+//! over costs a cache line's round trip between the cores instead of a
+//! thread's spawn (about 50 us on this machine's EPYC, a third of the link
+//! pass it used to carry). [`Helper::rest`] parks it at once, for a core
+//! given back.
 //!
 //! The tasks borrow the step's arrays, so [`Helper::join`] erases their
 //! lifetime and waits for the task's end before it returns, on every path
 //! (a panic of either half included): the borrow outlives the task, as in
 //! [`std::thread::scope`].
 
-use std::cell::UnsafeCell;
-use std::marker::PhantomData;
+use std::cell::{Cell, UnsafeCell};
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// How long the helper spins for the next task before it parks: longer
-/// than the gap between two steps' tasks at N = 30,000 (about 0.5 ms), so
-/// a running velocity never wakes a sleeping thread; short enough that a
-/// core given back is free soon after.
-const SPIN: Duration = Duration::from_millis(2);
+/// than the gap between two steps' tasks at N = 30,000 (0.5-1.3 ms), so a
+/// stepping velocity wakes no sleeping thread but after its rare longer
+/// pauses (a report window's close, a table rebuilt).
+pub const SPIN: Duration = Duration::from_millis(2);
 
 /// A task as the helper sees it: its lifetime erased (see [`Helper::join`]).
 type Task = *mut (dyn FnMut() + Send + 'static);
@@ -34,6 +35,8 @@ struct Shared {
     done: AtomicU64,
     /// The helper is parked or about to park (it is unparked on a post).
     sleeping: AtomicBool,
+    /// Park now instead of spinning (set by [`Helper::rest`], cleared by a post).
+    rest: AtomicBool,
     /// The helper is to end.
     quit: AtomicBool,
     /// The task posted: written before `posted` moves on, read after it
@@ -41,10 +44,12 @@ struct Shared {
     task: UnsafeCell<Option<Task>>,
 }
 
-// SAFETY: `task` is written by the posting thread only while the helper
-// waits for a new number (before the Release store of `posted`) and taken
-// by the helper only after its Acquire load saw that number; the raw
-// pointer is run once, on the helper, while the poster waits for `done`.
+// SAFETY: `task` is written by the one posting thread (`Helper` is
+// `!Sync`, and a `join` inside a `join` runs inline, never posts) only
+// after `done` showed the last task finished, before the Release store of
+// `posted`; the helper takes it only after its Acquire load saw that
+// number, and runs it once while the poster runs its own half and then
+// waits for `done`.
 unsafe impl Sync for Shared {}
 // SAFETY: as above; the pointer's target is `Send`.
 unsafe impl Send for Shared {}
@@ -54,8 +59,9 @@ unsafe impl Send for Shared {}
 pub struct Helper {
     shared: Arc<Shared>,
     thread: Option<std::thread::JoinHandle<()>>,
-    /// One poster: `join` from one thread at a time (`!Sync`).
-    _one_poster: PhantomData<std::cell::Cell<()>>,
+    /// A `join` is running on this thread (a `join` inside it runs inline).
+    /// Also makes `Helper` `!Sync`: one posting thread.
+    busy: Cell<bool>,
 }
 
 impl std::fmt::Debug for Helper {
@@ -74,6 +80,7 @@ impl Helper {
             posted: AtomicU64::new(0),
             done: AtomicU64::new(0),
             sleeping: AtomicBool::new(false),
+            rest: AtomicBool::new(false),
             quit: AtomicBool::new(false),
             task: UnsafeCell::new(None),
         });
@@ -84,19 +91,25 @@ impl Helper {
         Ok(Helper {
             shared,
             thread: Some(thread),
-            _one_poster: PhantomData,
+            busy: Cell::new(false),
         })
     }
 
     /// Runs `here` on this thread and `there` on the helper at the same
-    /// time, and returns both results when both have ended. A panic of
-    /// either is resumed here after both have ended.
+    /// time, and returns both results when both have ended. When one
+    /// panics, its panic is resumed here after both have ended (`here`'s
+    /// when both do). Called inside another `join`'s `here`, it runs both
+    /// halves here, one after the other.
     pub fn join<A, B, RA, RB>(&self, here: A, there: B) -> (RA, RB)
     where
         A: FnOnce() -> RA,
         B: FnOnce() -> RB + Send,
         RB: Send,
     {
+        if self.busy.replace(true) {
+            return (here(), there());
+        }
+        let _idle = Idle(&self.busy);
         let mut there = Some(there);
         let mut out: Option<std::thread::Result<RB>> = None;
         let mut task = || {
@@ -111,16 +124,17 @@ impl Helper {
         let long: Task = unsafe { std::mem::transmute(short) };
         let shared = &*self.shared;
         let number = shared.posted.load(Ordering::Relaxed) + 1;
-        // SAFETY: the helper has finished the last task (every join waits
-        // for it) and reads the slot only after seeing `number`.
+        shared.rest.store(false, Ordering::Relaxed);
+        // SAFETY: the helper has finished the last task (every posting
+        // join waited for it) and reads the slot only after seeing `number`.
         unsafe { *shared.task.get() = Some(long) };
         shared.posted.store(number, Ordering::SeqCst);
+        let finish = Finish { shared, number };
         if shared.sleeping.load(Ordering::SeqCst) {
             if let Some(t) = &self.thread {
                 t.thread().unpark();
             }
         }
-        let finish = Finish { shared, number };
         let mine = here();
         // After this wait the helper has made its last use of `task`, so
         // `out` may be read.
@@ -129,6 +143,21 @@ impl Helper {
             Ok(theirs) => (mine, theirs),
             Err(panic) => resume_unwind(panic),
         }
+    }
+
+    /// Parks the helper now instead of after [`SPIN`] (the next `join`
+    /// wakes it): for a core given back to its lender.
+    pub fn rest(&self) {
+        self.shared.rest.store(true, Ordering::Relaxed);
+    }
+}
+
+/// Clears `Helper::busy` when a posting `join` ends, by return or unwinding.
+struct Idle<'a>(&'a Cell<bool>);
+
+impl Drop for Idle<'_> {
+    fn drop(&mut self) {
+        self.0.set(false);
     }
 }
 
@@ -141,7 +170,7 @@ struct Finish<'a> {
 impl Drop for Finish<'_> {
     fn drop(&mut self) {
         let mut spins = 0u32;
-        while self.shared.done.load(Ordering::Acquire) != self.number {
+        while self.shared.done.load(Ordering::Acquire) < self.number {
             // The helper runs the task now; yield now and then in case the
             // machine has descheduled it.
             spins = spins.wrapping_add(1);
@@ -159,14 +188,15 @@ impl Drop for Helper {
         self.shared.quit.store(true, Ordering::SeqCst);
         if let Some(t) = self.thread.take() {
             t.thread().unpark();
-            // The helper catches its tasks' panics, so it ends normally.
+            // `serve` catches every panic, so it ends normally.
             let _ = t.join();
         }
     }
 }
 
 /// The helper's loop: spin for the next task, park when none came for
-/// [`SPIN`], run each task once and say so in `done`.
+/// [`SPIN`] or when told to rest, run each task once and say so in `done`
+/// (whatever the task did: a waiting poster is never left spinning).
 fn serve(shared: &Shared) {
     let mut seen = 0u64;
     loop {
@@ -177,7 +207,8 @@ fn serve(shared: &Shared) {
                 return;
             }
             spins = spins.wrapping_add(1);
-            if !spins.is_multiple_of(64) || since.elapsed() < SPIN {
+            let resting = shared.rest.load(Ordering::Relaxed);
+            if !resting && (!spins.is_multiple_of(64) || since.elapsed() < SPIN) {
                 std::hint::spin_loop();
                 continue;
             }
@@ -196,9 +227,10 @@ fn serve(shared: &Shared) {
         // waits for `done` before it writes again or ends the task.
         let task = unsafe { (*shared.task.get()).take() };
         if let Some(task) = task {
-            // SAFETY: the task lives until `done` says `seen` (see `join`);
-            // it catches its own panic.
-            unsafe { (*task)() };
+            // SAFETY: the task lives until `done` says `seen` (see `join`).
+            // It catches its half's panic; a panic of its own (none is
+            // known) is caught here, so `done` still moves on.
+            let _ = catch_unwind(AssertUnwindSafe(|| unsafe { (*task)() }));
         }
         shared.done.store(seen, Ordering::Release);
     }

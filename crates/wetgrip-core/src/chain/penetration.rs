@@ -77,6 +77,8 @@ pub(super) fn run(
         }
         on_step(Stage::Penetration, k, pen_steps + n_s);
     }
+    // No steps until the friction module's first: a lender need not wait.
+    v.give_back_core();
     let balance = Balance::new(
         road_work,
         load_work,

@@ -378,12 +378,82 @@ pub(super) struct Velocity<'a> {
 }
 
 /// A velocity's borrowed core: the lease and the helper thread that works
-/// on it. The helper is started with the first lease and kept, parked,
-/// while the velocity holds none.
+/// on it. The helper is started with the first lease and kept, resting
+/// (parked), while the velocity holds none.
 #[derive(Default)]
 pub(super) struct Lent<'a> {
     lease: Option<CoreLease<'a>>,
     helper: Option<Helper>,
+    /// The helper thread could not be started: borrow no more cores.
+    no_thread: bool,
+    /// Whether the helper pays, measured while a core is held.
+    probe: Probe,
+}
+
+/// Steps of a probe cycle: its first [`PROBE_STEPS`] run without the
+/// helper, the next as many with it, and the rest as the faster did.
+pub(super) const PROBE_CYCLE: u32 = 1024;
+/// Steps run each way per probe cycle.
+pub(super) const PROBE_STEPS: u32 = 32;
+/// Of those, the first not timed: the link state moves between the two
+/// cores' caches and the helper wakes.
+pub(super) const PROBE_WARM: u32 = 8;
+
+/// A lent core's gain depends on the host: on this 2-core machine a
+/// velocity ran 17-26 % faster with it at some hours and 10-18 % slower
+/// at others (the second virtual core shared or far away). The velocity
+/// times its steps both ways now and then and uses the helper only while
+/// it is the faster; the numbers are the same either way.
+#[derive(Default)]
+pub(super) struct Probe {
+    /// Steps into the cycle.
+    k: u32,
+    /// The cycle's timed steps with and without the helper, s.
+    with_s: f64,
+    without_s: f64,
+    /// The last cycle's verdict (before the first: not yet timed).
+    skip_helper: bool,
+}
+
+impl Probe {
+    /// Whether this step uses the helper.
+    pub(super) fn use_helper(&self) -> bool {
+        match self.k {
+            k if k < PROBE_STEPS => false,
+            k if k < 2 * PROBE_STEPS => true,
+            _ => !self.skip_helper,
+        }
+    }
+
+    /// Books a step of `seconds` that `with` the helper or without.
+    pub(super) fn book(&mut self, with: bool, seconds: f64) {
+        if self.k < 2 * PROBE_STEPS && self.k % PROBE_STEPS >= PROBE_WARM {
+            if with {
+                self.with_s += seconds;
+            } else {
+                self.without_s += seconds;
+            }
+        }
+        self.k += 1;
+        if self.k == 2 * PROBE_STEPS {
+            self.skip_helper = self.with_s >= self.without_s;
+            (self.with_s, self.without_s) = (0.0, 0.0);
+        }
+        if self.k == PROBE_CYCLE {
+            self.k = 0;
+        }
+    }
+}
+
+impl Lent<'_> {
+    /// Gives the core back (the helper rests at once, so the core is free).
+    fn give_back(&mut self) {
+        if self.lease.take().is_some() {
+            if let Some(h) = &self.helper {
+                h.rest();
+            }
+        }
+    }
 }
 
 impl Velocity<'_> {
@@ -401,9 +471,9 @@ impl Velocity<'_> {
         dt_s: f64,
     ) -> Result<StepOutcome, StepFailure> {
         let mut lent = self.lent.borrow_mut();
-        if self.model.n >= self.s.lend_min_elements {
-            if lent.lease.is_some() && self.cores.is_wanted() {
-                lent.lease = None;
+        if self.model.n >= self.s.lend_min_elements && !lent.no_thread {
+            if self.cores.is_wanted() {
+                lent.give_back();
             }
             if lent.lease.is_none() {
                 lent.lease = self.cores.take();
@@ -412,17 +482,24 @@ impl Velocity<'_> {
                 // Without a thread to run on, the core goes back unused.
                 lent.helper = Helper::new().ok();
                 if lent.helper.is_none() {
-                    lent.lease = None;
+                    lent.no_thread = true;
+                    lent.give_back();
                 }
             }
         }
-        let helper = match &*lent {
+        let held = match &*lent {
             Lent {
                 lease: Some(_),
                 helper: Some(h),
+                ..
             } => Some(h),
             _ => None,
         };
+        let with = held.is_some() && lent.probe.use_helper();
+        let helper = held.filter(|_| with);
+        if let (Some(h), false) = (held, with) {
+            h.rest();
+        }
         #[cfg(test)]
         let before = STEP_HOOK.with(|h| h.get()).map(|hook| {
             // The state the step starts from: a pending ramp applied.
@@ -430,6 +507,7 @@ impl Velocity<'_> {
             before.settle_ramp();
             (hook, before)
         });
+        let timed = held.is_some().then(std::time::Instant::now);
         let out = chain.step(
             &StepParams {
                 model: &self.model,
@@ -442,6 +520,9 @@ impl Velocity<'_> {
             w,
             drive,
         );
+        if let Some(t) = timed {
+            lent.probe.book(with, t.elapsed().as_secs_f64());
+        }
         #[cfg(test)]
         if let (Some((hook, before)), Ok(_)) = (before, &out) {
             hook(&before, chain, &self.model, table);
@@ -451,6 +532,12 @@ impl Velocity<'_> {
 }
 
 impl Velocity<'_> {
+    /// Gives a borrowed core back, for the stretches without steps (a
+    /// module's end): the next step borrows again if a core is free.
+    pub(super) fn give_back_core(&self) {
+        self.lent.borrow_mut().give_back();
+    }
+
     /// Gives the chain's slow arms (fastest first) their state back where
     /// the next step would take the reduced time past [`super::arm::SLOW_XI`]
     /// of their relaxation time, moving the chain and `table` to the new
@@ -505,15 +592,18 @@ pub(super) fn strain_scales(model: &ChainModel, chain: &Chain, out: &mut [f64]) 
     }
 }
 
-/// Idle cores that a running velocity may borrow, a step at a time, to
-/// update its columns and links on two threads (when fewer velocities are
-/// left than threads).
+/// Idle cores that a running velocity may borrow, to update its links on a
+/// helper thread there while its columns update on its own (when fewer
+/// velocities are left than threads). A velocity keeps a core from step to
+/// step and gives it back at its next step's start once any lender waits
+/// (every holder does, and borrows again when a core is free), at each
+/// module's end, or when it ends.
 #[derive(Debug, Default)]
 pub struct Cores {
     free: AtomicUsize,
-    /// Lenders waiting to take a core back: while any waits, no step
-    /// borrows (a core returned at a step's end goes to the lender, not to
-    /// the next step).
+    /// Lenders waiting to take a core back: while any waits, no velocity
+    /// borrows (a core given back goes to the lender, not to the next
+    /// step).
     wanted: AtomicUsize,
 }
 
@@ -578,16 +668,16 @@ impl Cores {
     }
 
     /// Announces that a lender wants its core back: until the guard is
-    /// dropped no step borrows, so [`Cores::withdraw`] succeeds at the
-    /// latest when the steps holding lent cores end.
+    /// dropped no velocity borrows, so [`Cores::withdraw`] succeeds at the
+    /// latest when the velocities holding lent cores start their next step
+    /// (or end a module, or end).
     pub fn want_back(&self) -> WantBack<'_> {
         self.wanted.fetch_add(1, Ordering::AcqRel);
         WantBack(self)
     }
 
     /// Takes back a core lent with [`Cores::release`] when one is free at
-    /// the moment; false while every free core is in a step (a step returns
-    /// its core when it ends).
+    /// the moment; false while every lent core is held by a velocity.
     pub fn withdraw(&self) -> bool {
         self.grab()
     }

@@ -28,7 +28,9 @@ pub struct StepParams<'a> {
     /// Most active-set solves before the step fails.
     pub max_iterations: usize,
     /// A second thread for the link pass (the column pass runs on the
-    /// caller's); the numbers do not depend on it.
+    /// caller's); the numbers do not depend on it. (The tests' switch to
+    /// the portable code is per thread: the helper runs the AVX code where
+    /// the CPU has it.)
     pub helper: Option<&'a Helper>,
 }
 

@@ -989,6 +989,50 @@ fn a_velocity_keeps_a_lent_core_until_its_lender_wants_it_back() {
     assert_eq!(lent, alone, "the same numbers with the helper");
 }
 
+/// A held core's helper is timed against no helper each probe cycle (its
+/// first steps, after the warm-up, each way) and used for the rest of the
+/// cycle only when it was the faster.
+#[test]
+fn a_probe_uses_the_helper_only_while_it_is_faster() {
+    use super::run::{Probe, PROBE_CYCLE, PROBE_STEPS, PROBE_WARM};
+    // One cycle: `without` and `with` seconds per timed step, the warm-up
+    // steps far slower (they must not count).
+    let cycle = |p: &mut Probe, without: f64, with: f64| {
+        let mut used = Vec::new();
+        for k in 0..PROBE_CYCLE {
+            let h = p.use_helper();
+            used.push(h);
+            let warm = k % PROBE_STEPS < PROBE_WARM && k < 2 * PROBE_STEPS;
+            let t = if warm {
+                1.0
+            } else if h {
+                with
+            } else {
+                without
+            };
+            p.book(h, t);
+        }
+        used
+    };
+    let mut p = Probe::default();
+    let used = cycle(&mut p, 2e-3, 1e-3);
+    let n = PROBE_STEPS as usize;
+    assert!(used[..n].iter().all(|&h| !h), "first without");
+    assert!(used[n..2 * n].iter().all(|&h| h), "then with");
+    assert!(used[2 * n..].iter().all(|&h| h), "the helper was faster");
+    let used = cycle(&mut p, 1e-3, 2e-3);
+    assert!(used[n..2 * n].iter().all(|&h| h), "timed again each cycle");
+    assert!(
+        used[2 * n..].iter().all(|&h| !h),
+        "no helper once it is slower"
+    );
+    let used = cycle(&mut p, 2e-3, 1e-3);
+    assert!(
+        used[2 * n..].iter().all(|&h| h),
+        "and back when it pays again"
+    );
+}
+
 /// The flash-layer update compiled for AVX (`Thermal::apply`) gives
 /// bitwise the temperatures, bins and refreshed history terms of its
 /// portable build, on a chain whose EREs dissipate at random (some far

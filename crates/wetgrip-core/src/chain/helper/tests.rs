@@ -84,3 +84,34 @@ fn a_panic_here_waits_for_the_helpers_half() {
     assert!(done.load(Ordering::SeqCst), "the helper's half ended first");
     assert_eq!(helper.join(|| 3, || 4), (3, 4));
 }
+
+/// A `join` inside a `join`'s own half runs both its halves inline (it
+/// cannot post while the helper holds the outer task) and the outer join
+/// still ends.
+#[test]
+fn a_join_inside_a_join_runs_inline() {
+    let helper = Helper::new().unwrap();
+    let here = std::thread::current().id();
+    let ((inner_a, inner_b), outer) = helper.join(
+        || {
+            helper.join(
+                || std::thread::current().id(),
+                || std::thread::current().id(),
+            )
+        },
+        || 5,
+    );
+    assert_eq!((inner_a, inner_b, outer), (here, here, 5));
+    assert_eq!(helper.join(|| 1, || 2), (1, 2));
+}
+
+/// A resting helper parks at once and wakes for the next task.
+#[test]
+fn a_resting_helper_wakes_for_the_next_task() {
+    let helper = Helper::new().unwrap();
+    for k in 0..3 {
+        helper.rest();
+        std::thread::sleep(Duration::from_millis(1));
+        assert_eq!(helper.join(|| k, || k + 1), (k, k + 1));
+    }
+}
