@@ -104,16 +104,13 @@ impl Road {
                     return;
                 }
                 for (w, &(k, f)) in out.iter_mut().zip(base.iter()) {
-                    let (a, b) = (g[k as usize], g[k as usize + 1]);
-                    *w = a + f * (b - a);
+                    *w = lerp(g[k as usize], g[k as usize + 1], f);
                 }
                 return;
             }
             for (w, &(k, f)) in out.iter_mut().zip(base.iter()) {
                 let k = k as usize + shift_steps;
-                let a = self.grid[k.min(n - 1)];
-                let b = self.grid[(k + 1).min(n - 1)];
-                *w = a + f * (b - a);
+                *w = lerp(self.grid[k.min(n - 1)], self.grid[(k + 1).min(n - 1)], f);
             }
         }
     }
@@ -138,6 +135,13 @@ impl Road {
     pub fn step_m(&self) -> f64 {
         self.step_m
     }
+}
+
+/// The height a fraction `f` of the way from `a` to `b` (m): `Road::fill`'s
+/// interpolation in a cell (`fill_two_avx` makes its operations in lanes).
+#[inline(always)]
+fn lerp(a: f64, b: f64, f: f64) -> f64 {
+    a + f * (b - a)
 }
 
 /// [`Road::fill`]'s interpolation where the stride is between 2 and 3 grid
@@ -173,8 +177,7 @@ unsafe fn fill_two_avx(g: &[f64], base: &[(u32, f64)], out: &mut [f64]) {
             }
             j += 4;
         } else {
-            let (a, b) = (g[k], g[k + 1]);
-            out[j] = a + base[j].1 * (b - a);
+            out[j] = lerp(g[k], g[k + 1], base[j].1);
             j += 1;
         }
     }

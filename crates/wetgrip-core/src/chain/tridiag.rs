@@ -245,13 +245,23 @@ struct Elim<'a> {
 }
 
 impl Elim<'_> {
+    /// Row j's contact spring: `c_asp` where the road touches it, else 0.
+    #[inline(always)]
+    fn contact(&self, j: usize) -> f64 {
+        if self.active[j] {
+            self.c_asp
+        } else {
+            0.0
+        }
+    }
+
     /// Whether rows j..j + 4 have their diagonals bitwise as the last solve
     /// saw them (so, nothing carried in, their pivots stand).
     #[inline(always)]
     fn four_stand(&self, j: usize) -> bool {
         let mut same = true;
         for r in j..j + 4 {
-            let cj = if self.active[r] { self.c_asp } else { 0.0 };
+            let cj = self.contact(r);
             same &= (self.diag[r] + cj).to_bits() == self.dprev[r].to_bits();
         }
         same
@@ -277,8 +287,8 @@ impl Elim<'_> {
         carry: &mut bool,
         (pf, qf): (f64, f64),
     ) -> [f64; 4] {
-        let c0 = if self.active[j] { self.c_asp } else { 0.0 };
-        let c1 = if self.active[j + 1] { self.c_asp } else { 0.0 };
+        let c0 = self.contact(j);
+        let c1 = self.contact(j + 1);
         let (e0, e1) = (self.diag[j] + c0, self.diag[j + 1] + c1);
         let kl0 = self.kl[j];
         let (i0, i1) = if *carry
@@ -324,8 +334,8 @@ impl Elim<'_> {
         i1: f64,
         (pf, qf): (f64, f64),
     ) -> [f64; 4] {
-        let c0 = if self.active[j] { self.c_asp } else { 0.0 };
-        let c1 = if self.active[j + 1] { self.c_asp } else { 0.0 };
+        let c0 = self.contact(j);
+        let c1 = self.contact(j + 1);
         let (b0, b1) = (kl_prev * i0, self.kl[j] * i1);
         let b = b1 * b0;
         let (t0, t1) = (
@@ -355,7 +365,7 @@ impl Elim<'_> {
         carry: &mut bool,
         (pf, qf): (f64, f64),
     ) -> (f64, f64) {
-        let cj = if self.active[j] { self.c_asp } else { 0.0 };
+        let cj = self.contact(j);
         let d = self.diag[j] + cj;
         let i = if *carry || d.to_bits() != self.dprev[j].to_bits() {
             let i = 1.0 / (-(kl_prev * kl_prev)).mul_add(*i_prev, d);
