@@ -834,29 +834,8 @@ pub fn next_round(
     out
 }
 
-/// The order a batch's units start in, by index into `cost` (their work):
-/// longest first, so the unit left running alone at the end is a short one.
-/// Units of equal work (at the defaults every velocity has the same steps)
-/// go fastest velocity (`speed`, m/s) first when the rubber heats
-/// (`thermal`): the flash heating gives slow arms their state back and
-/// moves EREs between temperature bins, so a hot unit costs more (one
-/// thread, the paper defaults: 7.1 / 6.7 / 7.2 / 8.1 / 8.4 s at 0.1 / 1 /
-/// 3 / 10 / 30 m/s); otherwise they keep the batch's order.
-fn unit_order(cost: &[f64], speed: impl Fn(usize) -> f64, thermal: bool) -> Vec<usize> {
-    let mut order: Vec<usize> = (0..cost.len()).collect();
-    order.sort_by(|&a, &b| {
-        cost[b].total_cmp(&cost[a]).then_with(|| {
-            if thermal {
-                speed(b).total_cmp(&speed(a))
-            } else {
-                std::cmp::Ordering::Equal
-            }
-        })
-    });
-    order
-}
-
-/// Runs `batch` (unit indices) on `threads` threads in [`unit_order`],
+/// Runs `batch` (unit indices) on `threads` threads in
+/// [`chain::run::start_order`] of their work,
 /// returning the outcomes in the batch's order. Progress is reported over
 /// `(done, known)` units of the whole job.
 #[allow(clippy::too_many_arguments)]
@@ -880,7 +859,7 @@ fn run_units<'p>(
         .iter()
         .map(|&i| plan.unit_work(material, inputs, units[i].velocity))
         .collect();
-    let order = unit_order(
+    let order = chain::run::start_order(
         &cost,
         |i| plan.velocities_m_s[units[batch[i]].velocity],
         inputs.thermal,

@@ -751,6 +751,28 @@ pub fn run_velocity_on(
     })
 }
 
+/// The order runs start in, by index into `cost` (their estimated work):
+/// longest first, so the run left alone at the end is a short one. Runs of
+/// equal cost (at the defaults every velocity of a job has the same steps)
+/// go fastest velocity (`speed`, m/s) first when the rubber heats
+/// (`thermal`): the flash heating gives slow arms their state back and
+/// moves EREs between temperature bins, so a hot run costs more (one
+/// thread, the paper defaults: 7.1 / 6.7 / 7.2 / 8.1 / 8.4 s at 0.1 / 1 /
+/// 3 / 10 / 30 m/s); otherwise they keep their order.
+pub(crate) fn start_order(cost: &[f64], speed: impl Fn(usize) -> f64, thermal: bool) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..cost.len()).collect();
+    order.sort_by(|&a, &b| {
+        cost[b].total_cmp(&cost[a]).then_with(|| {
+            if thermal {
+                speed(b).total_cmp(&speed(a))
+            } else {
+                std::cmp::Ordering::Equal
+            }
+        })
+    });
+    order
+}
+
 /// Runs every velocity (in parallel on `threads` threads, each velocity on
 /// one), returning results in the order of `velocities_m_s`. The numbers do
 /// not depend on the thread count: each velocity is computed alone.
@@ -774,8 +796,8 @@ pub fn run_velocities(
         velocities_m_s,
     )?;
     let nv = velocities_m_s.len();
-    // Longest first (the arms a velocity lumps make its steps cheaper), so
-    // the velocity left running alone at the end is a short one.
+    // Each velocity's cost: the arms it lumps make its steps cheaper
+    // (`start_order` starts the costliest first).
     let cost = |v: f64| {
         let (pen, fr) = step_counts(material, s, v);
         let dt = s.slide_m / (fr as f64 * v);
@@ -795,9 +817,8 @@ pub fn run_velocities(
         let arms = model.arms() - fast - slow;
         (pen + fr) as f64 * (arms as f64 + 8.0)
     };
-    let mut order: Vec<usize> = (0..nv).collect();
     let costs: Vec<f64> = velocities_m_s.iter().map(|&v| cost(v)).collect();
-    order.sort_by(|&a, &b| costs[b].total_cmp(&costs[a]));
+    let order = start_order(&costs, |i| velocities_m_s[i], s.thermal);
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<Result<VelocityResult, ChainError>>>> =
         Mutex::new(vec![None; nv]);

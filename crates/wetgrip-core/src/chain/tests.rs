@@ -1033,6 +1033,31 @@ fn a_probe_uses_the_helper_only_while_it_is_faster() {
     );
 }
 
+/// Runs (a job's units, `run_velocities`' velocities) start longest first;
+/// among runs of equal cost the fastest velocity starts first when the
+/// rubber heats, and their order stands when it does not.
+#[test]
+fn runs_start_longest_first_and_hot_ties_fastest_first() {
+    use super::run::start_order;
+    let speeds = [0.1, 1.0, 3.0, 10.0, 30.0];
+    let equal = [5.0; 5];
+    assert_eq!(
+        start_order(&equal, |i| speeds[i], true),
+        vec![4, 3, 2, 1, 0]
+    );
+    assert_eq!(
+        start_order(&equal, |i| speeds[i], false),
+        vec![0, 1, 2, 3, 4]
+    );
+    // Work decides before speed.
+    let work = [9.0, 1.0, 9.0, 2.0, 1.0];
+    assert_eq!(start_order(&work, |i| speeds[i], true), vec![2, 0, 3, 4, 1]);
+    assert_eq!(
+        start_order(&work, |i| speeds[i], false),
+        vec![0, 2, 3, 1, 4]
+    );
+}
+
 /// The flash-layer update compiled for AVX (`Thermal::apply`) gives
 /// bitwise the temperatures, bins and refreshed history terms of its
 /// portable build, on a chain whose EREs dissipate at random (some far

@@ -610,21 +610,3 @@ fn survey_inputs_are_checked() {
     });
     assert_eq!(field, "ci_target_rel");
 }
-
-/// Units start longest first; among units of equal work the fastest
-/// velocity starts first when the rubber heats, and the batch's order
-/// stands when it does not.
-#[test]
-fn units_start_longest_first_and_hot_ties_fastest_first() {
-    let speeds = [0.1, 1.0, 3.0, 10.0, 30.0];
-    let equal = [5.0; 5];
-    assert_eq!(unit_order(&equal, |i| speeds[i], true), vec![4, 3, 2, 1, 0]);
-    assert_eq!(
-        unit_order(&equal, |i| speeds[i], false),
-        vec![0, 1, 2, 3, 4]
-    );
-    // Work decides before speed.
-    let work = [9.0, 1.0, 9.0, 2.0, 1.0];
-    assert_eq!(unit_order(&work, |i| speeds[i], true), vec![2, 0, 3, 4, 1]);
-    assert_eq!(unit_order(&work, |i| speeds[i], false), vec![0, 2, 3, 1, 4]);
-}
