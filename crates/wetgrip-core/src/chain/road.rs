@@ -40,21 +40,27 @@ impl Road {
         let spacing = profile.mean_spacing_m();
         let period = available + spacing;
         let (h_first, h_last) = (profile.h_m[0], profile.h_m[profile.h_m.len() - 1]);
-        let grid: Vec<f64> = (0..count)
+        // One resampling over all the grid's positions: it walks the profile
+        // forward from the last point (a call per point walked it from the
+        // start each time, quadratic in the window's offset).
+        let positions: Vec<f64> = (0..count)
             .map(|k| {
                 let x = offset_m + k as f64 * step_m;
                 if periodic {
-                    let xp = x.rem_euclid(period);
-                    if xp > available {
-                        h_last + (h_first - h_last) * (xp - available) / spacing
-                    } else {
-                        profile.heights_at(&[xp])[0]
-                    }
+                    x.rem_euclid(period)
                 } else {
-                    profile.heights_at(&[x.min(available)])[0]
+                    x.min(available)
                 }
             })
             .collect();
+        let mut grid = profile.heights_at(&positions);
+        if periodic {
+            for (h, &xp) in grid.iter_mut().zip(&positions) {
+                if xp > available {
+                    *h = h_last + (h_first - h_last) * (xp - available) / spacing;
+                }
+            }
+        }
         Ok(Road {
             grid,
             step_m,
