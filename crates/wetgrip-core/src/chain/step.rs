@@ -468,6 +468,22 @@ impl Chain {
             }};
         }
         let whole = n - n % 4;
+        // The rows the AVX code took (all whole registers' worth), or none.
+        let mut first = 0;
+        #[cfg(target_arch = "x86_64")]
+        if super::passes::simd() {
+            // SAFETY: AVX is present.
+            unsafe {
+                contact_avx(
+                    c_asp,
+                    (&w_new[..whole], &y[..whole], &active[..whole]),
+                    (&fc_prev[..whole], &w_prev[..whole]),
+                    (&mut fc[..whole], &mut w[..whole]),
+                    &mut part,
+                )
+            };
+            first = whole / 4;
+        }
         let (fc4, fc_t) = fc.as_chunks_mut::<4>();
         let (w4, w_t) = w.as_chunks_mut::<4>();
         let (wn4, wn_t) = w_new.as_chunks::<4>();
@@ -475,7 +491,7 @@ impl Chain {
         let (a4, a_t) = active.as_chunks::<4>();
         let (fp4, fp_t) = fc_prev.as_chunks::<4>();
         let (wp4, wp_t) = w_prev.as_chunks::<4>();
-        for k in 0..whole / 4 {
+        for k in first..whole / 4 {
             contact!(
                 &mut fc4[k],
                 &mut w4[k],
@@ -503,6 +519,67 @@ impl Chain {
             iterations,
             softening,
         })
+    }
+}
+
+/// The contact loop of [`Chain::step`] on its first `fc.len()` rows (a
+/// multiple of four) in AVX registers, four rows to a register: the
+/// contact force `c_asp (w' - y)` where the row is active, else +0 (a
+/// mask of the flags, where the portable code chooses), the road's
+/// heights kept, and each lane's partial sum of `0.5 (f_prev + f) (w' -
+/// w)` the same operations in the same order (no fused multiply-add), so
+/// the same numbers.
+///
+/// # Safety
+/// The CPU must have AVX; every slice must be as long as `fc`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn contact_avx(
+    c_asp: f64,
+    (w_new, y, active): (&[f64], &[f64], &[bool]),
+    (fc_prev, w_prev): (&[f64], &[f64]),
+    (fc, w): (&mut [f64], &mut [f64]),
+    part: &mut [f64; 4],
+) {
+    use std::arch::x86_64::*;
+    let n = fc.len();
+    assert!(
+        n % 4 == 0
+            && [
+                w_new.len(),
+                y.len(),
+                active.len(),
+                fc_prev.len(),
+                w_prev.len(),
+                w.len()
+            ]
+            .iter()
+            .all(|&l| l == n),
+        "whole registers of rows"
+    );
+    // SAFETY: AVX is present (the caller's contract); every load and store
+    // is of four values (four flags) at j..j + 4 <= n, unaligned.
+    unsafe {
+        let (vc, half, zero) = (
+            _mm256_set1_pd(c_asp),
+            _mm256_set1_pd(0.5),
+            _mm256_setzero_pd(),
+        );
+        let mut acc = _mm256_loadu_pd(part.as_ptr());
+        let ld = |a: &[f64], j: usize| _mm256_loadu_pd(a.as_ptr().add(j));
+        for j in (0..n).step_by(4) {
+            let wn = ld(w_new, j);
+            _mm256_storeu_pd(w.as_mut_ptr().add(j), wn);
+            let f = _mm256_mul_pd(vc, _mm256_sub_pd(wn, ld(y, j)));
+            // The four flags (bytes 0 or 1) as doubles, then as a mask.
+            let flags = (active.as_ptr().add(j) as *const i32).read_unaligned();
+            let on = _mm256_cvtepi32_pd(_mm_cvtepu8_epi32(_mm_cvtsi32_si128(flags)));
+            let f = _mm256_and_pd(_mm256_cmp_pd::<_CMP_NEQ_UQ>(on, zero), f);
+            _mm256_storeu_pd(fc.as_mut_ptr().add(j), f);
+            let mean = _mm256_mul_pd(half, _mm256_add_pd(ld(fc_prev, j), f));
+            acc = _mm256_add_pd(acc, _mm256_mul_pd(mean, _mm256_sub_pd(wn, ld(w_prev, j))));
+        }
+        _mm256_storeu_pd(part.as_mut_ptr(), acc);
     }
 }
 

@@ -544,7 +544,15 @@ fn backward_with(
         let (kc4, kc_rest) = kc.as_chunks::<4>();
         let (p4, p_rest) = p.as_chunks::<4>();
         let (q4, q_rest) = q.as_chunks::<4>();
-        for ((k, p), q) in kc4.iter().zip(p4).zip(q4) {
+        // The fours the AVX code summed (all of them), or none.
+        let mut done = 0;
+        #[cfg(target_arch = "x86_64")]
+        if super::passes::simd() {
+            // SAFETY: AVX is present.
+            unsafe { rim_sums_avx(kc4, p4, q4, (&mut sp, &mut sq)) };
+            done = kc4.len();
+        }
+        for ((k, p), q) in kc4[done..].iter().zip(&p4[done..]).zip(&q4[done..]) {
             for l in 0..4 {
                 sp[l] += k[l] * p[l];
                 sq[l] += k[l] * (q[l] - 1.0);
@@ -558,6 +566,38 @@ fn backward_with(
         b.kq[blk] = (sq[0] + sq[1]) + (sq[2] + sq[3]);
     }
     (b.kp.iter().sum(), b.kq.iter().sum())
+}
+
+/// The rim sums of one block's whole fours of rows (`kc p` and `kc (q -
+/// 1)`, row j in lane j % 4) in AVX registers: each lane the portable
+/// loop's operations in its order (no fused multiply-add), so the same
+/// sums; the compiler made that loop two lanes wide.
+///
+/// # Safety
+/// The CPU must have AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn rim_sums_avx(
+    kc: &[[f64; 4]],
+    p: &[[f64; 4]],
+    q: &[[f64; 4]],
+    (sp, sq): (&mut [f64; 4], &mut [f64; 4]),
+) {
+    use std::arch::x86_64::*;
+    // SAFETY: AVX is present (the caller's contract); every load is of one
+    // array of four.
+    unsafe {
+        let (mut vp, mut vq) = (_mm256_loadu_pd(sp.as_ptr()), _mm256_loadu_pd(sq.as_ptr()));
+        let one = _mm256_set1_pd(1.0);
+        for ((k, p), q) in kc.iter().zip(p).zip(q) {
+            let k = _mm256_loadu_pd(k.as_ptr());
+            vp = _mm256_add_pd(vp, _mm256_mul_pd(k, _mm256_loadu_pd(p.as_ptr())));
+            let qm = _mm256_sub_pd(_mm256_loadu_pd(q.as_ptr()), one);
+            vq = _mm256_add_pd(vq, _mm256_mul_pd(k, qm));
+        }
+        _mm256_storeu_pd(sp.as_mut_ptr(), vp);
+        _mm256_storeu_pd(sq.as_mut_ptr(), vq);
+    }
 }
 
 #[cfg(test)]
