@@ -41,3 +41,42 @@ fn the_road_fill_avx_build_is_bitwise_its_portable_build() {
         }
     }
 }
+
+/// The road's grid, made in one resampling, is the profile's linear
+/// interpolation at each grid position, as one call per position makes it
+/// (bitwise); with `periodic` a window past the profile's end wraps: in the
+/// last mean spacing it runs linearly from the last sample to the first,
+/// then the profile starts again.
+#[test]
+fn the_grid_is_the_profile_at_its_positions() {
+    let p = synthetic(20e-3, 10e-6, 17);
+    let (step, dx) = (1.3e-6, 3.3e-6);
+    let offset = 3e-3;
+    let road = Road::new(&p, offset, 5e-3, step, dx, false).unwrap();
+    for (k, &h) in road.grid.iter().enumerate() {
+        let x = (offset + k as f64 * step).min(p.length_m());
+        assert_eq!(h.to_bits(), p.heights_at(&[x])[0].to_bits(), "point {k}");
+    }
+    let (length, spacing) = (p.length_m(), p.mean_spacing_m());
+    let offset = length - 1e-3;
+    let road = Road::new(&p, offset, 3e-3, step, dx, true).unwrap();
+    let (first, last) = (p.h_m[0], p.h_m[p.h_m.len() - 1]);
+    let (mut wrapped, mut again) = (0, 0);
+    for (k, &h) in road.grid.iter().enumerate() {
+        let xp = (offset + k as f64 * step).rem_euclid(length + spacing);
+        let want = if xp > length {
+            wrapped += 1;
+            last + (first - last) * (xp - length) / spacing
+        } else {
+            if xp < offset {
+                again += 1;
+            }
+            p.heights_at(&[xp])[0]
+        };
+        assert_eq!(h.to_bits(), want.to_bits(), "periodic point {k}");
+    }
+    assert!(
+        wrapped > 0 && again > 0,
+        "the window wraps: {wrapped}, {again}"
+    );
+}
