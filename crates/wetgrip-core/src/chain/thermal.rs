@@ -233,7 +233,7 @@ unsafe fn rebin_avx(
     let mut vhot = _mm_setzero_si128();
     for j in (0..whole).step_by(4) {
         // SAFETY: AVX is present; j + 4 <= whole <= m, and for links
-        // j + 5 <= m + 1 <= temp.len() (asserted); unaligned loads.
+        // j + 5 <= m + 1 <= temp.len() (asserted); unaligned loads, and the store of four bins.
         unsafe {
             let ld = |k: usize| _mm256_loadu_pd(temp.as_ptr().add(k));
             let t = if link {
@@ -245,14 +245,16 @@ unsafe fn rebin_avx(
             let b = _mm256_cvttpd_epi32(_mm256_max_pd(x, zero));
             vhot = _mm_max_epu32(vhot, b);
             let old = _mm_loadu_si128(bins.as_ptr().add(j).cast());
-            if _mm_movemask_epi8(_mm_cmpeq_epi32(b, old)) != 0xFFFF {
-                let mut new = [0u32; 4];
-                _mm_storeu_si128(new.as_mut_ptr().cast(), b);
-                for (l, &bin) in new.iter().enumerate() {
-                    if bin != bins[j + l] {
-                        bins[j + l] = bin;
-                        moved.push((link, (j + l) as u32));
-                    }
+            // One bit per bin that moved, walked lowest first (the order
+            // of the per-bin code), without a branch per bin.
+            let same = _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(b, old))) as u32;
+            let mut moved_bits = !same & 0xF;
+            if moved_bits != 0 {
+                _mm_storeu_si128(bins.as_mut_ptr().add(j).cast(), b);
+                while moved_bits != 0 {
+                    let l = moved_bits.trailing_zeros() as usize;
+                    moved.push((link, (j + l) as u32));
+                    moved_bits &= moved_bits - 1;
                 }
             }
         }
