@@ -468,7 +468,7 @@ impl Chain {
             }};
         }
         let whole = n - n % 4;
-        // The rows the AVX code took (all whole registers' worth), or none.
+        // The fours of rows the AVX code took (all of them), or none.
         let mut first = 0;
         #[cfg(target_arch = "x86_64")]
         if super::passes::simd() {

@@ -205,7 +205,8 @@ fn rebin_from(
 /// [`rebin`] four bins to a register, the same bins in the same order:
 /// `ArmTable::bin_of`'s operations, its saturating cast as a clamp at 0 and a truncation
 /// (bins stay far below 2^31: the temperatures are at most the material's
-/// range), and a group looked at bin by bin only when one of its four moved.
+/// range), and only the bins of a group that moved looked at, one by one from
+/// a mask of the four.
 ///
 /// # Safety
 /// The CPU must have AVX.
@@ -233,7 +234,8 @@ unsafe fn rebin_avx(
     let mut vhot = _mm_setzero_si128();
     for j in (0..whole).step_by(4) {
         // SAFETY: AVX is present; j + 4 <= whole <= m, and for links
-        // j + 5 <= m + 1 <= temp.len() (asserted); unaligned loads, and the store of four bins.
+        // j + 5 <= m + 1 <= temp.len() (asserted); unaligned loads, and
+        // the store of four bins at j..j + 4.
         unsafe {
             let ld = |k: usize| _mm256_loadu_pd(temp.as_ptr().add(k));
             let t = if link {
