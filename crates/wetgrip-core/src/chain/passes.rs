@@ -619,10 +619,17 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
         let d = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(sds, ds), ca), kd);
         let h = kh;
         if RAMP {
-            let e = lanes_of!(ke);
-            for c in 0..4 {
-                *soft += b.ramp.1[j + c] * e[c];
-            }
+            // The four products in one multiply (each rounds as the
+            // per-block one), added to the sum block by block in order.
+            // The weights hold blocks j..j + 4 (the caller's contract).
+            let we = _mm256_mul_pd(_mm256_loadu_pd(b.ramp.1.as_ptr().add(j)), ke);
+            let (lo, hi) = (_mm256_castpd256_pd128(we), _mm256_extractf128_pd::<1>(we));
+            let mut acc = _mm_set_sd(*soft);
+            acc = _mm_add_sd(acc, lo);
+            acc = _mm_add_sd(acc, _mm_unpackhi_pd(lo, lo));
+            acc = _mm_add_sd(acc, hi);
+            acc = _mm_add_sd(acc, _mm_unpackhi_pd(hi, hi));
+            *soft = _mm_cvtsd_f64(acc);
         }
         // The fast arms: old forces c_i tau_i W, new ones c_i tau_i W'.
         let pw = b.w.as_mut_ptr().add(j);
