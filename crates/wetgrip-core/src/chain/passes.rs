@@ -85,6 +85,25 @@ pub(super) struct ColumnSums {
     pub(super) softening: f64,
 }
 
+/// The column pass's kernel for its pass's options (a ramp pending, the
+/// range tracked, slow arms lumped): each a constant of its own copy, so
+/// the loop tests none of them per group.
+macro_rules! column_variant {
+    ($pass:expr, $simd:literal) => {{
+        let p = $pass;
+        match (p.ramp.is_some(), p.range.is_some(), p.slow.is_some()) {
+            (false, false, false) => p.run_with::<$simd, false, false, false>(),
+            (false, false, true) => p.run_with::<$simd, false, false, true>(),
+            (false, true, false) => p.run_with::<$simd, false, true, false>(),
+            (false, true, true) => p.run_with::<$simd, false, true, true>(),
+            (true, false, false) => p.run_with::<$simd, true, false, false>(),
+            (true, false, true) => p.run_with::<$simd, true, false, true>(),
+            (true, true, false) => p.run_with::<$simd, true, true, false>(),
+            (true, true, true) => p.run_with::<$simd, true, true, true>(),
+        }
+    }};
+}
+
 impl ColumnPass<'_> {
     pub(super) fn run(self) -> ColumnSums {
         #[cfg(target_arch = "x86_64")]
@@ -93,32 +112,23 @@ impl ColumnPass<'_> {
             return unsafe { self.run_avx() };
         }
         // SAFETY: the portable kernel has no requirement.
-        unsafe {
-            if self.ramp.is_some() {
-                self.run_with::<false, true>()
-            } else {
-                self.run_with::<false, false>()
-            }
-        }
+        unsafe { column_variant!(self, false) }
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx,fma")]
     unsafe fn run_avx(self) -> ColumnSums {
         // SAFETY: this function's features are the kernel's requirement.
-        unsafe {
-            if self.ramp.is_some() {
-                self.run_with::<true, true>()
-            } else {
-                self.run_with::<true, false>()
-            }
-        }
+        unsafe { column_variant!(self, true) }
     }
 
     /// # Safety
-    /// With `SIMD` the CPU must have AVX and FMA.
+    /// With `SIMD` the CPU must have AVX and FMA. `RANGE` and `SLOW` are
+    /// whether `range` and `slow` are set.
     #[inline(always)]
-    unsafe fn run_with<const SIMD: bool, const RAMP: bool>(mut self) -> ColumnSums {
+    unsafe fn run_with<const SIMD: bool, const RAMP: bool, const RANGE: bool, const SLOW: bool>(
+        mut self,
+    ) -> ColumnSums {
         let l0 = self.model.l0_m;
         let stride = self.stride;
         let n = self.u.len();
@@ -132,17 +142,23 @@ impl ColumnPass<'_> {
         let (u, w) = (&mut self.u[..n], &mut self.w[..n]);
         let (diss_out, totals) = (&mut self.diss[..n], &mut self.totals[..n]);
         let (stiffness, history) = (&self.stiffness[..n], &mut self.history[..n]);
-        let (g, slow) = (&mut self.g[..n], self.slow);
+        // The options' values (`SLOW`, `RANGE`: set, the caller's match).
+        let (g, sl) = (&mut self.g[..n], self.slow.unwrap_or_default());
         let (ratios, weights) = self.ramp.unwrap_or((&[], &[]));
         let (ratios, weights) = if RAMP {
             (&ratios[..n], &weights[..n])
         } else {
             (ratios, weights)
         };
-        let mut range = self
-            .range
-            .take()
-            .map(|(lo, hi)| (&mut lo[..n], &mut hi[..n]));
+        let (lo, hi) = match self.range.take() {
+            Some((lo, hi)) if RANGE => (&mut lo[..n], &mut hi[..n]),
+            _ => (&mut [][..], &mut [][..]),
+        };
+        // The AVX loop's stores to the range are unchecked.
+        assert!(
+            !RANGE || (lo.len() == n && hi.len() == n),
+            "the range is set"
+        );
         let rim = self.rim;
         // The totals in four partial sums, column j in sum j % 4, and the
         // last n % 4 columns in a fifth: the AVX code's lanes, which then
@@ -201,14 +217,14 @@ impl ColumnPass<'_> {
                     let mut hist_new =
                         _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, memory), u_new));
                     let mut d = d;
-                    if let Some(sl) = &slow {
+                    if SLOW {
                         let (u0, pg) = (_mm256_loadu_pd(u.as_ptr().add(j)), g.as_mut_ptr().add(j));
                         sl.step_avx((s, hh), k, (u0, u_new), pg, (&mut d, &mut hist_new));
                     }
                     _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
                     vdiss = _mm256_add_pd(vdiss, d);
                     _mm256_storeu_pd(u.as_mut_ptr().add(j), u_new);
-                    if let Some((lo, hi)) = &mut range {
+                    if RANGE {
                         let (pl, ph) = (lo.as_mut_ptr().add(j), hi.as_mut_ptr().add(j));
                         _mm256_storeu_pd(pl, _mm256_min_pd(u_new, _mm256_loadu_pd(pl)));
                         _mm256_storeu_pd(ph, _mm256_max_pd(u_new, _mm256_loadu_pd(ph)));
@@ -253,7 +269,7 @@ impl ColumnPass<'_> {
             let mut d = d + (du * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
             w[j] = row.fast_rate * (s * du);
             let mut hist = h - s * row.column_memory * u_new;
-            if let Some(sl) = &slow {
+            if SLOW {
                 let (s_hh, u_old) = ((s, row.slow_half_h), u[j]);
                 let k = &row.column_slow;
                 sl.step(s_hh, k, (u_old, u_new), &mut g[j], (&mut d, &mut hist));
@@ -265,7 +281,7 @@ impl ColumnPass<'_> {
                 diss_tail += d;
             }
             u[j] = u_new;
-            if let Some((lo, hi)) = &mut range {
+            if RANGE {
                 lo[j] = lo[j].min(u_new);
                 hi[j] = hi[j].max(u_new);
             }
@@ -313,6 +329,20 @@ pub(super) struct LinkPass<'a> {
     pub(super) slow: Option<SlowSums>,
 }
 
+/// The link pass's kernel for its pass's options (a ramp pending, slow
+/// arms lumped), as [`column_variant`] makes the column pass's.
+macro_rules! link_variant {
+    ($pass:expr, $simd:literal) => {{
+        let p = $pass;
+        match (p.ramp.is_some(), p.slow.is_some()) {
+            (false, false) => p.run_with::<$simd, false, false>(),
+            (false, true) => p.run_with::<$simd, false, true>(),
+            (true, false) => p.run_with::<$simd, true, false>(),
+            (true, true) => p.run_with::<$simd, true, true>(),
+        }
+    }};
+}
+
 impl LinkPass<'_> {
     /// Returns (dissipation, the arm springs' softening work of a pending
     /// ramp), J, summed over the links as the column pass sums.
@@ -326,32 +356,20 @@ impl LinkPass<'_> {
             return unsafe { self.run_avx() };
         }
         // SAFETY: the portable kernel has no requirement.
-        unsafe {
-            if self.ramp.is_some() {
-                self.run_with::<false, true>()
-            } else {
-                self.run_with::<false, false>()
-            }
-        }
+        unsafe { link_variant!(self, false) }
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx,fma")]
     unsafe fn run_avx(self) -> (f64, f64) {
         // SAFETY: this function's features are the kernel's requirement.
-        unsafe {
-            if self.ramp.is_some() {
-                self.run_with::<true, true>()
-            } else {
-                self.run_with::<true, false>()
-            }
-        }
+        unsafe { link_variant!(self, true) }
     }
 
     /// # Safety
-    /// With `SIMD` the CPU must have AVX and FMA.
+    /// With `SIMD` the CPU must have AVX and FMA. `SLOW` is whether `slow` is set.
     #[inline(always)]
-    unsafe fn run_with<const SIMD: bool, const RAMP: bool>(self) -> (f64, f64) {
+    unsafe fn run_with<const SIMD: bool, const RAMP: bool, const SLOW: bool>(self) -> (f64, f64) {
         let stride = self.stride;
         let (ratio, inv_ratio) = (self.model.link_ratio, 1.0 / self.model.link_ratio);
         let f = &mut *self.f;
@@ -364,7 +382,8 @@ impl LinkPass<'_> {
             &mut self.diss[..nl],
             &mut self.history[..nl],
         );
-        let (g, slow) = (&mut self.g[..nl], self.slow);
+        // The slow arms' sums (`SLOW`: set, the caller's match).
+        let (g, sl) = (&mut self.g[..nl], self.slow.unwrap_or_default());
         let (ratios, weights) = self.ramp.unwrap_or((&[], &[]));
         let (ratios, weights) = if RAMP {
             (&ratios[..nl], &weights[..nl])
@@ -427,7 +446,7 @@ impl LinkPass<'_> {
                     let mut hist_new =
                         _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, memory), d_new));
                     let mut d = d;
-                    if let Some(sl) = &slow {
+                    if SLOW {
                         let pg = g.as_mut_ptr().add(j);
                         sl.step_avx((s, hh), k, (d_old, d_new), pg, (&mut d, &mut hist_new));
                     }
@@ -467,7 +486,7 @@ impl LinkPass<'_> {
             let mut d = d + (dd * w_old * lump.q_db + inv_s * w_old * w_old * lump.q_dc);
             w[j] = row.fast_rate * (s * dd);
             let mut hist = h - s * row.link_memory * d_new;
-            if let Some(sl) = &slow {
+            if SLOW {
                 let (s_hh, k) = ((s, row.slow_half_h), &row.link_slow);
                 sl.step(s_hh, k, (d_old, d_new), &mut g[j], (&mut d, &mut hist));
             }
