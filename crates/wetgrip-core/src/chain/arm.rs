@@ -577,8 +577,9 @@ impl ArmPass {
 /// long, laid out as [`slot`] says) in the four lanes of AVX registers:
 /// `passes[c]` is block c's row (`SAME`: all four are `passes[0]`, whose
 /// coefficients are then read four times over from `wide`; otherwise each
-/// arm's four runs are transposed into lanes), `ds`, `sds` (s ds), `inv_s` and `r` per lane.
-/// Returns, per lane, (`ds sum db f + inv_s sum (dc/c) f^2`, `sum a f'`,
+/// arm's four runs are transposed into lanes), `ds`, `sds` (s ds), `inv_s` and `r` per lane,
+/// and `inv_c` the portable block's 1 / c_i, each four times over (`RAMP`
+/// only: an operand per arm, not a broadcast). Returns, per lane, (`ds sum db f + inv_s sum (dc/c) f^2`, `sum a f'`,
 /// `RAMP`: `sum f^2 inv_c`), each lane bitwise the portable block's sums
 /// (the same operations in the same order: the caller adds `s ds^2 ca`).
 ///
@@ -601,7 +602,7 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
     // Every row of a table has as many arms in state; the slices are cut
     // to them once, so no index is checked in the loop.
     let f = &mut f[..GROUP * arms];
-    let inv_c = if RAMP { &inv_c[..arms] } else { &[] };
+    let inv_c = if RAMP { &inv_c[..GROUP * arms] } else { &[] };
     // SAFETY: AVX and FMA are present (the caller's contract); every load
     // and store is of four values inside the slices above, unaligned.
     unsafe {
@@ -620,7 +621,7 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
                 let p = f.as_mut_ptr().add(GROUP * i);
                 let fo = if RAMP {
                     let stored = _mm256_loadu_pd(p);
-                    let ic = _mm256_broadcast_sd(inv_c.get_unchecked(i));
+                    let ic = _mm256_loadu_pd(inv_c.as_ptr().add(GROUP * i));
                     s_e = _mm256_fmadd_pd(_mm256_mul_pd(stored, ic), stored, s_e);
                     _mm256_mul_pd(r, stored)
                 } else {

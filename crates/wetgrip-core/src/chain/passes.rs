@@ -68,6 +68,8 @@ pub(super) struct ColumnPass<'a> {
     pub(super) ramp: Option<(&'a [f64], &'a [f64])>,
     /// 1 / c_i per arm in state (the ramp's energy weights).
     pub(super) inv_c: &'a [f64],
+    /// The same, each four times over (the AVX code's).
+    pub(super) inv_c_wide: &'a [f64],
     /// Each column's slow-arm integral G, m s.
     pub(super) g: &'a mut [f64],
     /// The slow arms' sums, when the chain lumps any.
@@ -207,7 +209,7 @@ impl ColumnPass<'_> {
                             stride,
                             w,
                             ramp: (ratios, weights),
-                            inv_c: self.inv_c,
+                            inv_c: self.inv_c_wide,
                         },
                         (&mut bin, &mut row),
                         j,
@@ -323,6 +325,8 @@ pub(super) struct LinkPass<'a> {
     pub(super) ramp: Option<(&'a [f64], &'a [f64])>,
     /// 1 / c_i per arm in state of the column springs (the ramp's energy weights).
     pub(super) inv_c: &'a [f64],
+    /// The same, each four times over (the AVX code's).
+    pub(super) inv_c_wide: &'a [f64],
     /// Each link's slow-arm integral G, m s.
     pub(super) g: &'a mut [f64],
     /// The slow arms' sums of the link springs, when the chain lumps any.
@@ -436,7 +440,7 @@ impl LinkPass<'_> {
                             stride,
                             w,
                             ramp: (ratios, weights),
-                            inv_c: self.inv_c,
+                            inv_c: self.inv_c_wide,
                         },
                         (&mut bin, &mut row),
                         j,
@@ -512,6 +516,7 @@ struct Four<'a, 't> {
     w: &'a mut [f64],
     /// A pending ramp's ratios and softening weights (`RAMP` only).
     ramp: (&'a [f64], &'a [f64]),
+    /// 1 / c_i per arm in state, each four times over.
     inv_c: &'a [f64],
 }
 

@@ -106,6 +106,9 @@ pub struct Chain {
     /// 1 / c_i of the stateful column arms, 1/(N/m): the energy weights of
     /// a pending ramp's scaling in the passes (`ArmPass::block`).
     pub(super) inv_c: Vec<f64>,
+    /// `inv_c` with each value four times over: the AVX passes' operands,
+    /// one per lane of a group (no broadcast per arm).
+    pub(super) inv_c_wide: Vec<f64>,
     /// Each column's total force after the last step (or rescale), N:
     /// what a ramp scales the rim force from without reading the arms.
     pub(super) col_total: Vec<f64>,
@@ -290,6 +293,7 @@ impl Chain {
                 has_previous: false,
             },
             inv_c: model.inv_c_arm.clone(),
+            inv_c_wide: four_times(&model.inv_c_arm),
             col_total: vec![0.0; n],
             col_total_valid: false,
             ramp: PendingRamp {
@@ -395,6 +399,7 @@ impl Chain {
         self.fast_sums = model.fast_sums(fast);
         self.slow_sums = model.slow_sums(slow).map(SlowSums::new);
         self.inv_c = model.inv_c_arm[fast..na - slow].to_vec();
+        self.inv_c_wide = four_times(&self.inv_c);
         self.col_total_valid = false;
     }
 
@@ -1049,6 +1054,11 @@ impl Chain {
     pub fn rescale(&mut self, model: &ChainModel, new_scale: &[f64]) -> f64 {
         self.rescale_pass(model, new_scale, None)
     }
+}
+
+/// Each value of `x` four times over, in order.
+fn four_times(x: &[f64]) -> Vec<f64> {
+    x.iter().flat_map(|&v| [v; GROUP]).collect()
 }
 
 /// The ratio r = new / old of a Kraus rescale, as new x (1 / old) (a

@@ -396,6 +396,7 @@ impl Chain {
                 .pending
                 .then_some((&self.ramp.r_col[..], &self.ramp.k_col[..])),
             inv_c: &self.inv_c,
+            inv_c_wide: &self.inv_c_wide,
             g: &mut self.g_col,
             slow: (self.slow > 0).then_some(self.slow_sums[0]),
         };
@@ -417,6 +418,7 @@ impl Chain {
                 .pending
                 .then_some((&self.ramp.r_link[..], &self.ramp.k_link[..])),
             inv_c: &self.inv_c,
+            inv_c_wide: &self.inv_c_wide,
             g: &mut self.g_link,
             slow: (self.slow > 0).then_some(self.slow_sums[1]),
         };

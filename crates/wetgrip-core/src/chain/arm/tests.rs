@@ -120,6 +120,8 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
             .collect();
         let arms = rows[0].column.arms();
         let inv_c = &model.inv_c_arm[fast..model.arms() - slow];
+        // The AVX kernel's weights: each four times over.
+        let inv_c_wide: Vec<f64> = inv_c.iter().flat_map(|&v| [v; 4]).collect();
         for k in 0..400 {
             let mixed = k % 2 == 1;
             let passes: [&ArmPass; 4] = if mixed {
@@ -175,7 +177,7 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
                                 v(sds),
                                 inv,
                                 rv,
-                                inv_c,
+                                &inv_c_wide,
                             )
                         };
                     }
