@@ -577,11 +577,13 @@ impl ArmPass {
 /// long, laid out as [`slot`] says) in the four lanes of AVX registers:
 /// `passes[c]` is block c's row (`SAME`: all four are `passes[0]`, whose
 /// coefficients are then read four times over from `wide`; otherwise each
-/// arm's four runs are transposed into lanes), `ds`, `sds` (s ds), `inv_s` and `r` per lane,
-/// and `inv_c` the portable block's 1 / c_i, each four times over (`RAMP`
-/// only: an operand per arm, not a broadcast). Returns, per lane, (`ds sum db f + inv_s sum (dc/c) f^2`, `sum a f'`,
-/// `RAMP`: `sum f^2 inv_c`), each lane bitwise the portable block's sums
-/// (the same operations in the same order: the caller adds `s ds^2 ca`).
+/// arm's four runs are transposed into lanes), `ds`, `sds` (s ds),
+/// `inv_s` and `r` per lane, and `inv_c` the portable block's 1 / c_i,
+/// each four times over ([`four_times`]; `RAMP` only: an operand per arm,
+/// not a broadcast). Returns, per lane, (`ds sum db f + inv_s sum (dc/c)
+/// f^2`, `sum a f'`, `RAMP`: `sum f^2 inv_c`), each lane bitwise the
+/// portable block's sums (the same operations in the same order: the
+/// caller adds `s ds^2 ca`).
 ///
 /// # Safety
 /// The CPU must have AVX and FMA.
@@ -703,6 +705,12 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
         let d = _mm256_add_pd(_mm256_mul_pd(ds, s_db), _mm256_mul_pd(inv_s, s_dc));
         [d, s_h, s_e]
     }
+}
+
+/// Each value of `x` four times over, in order: a per-arm array as the AVX
+/// kernel reads it, one value per lane of a group ([`group_avx`]).
+pub(crate) fn four_times(x: &[f64]) -> Vec<f64> {
+    x.iter().flat_map(|&v| [v; GROUP]).collect()
 }
 
 /// Whether this CPU runs the AVX kernel, which needs AVX and FMA (checked

@@ -124,9 +124,11 @@ impl ColumnPass<'_> {
         unsafe { column_variant!(self, true) }
     }
 
+    /// The kernel of [`column_variant`]'s copy: `RANGE` and `SLOW` say
+    /// whether `range` and `slow` are set (a range set otherwise panics).
+    ///
     /// # Safety
-    /// With `SIMD` the CPU must have AVX and FMA. `RANGE` and `SLOW` are
-    /// whether `range` and `slow` are set.
+    /// With `SIMD` the CPU must have AVX and FMA.
     #[inline(always)]
     unsafe fn run_with<const SIMD: bool, const RAMP: bool, const RANGE: bool, const SLOW: bool>(
         mut self,
@@ -144,7 +146,9 @@ impl ColumnPass<'_> {
         let (u, w) = (&mut self.u[..n], &mut self.w[..n]);
         let (diss_out, totals) = (&mut self.diss[..n], &mut self.totals[..n]);
         let (stiffness, history) = (&self.stiffness[..n], &mut self.history[..n]);
-        // The options' values (`SLOW`, `RANGE`: set, the caller's match).
+        // The slow sums and the range as values: the loop reads them only
+        // in the copies whose constant says they are set.
+        debug_assert_eq!(SLOW, self.slow.is_some(), "the copy for the options");
         let (g, sl) = (&mut self.g[..n], self.slow.unwrap_or_default());
         let (ratios, weights) = self.ramp.unwrap_or((&[], &[]));
         let (ratios, weights) = if RAMP {
@@ -209,7 +213,7 @@ impl ColumnPass<'_> {
                             stride,
                             w,
                             ramp: (ratios, weights),
-                            inv_c: self.inv_c_wide,
+                            inv_c_wide: self.inv_c_wide,
                         },
                         (&mut bin, &mut row),
                         j,
@@ -370,8 +374,11 @@ impl LinkPass<'_> {
         unsafe { link_variant!(self, true) }
     }
 
+    /// The kernel of [`link_variant`]'s copy: `SLOW` says whether `slow`
+    /// is set.
+    ///
     /// # Safety
-    /// With `SIMD` the CPU must have AVX and FMA. `SLOW` is whether `slow` is set.
+    /// With `SIMD` the CPU must have AVX and FMA.
     #[inline(always)]
     unsafe fn run_with<const SIMD: bool, const RAMP: bool, const SLOW: bool>(self) -> (f64, f64) {
         let stride = self.stride;
@@ -386,7 +393,8 @@ impl LinkPass<'_> {
             &mut self.diss[..nl],
             &mut self.history[..nl],
         );
-        // The slow arms' sums (`SLOW`: set, the caller's match).
+        // The slow sums as a value, read only where `SLOW` says they are set.
+        debug_assert_eq!(SLOW, self.slow.is_some(), "the copy for the options");
         let (g, sl) = (&mut self.g[..nl], self.slow.unwrap_or_default());
         let (ratios, weights) = self.ramp.unwrap_or((&[], &[]));
         let (ratios, weights) = if RAMP {
@@ -440,7 +448,7 @@ impl LinkPass<'_> {
                             stride,
                             w,
                             ramp: (ratios, weights),
-                            inv_c: self.inv_c_wide,
+                            inv_c_wide: self.inv_c_wide,
                         },
                         (&mut bin, &mut row),
                         j,
@@ -517,7 +525,7 @@ struct Four<'a, 't> {
     /// A pending ramp's ratios and softening weights (`RAMP` only).
     ramp: (&'a [f64], &'a [f64]),
     /// 1 / c_i per arm in state, each four times over.
-    inv_c: &'a [f64],
+    inv_c_wide: &'a [f64],
 }
 
 /// The group of blocks j..j + 4 (j a multiple of four) of the column pass
@@ -587,9 +595,9 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
             std::slice::from_raw_parts_mut(b.f.as_mut_ptr().add(j * b.stride), GROUP * b.stride);
         let passes = rows.map(|r| &r.column);
         let [kd, kh, ke] = if same {
-            arm::group_avx::<RAMP, true>(passes, group, ds, sds, inv_k, r, b.inv_c)
+            arm::group_avx::<RAMP, true>(passes, group, ds, sds, inv_k, r, b.inv_c_wide)
         } else {
-            arm::group_avx::<RAMP, false>(passes, group, ds, sds, inv_k, r, b.inv_c)
+            arm::group_avx::<RAMP, false>(passes, group, ds, sds, inv_k, r, b.inv_c_wide)
         };
         // Each row's scalars in its lane, built in registers (scalar stores
         // read back as one vector would wait for the stores to retire); one

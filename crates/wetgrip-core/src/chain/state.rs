@@ -6,7 +6,7 @@
 // The chain's arrays are index-parallel.
 #![allow(clippy::needless_range_loop)]
 
-use super::arm::{block_at, slot, state_len, SlowSums, GROUP};
+use super::arm::{block_at, four_times, slot, state_len, SlowSums, GROUP};
 use super::model::ChainModel;
 use super::table::ArmTable;
 use super::tridiag::SUM_BLOCK;
@@ -1054,11 +1054,6 @@ impl Chain {
     pub fn rescale(&mut self, model: &ChainModel, new_scale: &[f64]) -> f64 {
         self.rescale_pass(model, new_scale, None)
     }
-}
-
-/// Each value of `x` four times over, in order.
-fn four_times(x: &[f64]) -> Vec<f64> {
-    x.iter().flat_map(|&v| [v; GROUP]).collect()
 }
 
 /// The ratio r = new / old of a Kraus rescale, as new x (1 / old) (a

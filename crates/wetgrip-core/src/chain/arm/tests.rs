@@ -121,7 +121,7 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
         let arms = rows[0].column.arms();
         let inv_c = &model.inv_c_arm[fast..model.arms() - slow];
         // The AVX kernel's weights: each four times over.
-        let inv_c_wide: Vec<f64> = inv_c.iter().flat_map(|&v| [v; 4]).collect();
+        let inv_c_wide = super::four_times(inv_c);
         for k in 0..400 {
             let mixed = k % 2 == 1;
             let passes: [&ArmPass; 4] = if mixed {

@@ -288,19 +288,21 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow: usize) {
 /// the road's and the load's work, the road pressing a third of the
 /// nodes; with a pending
 /// Kraus ramp and without, with slow arms lumped (their integrals too) and
-/// without, on groups of four in one bin and on arbitrary bins (rows
-/// change inside a group of four).
+/// without, the columns' range tracked and not, on groups of four in one
+/// bin and on arbitrary bins (rows change inside a group of four).
 #[test]
 fn the_passes_avx_code_is_bitwise_their_portable_code() {
     if !crate::chain::arm::simd_available() {
         eprintln!("no AVX and FMA here: both runs take the portable code");
     }
     for slow in [0, 6] {
-        the_passes_avx_code_is_bitwise_their_portable_code_with(slow);
+        for range in [false, true] {
+            the_passes_avx_code_is_bitwise_their_portable_code_with(slow, range);
+        }
     }
 }
 
-fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize) {
+fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize, range: bool) {
     use crate::chain::passes::PORTABLE;
     use crate::chain::step::RimDrive;
     let (model, mut table, mut chain, mut rng) = random_chain(13, slow);
@@ -313,7 +315,11 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize) {
         chain.bin_link[j] = 3;
     }
     chain.refresh_history(&model, &table);
-    chain.reset_range();
+    // The column pass has a copy with the range tracked and one without.
+    if range {
+        chain.reset_range();
+    }
+    let (lo, hi) = (chain.u_min.clone(), chain.u_max.clone());
     // A ramp part of the way from the chain's scales to new ones: the
     // scales are made where the ramp loads them.
     let targets = ramp_scales(&mut rng, n, 3);
@@ -373,6 +379,11 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize) {
             assert_eq!(bits(x), bits(y), "{what}, ramp {ramp}");
         }
         assert!(a.diss_col.iter().all(|&d| d > 0.0), "every column moved");
+        // Tracked, the range widened where the compression left it; else
+        // it stayed.
+        let widened = a.u_min.iter().zip(&lo).any(|(x, y)| x != y)
+            || a.u_max.iter().zip(&hi).any(|(x, y)| x != y);
+        assert_eq!(widened, range, "the range tracked: {range}");
         assert!(a.fc.iter().any(|&f| f > 0.0), "the road presses some nodes");
         assert_eq!(bits(&a.w), bits(&w), "the step keeps the road's heights");
         // The step moved every slow integral (and there are none without).
