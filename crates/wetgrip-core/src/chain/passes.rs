@@ -156,6 +156,7 @@ impl ColumnPass<'_> {
         } else {
             (ratios, weights)
         };
+        debug_assert_eq!(RANGE, self.range.is_some(), "the copy for the options");
         let (lo, hi) = match self.range.take() {
             Some((lo, hi)) if RANGE => (&mut lo[..n], &mut hi[..n]),
             _ => (&mut [][..], &mut [][..]),
