@@ -99,21 +99,22 @@ impl Road {
             // Node j sits at grid position j stride + k: its cell is
             // floor(j stride) + k and its weight in the cell the fraction
             // of j stride, the same for every step.
-            let base = self.base(out.len());
-            let last = base.last().map_or(0, |b| b.0 as usize) + shift_steps + 1;
+            let last = cell_of(out.len().saturating_sub(1), self.stride) + shift_steps + 1;
             if !self.periodic && last < n {
                 let g = &self.grid[shift_steps..];
                 #[cfg(target_arch = "x86_64")]
                 if self.stride.floor() == 2.0 && super::passes::simd() {
                     // SAFETY: AVX is present.
-                    unsafe { fill_two_avx(g, base, out) };
+                    unsafe { fill_two_avx(g, self.stride, out) };
                     return;
                 }
+                let base = self.base(out.len());
                 for (w, &(k, f)) in out.iter_mut().zip(base.iter()) {
                     *w = lerp(g[k as usize], g[k as usize + 1], f);
                 }
                 return;
             }
+            let base = self.base(out.len());
             for (w, &(k, f)) in out.iter_mut().zip(base.iter()) {
                 let k = k as usize + shift_steps;
                 *w = lerp(self.grid[k.min(n - 1)], self.grid[(k + 1).min(n - 1)], f);
@@ -126,10 +127,8 @@ impl Road {
         let base = self.base.get_or_init(|| {
             (0..nodes)
                 .map(|j| {
-                    let pos = j as f64 * self.stride;
-                    // pos >= 0: truncation is floor.
-                    let k = pos as usize;
-                    (k as u32, pos - k as f64)
+                    let k = cell_of(j, self.stride);
+                    (k as u32, j as f64 * self.stride - k as f64)
                 })
                 .collect()
         });
@@ -150,26 +149,50 @@ fn lerp(a: f64, b: f64, f: f64) -> f64 {
     a + f * (b - a)
 }
 
+/// Node `j`'s cell at shift 0 for EREs `stride` grid steps apart: the
+/// floor of its position j stride (truncation, as it is >= 0).
+#[inline(always)]
+fn cell_of(j: usize, stride: f64) -> usize {
+    (j as f64 * stride) as usize
+}
+
 /// [`Road::fill`]'s interpolation where the stride is between 2 and 3 grid
 /// steps (the defaults': 2.00046), four nodes to a register: nodes j..j + 4
 /// whose cells are k, k + 2, k + 4, k + 6 read their two heights from the
 /// eight grid values from k on, split into even and odd ones; the others
-/// (where a cell is 3 past the last) go one by one. The same operations
-/// per node, so the same heights.
+/// (where a cell is 3 past the last) go one by one. The positions and
+/// weights are computed in lanes, not read from [`Road::base`] (at the
+/// defaults that table is 480 kB a step, more than the heights it
+/// weighs): the same operations per node, so the same heights.
 ///
 /// # Safety
 /// The CPU must have AVX.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
-unsafe fn fill_two_avx(g: &[f64], base: &[(u32, f64)], out: &mut [f64]) {
+unsafe fn fill_two_avx(g: &[f64], stride: f64, out: &mut [f64]) {
     use std::arch::x86_64::*;
-    let nodes = out.len().min(base.len());
+    let nodes = out.len();
+    let (vs, one, four) = (
+        _mm256_set1_pd(stride),
+        _mm256_set1_pd(1.0),
+        _mm256_set1_pd(4.0),
+    );
+    // Nodes j..j + 4 as doubles (integers: every sum exact).
+    let mut jv = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
     let mut j = 0;
     while j < nodes {
-        let k = base[j].0 as usize;
+        // The four nodes' positions, and their cells as 32-bit integers (a
+        // cell past i32::MAX reads as i32::MIN, which fails the range check
+        // below and takes the one-by-one way).
+        let pos = _mm256_mul_pd(jv, vs);
+        let cells = _mm256_cvttpd_epi32(pos);
+        let (k, k3) = (
+            _mm_cvtsi128_si32(cells) as u32 as usize,
+            _mm_extract_epi32::<3>(cells) as u32 as usize,
+        );
         // The caller checked the last node's k + 1 < g.len(): four evenly
         // spaced cells from k reach k + 7 only if the fourth node is in range.
-        if j + 4 <= nodes && base[j + 3].0 as usize == k + 6 && k + 8 <= g.len() {
+        if j + 4 <= nodes && k3 == k + 6 && k + 8 <= g.len() {
             // SAFETY: AVX is present; g[k..k + 8] is in range (checked).
             unsafe {
                 let v0 = _mm256_loadu_pd(g.as_ptr().add(k));
@@ -177,14 +200,19 @@ unsafe fn fill_two_avx(g: &[f64], base: &[(u32, f64)], out: &mut [f64]) {
                 let t0 = _mm256_permute2f128_pd::<0x20>(v0, v1);
                 let t1 = _mm256_permute2f128_pd::<0x31>(v0, v1);
                 let (a, b) = (_mm256_unpacklo_pd(t0, t1), _mm256_unpackhi_pd(t0, t1));
-                let f = _mm256_set_pd(base[j + 3].1, base[j + 2].1, base[j + 1].1, base[j].1);
+                // The weights: j stride less its floor (the cell as a double).
+                let floor = _mm256_round_pd::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(pos);
+                let f = _mm256_sub_pd(pos, floor);
                 let w = _mm256_add_pd(a, _mm256_mul_pd(f, _mm256_sub_pd(b, a)));
                 _mm256_storeu_pd(out.as_mut_ptr().add(j), w);
             }
             j += 4;
+            jv = _mm256_add_pd(jv, four);
         } else {
-            out[j] = lerp(g[k], g[k + 1], base[j].1);
+            let k = cell_of(j, stride);
+            out[j] = lerp(g[k], g[k + 1], j as f64 * stride - k as f64);
             j += 1;
+            jv = _mm256_add_pd(jv, one);
         }
     }
 }
