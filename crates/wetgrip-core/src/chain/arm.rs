@@ -283,6 +283,36 @@ impl SlowSums {
         }
     }
 
+    /// [`SlowSums::step_avx`] in eight lanes (one row for all eight: its
+    /// coefficients broadcast in `k`), bitwise its numbers.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F, and `pg` must point at eight values.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub(crate) unsafe fn step_avx512(
+        &self,
+        (s, half_h): (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d),
+        k: [std::arch::x86_64::__m512d; 6],
+        (u0, u1): (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d),
+        pg: *mut f64,
+        (d, hist): (
+            &mut std::arch::x86_64::__m512d,
+            &mut std::arch::x86_64::__m512d,
+        ),
+    ) {
+        use std::arch::x86_64::*;
+        // SAFETY: passed on from the caller.
+        unsafe {
+            let g0 = _mm512_loadu_pd(pg);
+            *d = _mm512_add_pd(*d, SlowStep::dissipation_avx512(k, s, u0, u1, g0));
+            let g1 = _mm512_add_pd(g0, _mm512_mul_pd(half_h, _mm512_add_pd(u0, u1)));
+            _mm512_storeu_pd(pg, g1);
+            let sb1 = _mm512_mul_pd(s, _mm512_set1_pd(self.b[1]));
+            *hist = _mm512_sub_pd(*hist, _mm512_mul_pd(sb1, g1));
+        }
+    }
+
     /// [`SlowSums::advance`] in four lanes, bitwise its numbers.
     ///
     /// # Safety
@@ -394,6 +424,36 @@ impl SlowStep {
             _mm256_max_pd(_mm256_setzero_pd(), _mm256_mul_pd(s, r))
         }
     }
+
+    /// [`SlowStep::dissipation_avx`] in eight lanes, bitwise its numbers.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub(crate) unsafe fn dissipation_avx512(
+        k: [std::arch::x86_64::__m512d; 6],
+        s: std::arch::x86_64::__m512d,
+        u0: std::arch::x86_64::__m512d,
+        u1: std::arch::x86_64::__m512d,
+        g0: std::arch::x86_64::__m512d,
+    ) -> std::arch::x86_64::__m512d {
+        use std::arch::x86_64::*;
+        let [k0, k1, k2, k3, k4, k5] = k;
+        // SAFETY: AVX-512F is present (the caller's contract).
+        unsafe {
+            let (a, b, p) = (u0, _mm512_sub_pd(u1, u0), g0);
+            let x = _mm512_fmadd_pd(k3, p, _mm512_fmadd_pd(k1, b, _mm512_mul_pd(k0, a)));
+            let y = _mm512_fmadd_pd(k4, p, _mm512_mul_pd(k2, b));
+            let r = _mm512_fmadd_pd(
+                p,
+                _mm512_mul_pd(k5, p),
+                _mm512_fmadd_pd(b, y, _mm512_mul_pd(a, x)),
+            );
+            // As vmaxpd in AVX: the second operand on NaN and on zeros.
+            _mm512_max_pd(_mm512_setzero_pd(), _mm512_mul_pd(s, r))
+        }
+    }
 }
 
 /// The sums over the fast arms (forces c_i tau_ref_i W) that the step, the
@@ -420,13 +480,18 @@ impl FastLump {
 }
 
 /// Blocks (columns or links) per group of the arm state's layout: arm i of
-/// four neighbouring blocks side by side, so the passes update the four
-/// blocks' arm i in one register (no sums across lanes, no per-block setup).
-pub const GROUP: usize = 4;
+/// eight neighbouring blocks side by side (one 64-byte cache line), so the
+/// passes update the eight blocks' arm i in one AVX-512 register, or each
+/// half of them in an AVX one (no sums across lanes, no per-block setup).
+pub const GROUP: usize = 8;
+
+/// Blocks per AVX register (four doubles): the passes' partial sums, one
+/// per lane, and the blocks [`group_avx`] updates at once, half a group.
+pub const HALF: usize = 4;
 
 /// Where arm `i` of block `j` lies in an arm-state array of `stride` arms
-/// per block, laid out in groups of [`GROUP`] blocks: group j / 4 takes
-/// `4 stride` values, arm by arm, the four blocks' values of each side by
+/// per block, laid out in groups of [`GROUP`] blocks: group j / 8 takes
+/// `8 stride` values, arm by arm, the eight blocks' values of each side by
 /// side.
 #[inline(always)]
 pub fn slot(stride: usize, j: usize, i: usize) -> usize {
@@ -444,13 +509,26 @@ pub fn block_at(stride: usize, j: usize) -> usize {
     }
 }
 
-/// How many groups ahead [`group_avx`] asks for the arm state: at the
+/// How many groups ahead the kernels ask for the arm state: at the
 /// paper's N = 30,000 the state (about 2 MB per pass) streams from the
 /// shared cache every step, and the hardware prefetcher, tracking a dozen
 /// other per-ERE streams of the pass, leaves the loads of the forces
 /// waiting (perf put a fifth of the column pass on them); 4, 8 and 16
-/// groups ahead measured alike, 10 % faster at 10 m/s than none.
-const PREFETCH_GROUPS: usize = 8;
+/// groups of four ahead measured alike, 10 % faster at 10 m/s than none
+/// (4 groups of eight: the same distance).
+const PREFETCH_GROUPS: usize = 4;
+
+/// Length of a half group's slice of the arm state from its first arm
+/// ([`block_at`] of its first block): its last arm's [`HALF`] values end
+/// there (the other half's values lie between its arms).
+#[inline(always)]
+pub fn half_len(stride: usize) -> usize {
+    if stride == 0 {
+        0
+    } else {
+        GROUP * (stride - 1) + HALF
+    }
+}
 
 /// Length of an arm-state array of `blocks` blocks of `stride` arms: whole
 /// groups (a last group's missing blocks stay 0).
@@ -573,13 +651,14 @@ impl ArmPass {
     }
 }
 
-/// [`ArmPass::block`] for the four blocks of one group (`f`, `4 arms`
-/// long, laid out as [`slot`] says) in the four lanes of AVX registers:
+/// [`ArmPass::block`] for the four blocks of one half group (`f` from the
+/// first one's first arm, [`half_len`] long, laid out as [`slot`] says:
+/// arm i at `GROUP i`) in the four lanes of AVX registers:
 /// `passes[c]` is block c's row (`SAME`: all four are `passes[0]`, whose
 /// coefficients are then read four times over from `wide`; otherwise each
 /// arm's four runs are transposed into lanes), `ds`, `sds` (s ds),
 /// `inv_s` and `r` per lane, and `inv_c` the portable block's 1 / c_i,
-/// each four times over ([`four_times`]; `RAMP` only: an operand per arm,
+/// each eight times over ([`group_times`]; `RAMP` only: an operand per arm,
 /// not a broadcast). Returns, per lane, (`ds sum db f + inv_s sum (dc/c)
 /// f^2`, `sum a f'`, `RAMP`: `sum f^2 inv_c`), each lane bitwise the
 /// portable block's sums (the same operations in the same order: the
@@ -591,7 +670,7 @@ impl ArmPass {
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
-    passes: [&ArmPass; GROUP],
+    passes: [&ArmPass; HALF],
     f: &mut [f64],
     ds: std::arch::x86_64::__m256d,
     sds: std::arch::x86_64::__m256d,
@@ -603,7 +682,7 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
     let arms = passes[0].coef.len();
     // Every row of a table has as many arms in state; the slices are cut
     // to them once, so no index is checked in the loop.
-    let f = &mut f[..GROUP * arms];
+    let f = &mut f[..half_len(arms)];
     let inv_c = if RAMP { &inv_c[..GROUP * arms] } else { &[] };
     // SAFETY: AVX and FMA are present (the caller's contract); every load
     // and store is of four values inside the slices above, unaligned.
@@ -639,8 +718,9 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
         let ahead = PREFETCH_GROUPS * GROUP * arms;
         if SAME {
             // The coefficients stored four times over, so each is an operand
-            // read from memory (no broadcast of its own); two arms (one
-            // cache line of forces, one prefetch) a round.
+            // read from memory (no broadcast of its own); two arms a round
+            // (each arm's forces a cache line of their own, with the other
+            // half's).
             // (A macro, not a closure: a closure would not inherit the
             // caller's target features.)
             let wide = &passes[0].wide[..arms];
@@ -661,6 +741,7 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
                 let i = 2 * k;
                 let p = f.as_ptr().add(GROUP * i);
                 _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead + GROUP) as *const i8);
                 arm!(i, coef!(i));
                 arm!(i + 1, coef!(i + 1));
             }
@@ -707,10 +788,87 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
     }
 }
 
-/// Each value of `x` four times over, in order: a per-arm array as the AVX
-/// kernel reads it, one value per lane of a group ([`group_avx`]).
-pub(crate) fn four_times(x: &[f64]) -> Vec<f64> {
+/// [`group_avx`] for the eight blocks of one whole group (`f`, `GROUP
+/// arms` long from its first arm) in one row, `pass`, in the eight lanes
+/// of AVX-512 registers: each coefficient broadcast from the row, `inv_c`
+/// eight times over as there. Returns what `group_avx` returns, per lane,
+/// each lane bitwise the portable block's sums.
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub(crate) unsafe fn group_avx512<const RAMP: bool>(
+    pass: &ArmPass,
+    f: &mut [f64],
+    ds: std::arch::x86_64::__m512d,
+    sds: std::arch::x86_64::__m512d,
+    inv_s: std::arch::x86_64::__m512d,
+    r: std::arch::x86_64::__m512d,
+    inv_c: &[f64],
+) -> [std::arch::x86_64::__m512d; 3] {
+    use std::arch::x86_64::*;
+    let arms = pass.coef.len();
+    let f = &mut f[..GROUP * arms];
+    let inv_c = if RAMP { &inv_c[..GROUP * arms] } else { &[] };
+    let ahead = PREFETCH_GROUPS * GROUP * arms;
+    // SAFETY: AVX-512F is present (the caller's contract); every load and
+    // store is of eight values inside the slices above, unaligned.
+    unsafe {
+        let (mut s_db, mut s_dc, mut s_h, mut s_e) = (
+            _mm512_setzero_pd(),
+            _mm512_setzero_pd(),
+            _mm512_setzero_pd(),
+            _mm512_setzero_pd(),
+        );
+        for (i, &[a, cg, db, dc]) in pass.coef.iter().enumerate() {
+            // Broadcasts the compiler folds into the instructions' operands.
+            let (a, cg, db, dc) = (
+                _mm512_set1_pd(a),
+                _mm512_set1_pd(cg),
+                _mm512_set1_pd(db),
+                _mm512_set1_pd(dc),
+            );
+            let p = f.as_mut_ptr().add(GROUP * i);
+            _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
+            let fo = if RAMP {
+                let stored = _mm512_loadu_pd(p);
+                let ic = _mm512_loadu_pd(inv_c.as_ptr().add(GROUP * i));
+                s_e = _mm512_fmadd_pd(_mm512_mul_pd(stored, ic), stored, s_e);
+                _mm512_mul_pd(r, stored)
+            } else {
+                _mm512_loadu_pd(p)
+            };
+            s_db = _mm512_fmadd_pd(db, fo, s_db);
+            s_dc = _mm512_fmadd_pd(_mm512_mul_pd(dc, fo), fo, s_dc);
+            let fnew = _mm512_fmadd_pd(a, fo, _mm512_mul_pd(cg, sds));
+            s_h = _mm512_fmadd_pd(a, fnew, s_h);
+            _mm512_storeu_pd(p, fnew);
+        }
+        let d = _mm512_add_pd(_mm512_mul_pd(ds, s_db), _mm512_mul_pd(inv_s, s_dc));
+        [d, s_h, s_e]
+    }
+}
+
+/// Each value of `x` [`GROUP`] times over, in order: a per-arm array as the
+/// vector kernels read it, one value per lane of a group ([`group_avx`]
+/// reads the first four of each).
+pub(crate) fn group_times(x: &[f64]) -> Vec<f64> {
     x.iter().flat_map(|&v| [v; GROUP]).collect()
+}
+
+/// Whether this CPU runs the AVX-512 kernels too ([`group_avx512`]): AVX-512F
+/// besides AVX and FMA (checked once, then cached by std).
+#[inline]
+pub fn wide_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        simd_available() && std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 /// Whether this CPU runs the AVX kernel, which needs AVX and FMA (checked

@@ -3,7 +3,7 @@
 //! terms, fused in one pass over the arm state (the step's main memory
 //! traffic). Columns and links are independent and may run on two threads.
 
-use super::arm::{self, SlowSums, GROUP};
+use super::arm::{self, SlowSums, GROUP, HALF};
 use super::model::ChainModel;
 use super::table::ArmTable;
 
@@ -30,15 +30,30 @@ pub(super) fn simd() -> bool {
     arm::simd_available()
 }
 
+/// Whether the arm passes run their AVX-512 code too, eight blocks to a
+/// register where the eight of a group share a row (the tests can ask for
+/// the AVX code alone, to compare the two).
+#[inline]
+pub(super) fn wide() -> bool {
+    #[cfg(test)]
+    if PORTABLE.with(|p| p.get()) || NARROW.with(|p| p.get()) {
+        return false;
+    }
+    arm::wide_available()
+}
+
 #[cfg(test)]
 thread_local! {
     /// Run the step's portable code on this thread (tests only).
     pub(super) static PORTABLE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    /// Run the passes' AVX code without their AVX-512 code on this thread
+    /// (tests only).
+    pub(super) static NARROW: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 
 /// The passes' partial sums added up, in a fixed order.
 #[inline(always)]
-fn sum_of_parts(p: [f64; GROUP]) -> f64 {
+fn sum_of_parts(p: [f64; HALF]) -> f64 {
     (p[0] + p[1]) + (p[2] + p[3])
 }
 
@@ -68,7 +83,7 @@ pub(super) struct ColumnPass<'a> {
     pub(super) ramp: Option<(&'a [f64], &'a [f64])>,
     /// 1 / c_i per arm in state (the ramp's energy weights).
     pub(super) inv_c: &'a [f64],
-    /// The same, each four times over (the AVX code's).
+    /// The same, each eight times over (the AVX code's).
     pub(super) inv_c_wide: &'a [f64],
     /// Each column's slow-arm integral G, m s.
     pub(super) g: &'a mut [f64],
@@ -109,28 +124,43 @@ macro_rules! column_variant {
 impl ColumnPass<'_> {
     pub(super) fn run(self) -> ColumnSums {
         #[cfg(target_arch = "x86_64")]
+        if wide() {
+            // SAFETY: AVX-512F, AVX2 and FMA are present.
+            return unsafe { self.run_avx512() };
+        }
+        #[cfg(target_arch = "x86_64")]
         if simd() {
             // SAFETY: AVX and FMA are present.
             return unsafe { self.run_avx() };
         }
         // SAFETY: the portable kernel has no requirement.
-        unsafe { column_variant!(self, false) }
+        unsafe { column_variant!(self, 0) }
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx,fma")]
     unsafe fn run_avx(self) -> ColumnSums {
         // SAFETY: this function's features are the kernel's requirement.
-        unsafe { column_variant!(self, true) }
+        unsafe { column_variant!(self, 1) }
     }
 
-    /// The kernel of [`column_variant`]'s copy: `RANGE` and `SLOW` say
-    /// whether `range` and `slow` are set (a range set otherwise panics).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn run_avx512(self) -> ColumnSums {
+        // SAFETY: this function's features are the kernel's requirement.
+        unsafe { column_variant!(self, 2) }
+    }
+
+    /// The kernel of [`column_variant`]'s copy: `SIMD` 0 is the portable
+    /// code, 1 the AVX code, 2 the AVX code with whole groups of one row in
+    /// AVX-512; `RANGE` and `SLOW` say whether `range` and `slow` are set
+    /// (a range set otherwise panics).
     ///
     /// # Safety
-    /// With `SIMD` the CPU must have AVX and FMA.
+    /// With `SIMD` 1 the CPU must have AVX and FMA, with 2 AVX-512F, AVX2
+    /// and FMA.
     #[inline(always)]
-    unsafe fn run_with<const SIMD: bool, const RAMP: bool, const RANGE: bool, const SLOW: bool>(
+    unsafe fn run_with<const SIMD: u8, const RAMP: bool, const RANGE: bool, const SLOW: bool>(
         mut self,
     ) -> ColumnSums {
         let l0 = self.model.l0_m;
@@ -170,8 +200,8 @@ impl ColumnPass<'_> {
         // The totals in four partial sums, column j in sum j % 4, and the
         // last n % 4 columns in a fifth: the AVX code's lanes, which then
         // need no sums across them per group.
-        let whole = n - n % GROUP;
-        let (mut diss, mut force) = ([0.0f64; GROUP], [0.0f64; GROUP]);
+        let whole = n - n % HALF;
+        let (mut diss, mut force) = ([0.0f64; HALF], [0.0f64; HALF]);
         let (mut diss_tail, mut force_tail, mut soft) = (0.0, 0.0, 0.0);
         let mut bin = bins.first().copied().unwrap_or(0);
         let mut row = self.table.row(bin);
@@ -182,7 +212,7 @@ impl ColumnPass<'_> {
         );
         let mut start = 0;
         #[cfg(target_arch = "x86_64")]
-        if SIMD {
+        if SIMD > 0 {
             use std::arch::x86_64::*;
             // A group of four columns at a time, one column per lane: its
             // arms (arm i of the four in one register) and the rest of the
@@ -192,12 +222,75 @@ impl ColumnPass<'_> {
             // load and store is of four values inside the sliced arrays
             // (j + 4 <= n), unaligned.
             // four_blocks takes each group's forces without a check.
-            assert!(f.len() >= whole * stride, "the arm state holds every group");
+            assert!(
+                f.len() >= arm::state_len(whole, stride),
+                "the arm state holds every group"
+            );
             unsafe {
                 let (vrim, vl0) = (_mm256_set1_pd(rim), _mm256_set1_pd(l0));
                 let (mut vdiss, mut vforce) = (_mm256_setzero_pd(), _mm256_setzero_pd());
                 while start + 4 <= n {
                     let j = start;
+                    // A whole group in one bin: its eight columns in the
+                    // eight lanes of AVX-512 registers, the operations of
+                    // the four-lane code below, and its partial sums' order
+                    // (the group's first four columns, then the others).
+                    if SIMD == 2 && j % GROUP == 0 && j + GROUP <= n && one_bin(bins, j) {
+                        if bins[j] != bin {
+                            bin = bins[j];
+                            row = self.table.row(bin);
+                        }
+                        let ld = |a: &[f64]| a.as_ptr().add(j);
+                        let u_new = _mm512_add_pd(
+                            _mm512_sub_pd(_mm512_loadu_pd(ld(y_new)), _mm512_set1_pd(rim)),
+                            _mm512_set1_pd(l0),
+                        );
+                        let u_old = _mm512_loadu_pd(ld(u));
+                        let du = _mm512_sub_pd(u_new, u_old);
+                        let s = _mm512_loadu_pd(ld(scale));
+                        let inv_s = _mm512_loadu_pd(ld(inv_scale));
+                        let sds = _mm512_mul_pd(s, du);
+                        let (d, h, [memory, hh], k) = eight_blocks::<RAMP, false>(
+                            Four {
+                                table: self.table,
+                                bins,
+                                f,
+                                stride,
+                                w,
+                                ramp: (ratios, weights),
+                                inv_c_wide: self.inv_c_wide,
+                            },
+                            row,
+                            j,
+                            [du, sds, inv_s, inv_s, sds],
+                            &mut soft,
+                        );
+                        let mut hist_new =
+                            _mm512_sub_pd(h, _mm512_mul_pd(_mm512_mul_pd(s, memory), u_new));
+                        let mut d = d;
+                        if SLOW {
+                            let pg = g.as_mut_ptr().add(j);
+                            sl.step_avx512((s, hh), k, (u_old, u_new), pg, (&mut d, &mut hist_new));
+                        }
+                        _mm512_storeu_pd(diss_out.as_mut_ptr().add(j), d);
+                        vdiss = add_halves(vdiss, d);
+                        _mm512_storeu_pd(u.as_mut_ptr().add(j), u_new);
+                        if RANGE {
+                            let (pl, ph) = (lo.as_mut_ptr().add(j), hi.as_mut_ptr().add(j));
+                            _mm512_storeu_pd(pl, _mm512_min_pd(u_new, _mm512_loadu_pd(pl)));
+                            _mm512_storeu_pd(ph, _mm512_max_pd(u_new, _mm512_loadu_pd(ph)));
+                        }
+                        let hist = history.as_mut_ptr().add(j);
+                        let total = _mm512_add_pd(
+                            _mm512_mul_pd(_mm512_loadu_pd(ld(stiffness)), u_new),
+                            _mm512_loadu_pd(hist),
+                        );
+                        _mm512_storeu_pd(totals.as_mut_ptr().add(j), total);
+                        vforce = add_halves(vforce, total);
+                        _mm512_storeu_pd(hist, hist_new);
+                        start += GROUP;
+                        continue;
+                    }
                     let u_new = _mm256_add_pd(
                         _mm256_sub_pd(_mm256_loadu_pd(y_new.as_ptr().add(j)), vrim),
                         vl0,
@@ -283,7 +376,7 @@ impl ColumnPass<'_> {
             }
             diss_out[j] = d;
             if j < whole {
-                diss[j % GROUP] += d;
+                diss[j % HALF] += d;
             } else {
                 diss_tail += d;
             }
@@ -296,7 +389,7 @@ impl ColumnPass<'_> {
             let total = stiffness[j] * u_new + history[j];
             totals[j] = total;
             if j < whole {
-                force[j % GROUP] += total;
+                force[j % HALF] += total;
             } else {
                 force_tail += total;
             }
@@ -330,7 +423,7 @@ pub(super) struct LinkPass<'a> {
     pub(super) ramp: Option<(&'a [f64], &'a [f64])>,
     /// 1 / c_i per arm in state of the column springs (the ramp's energy weights).
     pub(super) inv_c: &'a [f64],
-    /// The same, each four times over (the AVX code's).
+    /// The same, each eight times over (the AVX code's).
     pub(super) inv_c_wide: &'a [f64],
     /// Each link's slow-arm integral G, m s.
     pub(super) g: &'a mut [f64],
@@ -360,28 +453,40 @@ impl LinkPass<'_> {
             return (0.0, 0.0);
         }
         #[cfg(target_arch = "x86_64")]
+        if wide() {
+            // SAFETY: AVX-512F, AVX2 and FMA are present.
+            return unsafe { self.run_avx512() };
+        }
+        #[cfg(target_arch = "x86_64")]
         if simd() {
             // SAFETY: AVX and FMA are present.
             return unsafe { self.run_avx() };
         }
         // SAFETY: the portable kernel has no requirement.
-        unsafe { link_variant!(self, false) }
+        unsafe { link_variant!(self, 0) }
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx,fma")]
     unsafe fn run_avx(self) -> (f64, f64) {
         // SAFETY: this function's features are the kernel's requirement.
-        unsafe { link_variant!(self, true) }
+        unsafe { link_variant!(self, 1) }
     }
 
-    /// The kernel of [`link_variant`]'s copy: `SLOW` says whether `slow`
-    /// is set.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn run_avx512(self) -> (f64, f64) {
+        // SAFETY: this function's features are the kernel's requirement.
+        unsafe { link_variant!(self, 2) }
+    }
+
+    /// The kernel of [`link_variant`]'s copy: `SIMD` as the column pass's,
+    /// `SLOW` says whether `slow` is set.
     ///
     /// # Safety
-    /// With `SIMD` the CPU must have AVX and FMA.
+    /// As the column pass's kernel.
     #[inline(always)]
-    unsafe fn run_with<const SIMD: bool, const RAMP: bool, const SLOW: bool>(self) -> (f64, f64) {
+    unsafe fn run_with<const SIMD: u8, const RAMP: bool, const SLOW: bool>(self) -> (f64, f64) {
         let stride = self.stride;
         let (ratio, inv_ratio) = (self.model.link_ratio, 1.0 / self.model.link_ratio);
         let f = &mut *self.f;
@@ -404,8 +509,8 @@ impl LinkPass<'_> {
             (ratios, weights)
         };
         // Partial sums as in the column pass.
-        let whole = nl - nl % GROUP;
-        let (mut diss, mut diss_tail, mut soft) = ([0.0f64; GROUP], 0.0, 0.0);
+        let whole = nl - nl % HALF;
+        let (mut diss, mut diss_tail, mut soft) = ([0.0f64; HALF], 0.0, 0.0);
         let mut bin = bins.first().copied().unwrap_or(0);
         let mut row = self.table.row(bin);
         debug_assert_eq!(
@@ -415,20 +520,70 @@ impl LinkPass<'_> {
         );
         let mut start = 0;
         #[cfg(target_arch = "x86_64")]
-        if SIMD {
+        if SIMD > 0 {
             use std::arch::x86_64::*;
-            // Four links at a time, as the column pass does.
+            // Four links at a time, as the column pass does (and eight).
             // SAFETY: AVX and FMA are present (the caller's contract); every
             // load and store is of four values inside the sliced arrays
             // (j + 4 <= nl, and y, y_new have nl + 1), unaligned.
             // four_blocks takes each group's forces without a check.
-            assert!(f.len() >= whole * stride, "the arm state holds every group");
+            assert!(
+                f.len() >= arm::state_len(whole, stride),
+                "the arm state holds every group"
+            );
             unsafe {
                 let (vratio, vinv_ratio) = (_mm256_set1_pd(ratio), _mm256_set1_pd(inv_ratio));
                 let mut vdiss = _mm256_setzero_pd();
                 while start + 4 <= nl {
                     let j = start;
                     let at = |a: &[f64], k: usize| a.as_ptr().add(k);
+                    if SIMD == 2 && j % GROUP == 0 && j + GROUP <= nl && one_bin(bins, j) {
+                        if bins[j] != bin {
+                            bin = bins[j];
+                            row = self.table.row(bin);
+                        }
+                        // (A macro, not a closure: a closure would not
+                        // inherit the pass's target features.)
+                        macro_rules! ld {
+                            ($a:expr, $k:expr) => {
+                                _mm512_loadu_pd(at($a, $k))
+                            };
+                        }
+                        let d_old = _mm512_sub_pd(ld!(y, j + 1), ld!(y, j));
+                        let d_new = _mm512_sub_pd(ld!(y_new, j + 1), ld!(y_new, j));
+                        let s = ld!(scale, j);
+                        let inv_s = ld!(inv_scale, j);
+                        let dd = _mm512_sub_pd(d_new, d_old);
+                        let sds = _mm512_mul_pd(_mm512_mul_pd(s, _mm512_set1_pd(ratio)), dd);
+                        let inv_k = _mm512_mul_pd(inv_s, _mm512_set1_pd(inv_ratio));
+                        let (d, h, [memory, hh], k) = eight_blocks::<RAMP, true>(
+                            Four {
+                                table: self.table,
+                                bins,
+                                f,
+                                stride,
+                                w,
+                                ramp: (ratios, weights),
+                                inv_c_wide: self.inv_c_wide,
+                            },
+                            row,
+                            j,
+                            [dd, sds, inv_k, inv_s, _mm512_mul_pd(s, dd)],
+                            &mut soft,
+                        );
+                        let mut hist_new =
+                            _mm512_sub_pd(h, _mm512_mul_pd(_mm512_mul_pd(s, memory), d_new));
+                        let mut d = d;
+                        if SLOW {
+                            let pg = g.as_mut_ptr().add(j);
+                            sl.step_avx512((s, hh), k, (d_old, d_new), pg, (&mut d, &mut hist_new));
+                        }
+                        _mm512_storeu_pd(diss_out.as_mut_ptr().add(j), d);
+                        vdiss = add_halves(vdiss, d);
+                        _mm512_storeu_pd(history.as_mut_ptr().add(j), hist_new);
+                        start += GROUP;
+                        continue;
+                    }
                     let d_old =
                         _mm256_sub_pd(_mm256_loadu_pd(at(y, j + 1)), _mm256_loadu_pd(at(y, j)));
                     let d_new = _mm256_sub_pd(
@@ -505,7 +660,7 @@ impl LinkPass<'_> {
             }
             diss_out[j] = d;
             if j < whole {
-                diss[j % GROUP] += d;
+                diss[j % HALF] += d;
             } else {
                 diss_tail += d;
             }
@@ -525,7 +680,7 @@ struct Four<'a, 't> {
     w: &'a mut [f64],
     /// A pending ramp's ratios and softening weights (`RAMP` only).
     ramp: (&'a [f64], &'a [f64]),
-    /// 1 / c_i per arm in state, each four times over.
+    /// 1 / c_i per arm in state, each eight times over.
     inv_c_wide: &'a [f64],
 }
 
@@ -592,8 +747,10 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
             _mm256_set1_pd(1.0)
         };
         // The caller checked that every group's forces are in `f`.
-        let group =
-            std::slice::from_raw_parts_mut(b.f.as_mut_ptr().add(j * b.stride), GROUP * b.stride);
+        let group = std::slice::from_raw_parts_mut(
+            b.f.as_mut_ptr().add(arm::block_at(b.stride, j)),
+            arm::half_len(b.stride),
+        );
         let passes = rows.map(|r| &r.column);
         let [kd, kh, ke] = if same {
             arm::group_avx::<RAMP, true>(passes, group, ds, sds, inv_k, r, b.inv_c_wide)
@@ -674,5 +831,127 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
         let w_new = _mm256_mul_pd(rate, s_ds);
         _mm256_storeu_pd(pw, w_new);
         (_mm256_add_pd(d, fast_d), h, [memory, half_h], slow)
+    }
+}
+
+/// Whether blocks j..j + 8 lie in one temperature bin (one compare of the
+/// eight in a register).
+///
+/// # Safety
+/// The CPU must have AVX2, and `bins` must hold j + 8 values.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn one_bin(bins: &[u32], j: usize) -> bool {
+    use std::arch::x86_64::*;
+    debug_assert!(j + GROUP <= bins.len());
+    // SAFETY: passed on from the caller.
+    unsafe {
+        let eight = _mm256_loadu_si256(bins.as_ptr().add(j) as *const __m256i);
+        let first = _mm256_set1_epi32(*bins.get_unchecked(j) as i32);
+        _mm256_movemask_epi8(_mm256_cmpeq_epi32(eight, first)) == -1
+    }
+}
+
+/// `acc` plus the first four lanes of `x`, then plus its last four: the
+/// four-lane partial sums of a whole group in the order the four-lane code
+/// adds its two halves.
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn add_halves(
+    acc: std::arch::x86_64::__m256d,
+    x: std::arch::x86_64::__m512d,
+) -> std::arch::x86_64::__m256d {
+    use std::arch::x86_64::*;
+    // SAFETY: passed on from the caller.
+    unsafe {
+        let lo = _mm512_castpd512_pd256(x);
+        let hi = _mm512_extractf64x4_pd::<1>(x);
+        _mm256_add_pd(_mm256_add_pd(acc, lo), hi)
+    }
+}
+
+/// [`four_blocks`] for the eight blocks j..j + 8 of one whole group (j a
+/// multiple of eight) in one row, `row`, in the eight lanes of AVX-512
+/// registers ([`arm::group_avx512`]), each lane the per-block code's
+/// operations in its order: the same arguments and results, eight lanes
+/// wide (the row cache is the caller's; the ramp's eight products are
+/// added to `soft` block by block).
+///
+/// # Safety
+/// The CPU must have AVX-512F, and blocks j..j + 8 must be in the arrays
+/// (their forces in `f`, which is not checked here).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn eight_blocks<const RAMP: bool, const LINK: bool>(
+    b: Four<'_, '_>,
+    row: &super::arm::ArmRow,
+    j: usize,
+    x: [std::arch::x86_64::__m512d; 5],
+    soft: &mut f64,
+) -> (
+    std::arch::x86_64::__m512d,
+    std::arch::x86_64::__m512d,
+    [std::arch::x86_64::__m512d; 2],
+    [std::arch::x86_64::__m512d; 6],
+) {
+    use std::arch::x86_64::*;
+    let [ds, sds, inv_k, inv_s, s_ds] = x;
+    // SAFETY: passed on from the caller.
+    unsafe {
+        let r = if RAMP {
+            _mm512_loadu_pd(b.ramp.0.as_ptr().add(j))
+        } else {
+            _mm512_set1_pd(1.0)
+        };
+        // The caller checked that every group's forces are in `f`.
+        let group = std::slice::from_raw_parts_mut(
+            b.f.as_mut_ptr().add(arm::block_at(b.stride, j)),
+            GROUP * b.stride,
+        );
+        let [kd, kh, ke] =
+            arm::group_avx512::<RAMP>(&row.column, group, ds, sds, inv_k, r, b.inv_c_wide);
+        use _mm512_set1_pd as set;
+        let ca = set(row.column.ca_sum);
+        let (fast, memory, slow) = if LINK {
+            (&row.link_fast, row.link_memory, &row.link_slow)
+        } else {
+            (&row.column_fast, row.column_memory, &row.column_slow)
+        };
+        let (q_db, q_dc, memory) = (set(fast.q_db), set(fast.q_dc), set(memory));
+        let (rate, half_h) = (set(row.fast_rate), set(row.slow_half_h));
+        let k = &slow.k;
+        let slow = [
+            set(k[0]),
+            set(k[1]),
+            set(k[2]),
+            set(k[3]),
+            set(k[4]),
+            set(k[5]),
+        ];
+        // The kernel's s ds^2 sum c da + the arms' sums.
+        let d = _mm512_add_pd(_mm512_mul_pd(_mm512_mul_pd(sds, ds), ca), kd);
+        if RAMP {
+            // The eight products in one multiply, added block by block.
+            let we = _mm512_mul_pd(_mm512_loadu_pd(b.ramp.1.as_ptr().add(j)), ke);
+            let mut lanes = [0.0f64; GROUP];
+            _mm512_storeu_pd(lanes.as_mut_ptr(), we);
+            let mut acc = *soft;
+            for v in lanes {
+                acc += v;
+            }
+            *soft = acc;
+        }
+        // The fast arms: old forces c_i tau_i W, new ones c_i tau_i W'.
+        let pw = b.w.as_mut_ptr().add(j);
+        let w_old = _mm512_loadu_pd(pw);
+        let fast_d = _mm512_add_pd(
+            _mm512_mul_pd(_mm512_mul_pd(ds, w_old), q_db),
+            _mm512_mul_pd(_mm512_mul_pd(_mm512_mul_pd(inv_s, w_old), w_old), q_dc),
+        );
+        _mm512_storeu_pd(pw, _mm512_mul_pd(rate, s_ds));
+        (_mm512_add_pd(d, fast_d), kh, [memory, half_h], slow)
     }
 }

@@ -6,7 +6,7 @@
 // The chain's arrays are index-parallel.
 #![allow(clippy::needless_range_loop)]
 
-use super::arm::{block_at, four_times, slot, state_len, SlowSums, GROUP};
+use super::arm::{block_at, group_times, slot, state_len, SlowSums, GROUP};
 use super::model::ChainModel;
 use super::table::ArmTable;
 use super::tridiag::SUM_BLOCK;
@@ -106,7 +106,7 @@ pub struct Chain {
     /// 1 / c_i of the stateful column arms, 1/(N/m): the energy weights of
     /// a pending ramp's scaling in the passes (`ArmPass::block`).
     pub(super) inv_c: Vec<f64>,
-    /// `inv_c` with each value four times over: the AVX passes' operands,
+    /// `inv_c` with each value eight times over (`GROUP`): the vector passes' operands,
     /// one per lane of a group (no broadcast per arm).
     pub(super) inv_c_wide: Vec<f64>,
     /// Each column's total force after the last step (or rescale), N:
@@ -293,7 +293,7 @@ impl Chain {
                 has_previous: false,
             },
             inv_c: model.inv_c_arm.clone(),
-            inv_c_wide: four_times(&model.inv_c_arm),
+            inv_c_wide: group_times(&model.inv_c_arm),
             col_total: vec![0.0; n],
             col_total_valid: false,
             ramp: PendingRamp {
@@ -399,7 +399,7 @@ impl Chain {
         self.fast_sums = model.fast_sums(fast);
         self.slow_sums = model.slow_sums(slow).map(SlowSums::new);
         self.inv_c = model.inv_c_arm[fast..na - slow].to_vec();
-        self.inv_c_wide = four_times(&self.inv_c);
+        self.inv_c_wide = group_times(&self.inv_c);
         self.col_total_valid = false;
     }
 

@@ -78,22 +78,26 @@ fn pass_kernel_equals_the_arm_by_arm_update() {
     }
 }
 
-/// Arm i of block c of a group at `4 i + c` ([`slot`]), every value in
-/// exactly one place.
+/// Arm i of block c of a group at `8 i + c` ([`slot`]), every value in
+/// exactly one place, and a half group's slice ([`half_len`]) inside the
+/// array.
 #[test]
 fn the_layout_puts_every_arm_of_every_block_in_its_own_place() {
-    for (blocks, stride) in [(1, 3), (4, 5), (7, 2), (9, 11), (5, 0)] {
+    for (blocks, stride) in [(1, 3), (4, 5), (7, 2), (9, 11), (5, 0), (12, 4), (17, 1)] {
         let len = state_len(blocks, stride);
         assert_eq!(len, blocks.div_ceil(GROUP) * GROUP * stride);
         let mut seen = vec![false; len];
         for j in 0..blocks {
             for i in 0..stride {
                 let k = slot(stride, j, i);
-                assert_eq!(k, (j / 4) * 4 * stride + 4 * i + j % 4);
+                assert_eq!(k, (j / 8) * 8 * stride + 8 * i + j % 8);
                 assert!(!seen[k], "block {j} arm {i} shares its place");
                 seen[k] = true;
             }
             assert!(block_at(stride, j) <= len);
+            if j % HALF == 0 {
+                assert!(block_at(stride, j) + half_len(stride) <= len);
+            }
         }
     }
 }
@@ -121,7 +125,7 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
         let arms = rows[0].column.arms();
         let inv_c = &model.inv_c_arm[fast..model.arms() - slow];
         // The AVX kernel's weights: each four times over.
-        let inv_c_wide = super::four_times(inv_c);
+        let inv_c_wide = super::group_times(inv_c);
         for k in 0..400 {
             let mixed = k % 2 == 1;
             let passes: [&ArmPass; 4] = if mixed {
@@ -213,6 +217,119 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
                     );
                     assert_eq!(got[1][c].to_bits(), want[1][c].to_bits(), "h, lane {c}");
                     assert_eq!(got[2][c].to_bits(), want[2][c].to_bits(), "e, lane {c}");
+                }
+            }
+        }
+    }
+}
+
+/// The AVX-512 group kernel is, lane by lane, the portable block kernel on
+/// the whole group's eight blocks of one row (bitwise: arrays, sums), with
+/// and without a ramp, at several step sizes, temperatures and lumps.
+#[test]
+fn avx512_kernel_is_bitwise_the_portable_kernel() {
+    if !wide_available() {
+        eprintln!("no AVX-512 on this CPU: nothing to compare");
+        return;
+    }
+    let material = crate::material::Material::builtin();
+    let model =
+        crate::chain::model::ChainModel::new(&material, &crate::chain::ChainSettings::default());
+    let mut rng = crate::texture::synth::SplitMix64::new(5);
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for (dt, fast, slow) in [(1.65e-6, 0, 0), (5.5e-8, 3, 2), (5e-4, 5, 6)] {
+        for t in [293.15, 330.0] {
+            let row = model.arm_row(t, dt, fast, slow);
+            let pass = &row.column;
+            let arms = pass.arms();
+            let inv_c = &model.inv_c_arm[fast..model.arms() - slow];
+            let inv_c_wide = super::group_times(inv_c);
+            for k in 0..200 {
+                let f: Vec<f64> = (0..GROUP * arms)
+                    .map(|_| (rng.next_f64() - 0.5) * 10f64.powf(4.0 * rng.next_f64()))
+                    .collect();
+                let lane = |rng: &mut crate::texture::synth::SplitMix64| {
+                    [0; GROUP].map(|_| rng.next_f64())
+                };
+                let ds = lane(&mut rng).map(|x| (x - 0.5) * 1e-6);
+                let link = if k % 3 == 1 { model.link_ratio } else { 1.0 };
+                let s = lane(&mut rng).map(|x| (0.5 + x) * link);
+                let r = lane(&mut rng).map(|x| 0.7 + 0.6 * x);
+                for ramp in [false, true] {
+                    let mut portable = f.clone();
+                    let mut want = [[0.0f64; GROUP]; 3];
+                    for c in 0..GROUP {
+                        let block = if ramp {
+                            ArmPass::block::<true>
+                        } else {
+                            ArmPass::block::<false>
+                        };
+                        let r = if ramp { r[c] } else { 1.0 };
+                        let (d, h, e) = block(
+                            pass,
+                            &mut portable[c..],
+                            GROUP,
+                            ds[c],
+                            s[c],
+                            1.0 / s[c],
+                            r,
+                            inv_c,
+                        );
+                        (want[0][c], want[1][c], want[2][c]) = (d, h, e);
+                    }
+                    let mut wide = f.clone();
+                    // SAFETY: AVX-512F was detected above; the group holds
+                    // eight values per arm.
+                    let got = unsafe {
+                        use std::arch::x86_64::*;
+                        let v = |x: [f64; GROUP]| _mm512_loadu_pd(x.as_ptr());
+                        let sds = std::array::from_fn(|c| s[c] * ds[c]);
+                        let inv = v(s.map(|x| 1.0 / x));
+                        let rv = v(if ramp { r } else { [1.0; GROUP] });
+                        let out = if ramp {
+                            group_avx512::<true>(
+                                pass,
+                                &mut wide,
+                                v(ds),
+                                v(sds),
+                                inv,
+                                rv,
+                                &inv_c_wide,
+                            )
+                        } else {
+                            group_avx512::<false>(
+                                pass,
+                                &mut wide,
+                                v(ds),
+                                v(sds),
+                                inv,
+                                rv,
+                                &inv_c_wide,
+                            )
+                        };
+                        out.map(|x| {
+                            let mut a = [0.0f64; GROUP];
+                            _mm512_storeu_pd(a.as_mut_ptr(), x);
+                            a
+                        })
+                    };
+                    assert_eq!(bits(&wide), bits(&portable), "forces, ramp {ramp}");
+                    if arms > 0 {
+                        assert_ne!(bits(&wide), bits(&f));
+                    }
+                    for c in 0..GROUP {
+                        // The caller adds the s ds^2 ca term, as the portable
+                        // block does.
+                        let sds = s[c] * ds[c];
+                        let ca = sds * ds[c] * pass.ca_sum;
+                        assert_eq!(
+                            (ca + got[0][c]).to_bits(),
+                            want[0][c].to_bits(),
+                            "d, lane {c}"
+                        );
+                        assert_eq!(got[1][c].to_bits(), want[1][c].to_bits(), "h, lane {c}");
+                        assert_eq!(got[2][c].to_bits(), want[2][c].to_bits(), "e, lane {c}");
+                    }
                 }
             }
         }

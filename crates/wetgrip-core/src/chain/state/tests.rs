@@ -280,20 +280,23 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow: usize) {
 }
 
 /// The arm passes' AVX code (four EREs at a time where the CPU has AVX and
-/// FMA), and the ramp's (`Chain::ramp_rescale`), give bitwise the numbers
-/// of their portable per-ERE code: every
+/// FMA, eight where it has AVX-512 too and a group shares its row; both
+/// ways where it does), and the ramp's (`Chain::ramp_rescale`), give
+/// bitwise the numbers of their portable per-ERE code: every
 /// force, lumped factor, compression and its range, history term, total
 /// and dissipation, the rim force and the softening work, and the step's
 /// own loops (`Chain::step` compiled for AVX): heights, contact forces and
 /// the road's and the load's work, the road pressing a third of the
 /// nodes; with a pending
 /// Kraus ramp and without, with slow arms lumped (their integrals too) and
-/// without, the columns' range tracked and not, on groups of four in one
+/// without, the columns' range tracked and not, on groups of eight in one
 /// bin and on arbitrary bins (rows change inside a group of four).
 #[test]
 fn the_passes_avx_code_is_bitwise_their_portable_code() {
     if !crate::chain::arm::simd_available() {
         eprintln!("no AVX and FMA here: both runs take the portable code");
+    } else if !crate::chain::arm::wide_available() {
+        eprintln!("no AVX-512 here: the wide run takes the AVX code");
     }
     for slow in [0, 6] {
         for range in [false, true] {
@@ -303,7 +306,7 @@ fn the_passes_avx_code_is_bitwise_their_portable_code() {
 }
 
 fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize, range: bool) {
-    use crate::chain::passes::PORTABLE;
+    use crate::chain::passes::{NARROW, PORTABLE};
     use crate::chain::step::RimDrive;
     let (model, mut table, mut chain, mut rng) = random_chain(13, slow);
     let n = model.n;
@@ -336,21 +339,26 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize, range: b
     let drive = RimDrive::Position(chain.rim - 1e-5);
     let params = step_params(&model, &table, None);
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-    for ramp in [false, true] {
-        let run = |portable: bool| {
-            let mut c = chain.clone();
-            PORTABLE.with(|p| p.set(portable));
-            let soft = if ramp {
-                c.ramp_rescale(&model, ramped)
-            } else {
-                0.0
-            };
-            let out = c.step(&params, &w, drive);
-            PORTABLE.with(|p| p.set(false));
-            (c, soft, out.unwrap())
+    // The AVX code with its AVX-512 groups (where the CPU has it), the AVX
+    // code alone, and the portable code.
+    let run = |ramp: bool, portable: bool, narrow: bool| {
+        let mut c = chain.clone();
+        PORTABLE.with(|p| p.set(portable));
+        NARROW.with(|p| p.set(narrow));
+        let soft = if ramp {
+            c.ramp_rescale(&model, ramped)
+        } else {
+            0.0
         };
-        let (a, soft_a, out_a) = run(false);
-        let (b, soft_b, out_b) = run(true);
+        let out = c.step(&params, &w, drive);
+        PORTABLE.with(|p| p.set(false));
+        NARROW.with(|p| p.set(false));
+        (c, soft, out.unwrap())
+    };
+    for (ramp, narrow) in [(false, false), (true, false), (false, true), (true, true)] {
+        let (a, soft_a, out_a) = run(ramp, false, narrow);
+        let (b, soft_b, out_b) = run(ramp, true, false);
+        let label = format!("ramp {ramp}, AVX alone {narrow}");
         for (x, y, what) in [
             (&a.f_col, &b.f_col, "column forces"),
             (&a.f_link, &b.f_link, "link forces"),
@@ -376,7 +384,7 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize, range: b
             (&a.fc, &b.fc, "contact forces"),
             (&a.w, &b.w, "road heights kept"),
         ] {
-            assert_eq!(bits(x), bits(y), "{what}, ramp {ramp}");
+            assert_eq!(bits(x), bits(y), "{what}, {label}");
         }
         assert!(a.diss_col.iter().all(|&d| d > 0.0), "every column moved");
         // Tracked, the range widened where the compression left it; else
