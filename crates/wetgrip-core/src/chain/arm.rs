@@ -789,17 +789,21 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
 }
 
 /// [`group_avx`] for the eight blocks of one whole group (`f`, `GROUP
-/// arms` long from its first arm) in one row, `pass`, in the eight lanes
-/// of AVX-512 registers: each coefficient broadcast from the row, `inv_c`
-/// eight times over as there. Returns what `group_avx` returns, per lane,
-/// each lane bitwise the portable block's sums.
+/// arms` long from its first arm) in the eight lanes of AVX-512 registers,
+/// their rows `passes[0]` and, with `TWO`, `passes[1]` in the lanes whose
+/// bit of `second` is set: each coefficient broadcast from its row (and
+/// with `TWO` the two blended), `inv_c` eight times over as there. Returns
+/// what `group_avx` returns, per lane, each lane bitwise the portable
+/// block's sums.
 ///
 /// # Safety
 /// The CPU must have AVX-512F.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-pub(crate) unsafe fn group_avx512<const RAMP: bool>(
-    pass: &ArmPass,
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn group_avx512<const RAMP: bool, const TWO: bool>(
+    passes: [&ArmPass; 2],
+    second: u8,
     f: &mut [f64],
     ds: std::arch::x86_64::__m512d,
     sds: std::arch::x86_64::__m512d,
@@ -808,9 +812,11 @@ pub(crate) unsafe fn group_avx512<const RAMP: bool>(
     inv_c: &[f64],
 ) -> [std::arch::x86_64::__m512d; 3] {
     use std::arch::x86_64::*;
-    let arms = pass.coef.len();
+    let arms = passes[0].coef.len();
     let f = &mut f[..GROUP * arms];
     let inv_c = if RAMP { &inv_c[..GROUP * arms] } else { &[] };
+    // Every row of a table has as many arms in state.
+    let other = &passes[1].coef[..if TWO { arms } else { 0 }];
     let ahead = PREFETCH_GROUPS * GROUP * arms;
     // SAFETY: AVX-512F is present (the caller's contract); every load and
     // store is of eight values inside the slices above, unaligned.
@@ -821,14 +827,23 @@ pub(crate) unsafe fn group_avx512<const RAMP: bool>(
             _mm512_setzero_pd(),
             _mm512_setzero_pd(),
         );
-        for (i, &[a, cg, db, dc]) in pass.coef.iter().enumerate() {
-            // Broadcasts the compiler folds into the instructions' operands.
-            let (a, cg, db, dc) = (
-                _mm512_set1_pd(a),
-                _mm512_set1_pd(cg),
-                _mm512_set1_pd(db),
-                _mm512_set1_pd(dc),
-            );
+        for (i, &[a, cg, db, dc]) in passes[0].coef.iter().enumerate() {
+            // Broadcasts the compiler folds into the instructions' operands
+            // (one row), or the second row's in its lanes.
+            macro_rules! coef {
+                ($x:expr, $k:expr) => {
+                    if TWO {
+                        _mm512_mask_blend_pd(
+                            second,
+                            _mm512_set1_pd($x),
+                            _mm512_set1_pd(other.get_unchecked(i)[$k]),
+                        )
+                    } else {
+                        _mm512_set1_pd($x)
+                    }
+                };
+            }
+            let (a, cg, db, dc) = (coef!(a, 0), coef!(cg, 1), coef!(db, 2), coef!(dc, 3));
             let p = f.as_mut_ptr().add(GROUP * i);
             _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
             let fo = if RAMP {

@@ -235,11 +235,13 @@ impl ColumnPass<'_> {
                     // eight lanes of AVX-512 registers, the operations of
                     // the four-lane code below, and its partial sums' order
                     // (the group's first four columns, then the others).
-                    if SIMD == 2 && j % GROUP == 0 && j + GROUP <= n && one_bin(bins, j) {
-                        if bins[j] != bin {
-                            bin = bins[j];
-                            row = self.table.row(bin);
-                        }
+                    let two = if SIMD == 2 && j % GROUP == 0 && j + GROUP <= n {
+                        two_bins(bins, j)
+                    } else {
+                        None
+                    };
+                    if let Some((b0, b1, second)) = two {
+                        let rows = eight_rows(self.table, (&mut bin, &mut row), b0, b1);
                         let ld = |a: &[f64]| a.as_ptr().add(j);
                         let u_new = _mm512_add_pd(
                             _mm512_sub_pd(_mm512_loadu_pd(ld(y_new)), _mm512_set1_pd(rim)),
@@ -260,7 +262,7 @@ impl ColumnPass<'_> {
                                 ramp: (ratios, weights),
                                 inv_c_wide: self.inv_c_wide,
                             },
-                            row,
+                            (rows, second),
                             j,
                             [du, sds, inv_s, inv_s, sds],
                             &mut soft,
@@ -537,11 +539,13 @@ impl LinkPass<'_> {
                 while start + 4 <= nl {
                     let j = start;
                     let at = |a: &[f64], k: usize| a.as_ptr().add(k);
-                    if SIMD == 2 && j % GROUP == 0 && j + GROUP <= nl && one_bin(bins, j) {
-                        if bins[j] != bin {
-                            bin = bins[j];
-                            row = self.table.row(bin);
-                        }
+                    let two = if SIMD == 2 && j % GROUP == 0 && j + GROUP <= nl {
+                        two_bins(bins, j)
+                    } else {
+                        None
+                    };
+                    if let Some((b0, b1, second)) = two {
+                        let rows = eight_rows(self.table, (&mut bin, &mut row), b0, b1);
                         // (A macro, not a closure: a closure would not
                         // inherit the pass's target features.)
                         macro_rules! ld {
@@ -566,7 +570,7 @@ impl LinkPass<'_> {
                                 ramp: (ratios, weights),
                                 inv_c_wide: self.inv_c_wide,
                             },
-                            row,
+                            (rows, second),
                             j,
                             [dd, sds, inv_k, inv_s, _mm512_mul_pd(s, dd)],
                             &mut soft,
@@ -834,22 +838,60 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
     }
 }
 
-/// Whether blocks j..j + 8 lie in one temperature bin (one compare of the
-/// eight in a register).
+/// The temperature bins of blocks j..j + 8 when there are at most two:
+/// the first block's, the other one (the first's again if none) and the
+/// lanes in it (bit l for block j + l), from two compares of the eight in
+/// a register; `None` for three or more (the four-lane code takes them).
 ///
 /// # Safety
 /// The CPU must have AVX2, and `bins` must hold j + 8 values.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn one_bin(bins: &[u32], j: usize) -> bool {
+unsafe fn two_bins(bins: &[u32], j: usize) -> Option<(u32, u32, u8)> {
     use std::arch::x86_64::*;
     debug_assert!(j + GROUP <= bins.len());
     // SAFETY: passed on from the caller.
     unsafe {
         let eight = _mm256_loadu_si256(bins.as_ptr().add(j) as *const __m256i);
-        let first = _mm256_set1_epi32(*bins.get_unchecked(j) as i32);
-        _mm256_movemask_epi8(_mm256_cmpeq_epi32(eight, first)) == -1
+        // (A macro, not a closure: a closure would not inherit the
+        // caller's target features.)
+        macro_rules! lanes {
+            ($b:expr) => {{
+                let eq = _mm256_cmpeq_epi32(eight, _mm256_set1_epi32($b as i32));
+                _mm256_movemask_ps(_mm256_castsi256_ps(eq)) as u8
+            }};
+        }
+        let b0 = *bins.get_unchecked(j);
+        let first = lanes!(b0);
+        if first == 0xFF {
+            return Some((b0, b0, 0));
+        }
+        let b1 = *bins.get_unchecked(j + (!first).trailing_zeros() as usize);
+        let second = lanes!(b1);
+        (first | second == 0xFF).then_some((b0, b1, second))
     }
+}
+
+/// The rows of bins `b0` and `b1` (the pass's row cache `(bin, row)`
+/// serving the first, then left at the second: the next group's most
+/// likely bin).
+#[inline(always)]
+fn eight_rows<'t>(
+    table: &'t ArmTable,
+    (bin, row): (&mut u32, &mut &'t super::arm::ArmRow),
+    b0: u32,
+    b1: u32,
+) -> [&'t super::arm::ArmRow; 2] {
+    if b0 != *bin {
+        *bin = b0;
+        *row = table.row(b0);
+    }
+    let first = *row;
+    if b1 != b0 {
+        *bin = b1;
+        *row = table.row(b1);
+    }
+    [first, *row]
 }
 
 /// `acc` plus the first four lanes of `x`, then plus its last four: the
@@ -874,8 +916,9 @@ unsafe fn add_halves(
 }
 
 /// [`four_blocks`] for the eight blocks j..j + 8 of one whole group (j a
-/// multiple of eight) in one row, `row`, in the eight lanes of AVX-512
-/// registers ([`arm::group_avx512`]), each lane the per-block code's
+/// multiple of eight) in the eight lanes of AVX-512 registers
+/// ([`arm::group_avx512`]), their rows `rows[0]` and `rows[1]` in the
+/// lanes whose bit of `second` is set, each lane the per-block code's
 /// operations in its order: the same arguments and results, eight lanes
 /// wide (the row cache is the caller's; the ramp's eight products are
 /// added to `soft` block by block).
@@ -887,7 +930,7 @@ unsafe fn add_halves(
 #[inline(always)]
 unsafe fn eight_blocks<const RAMP: bool, const LINK: bool>(
     b: Four<'_, '_>,
-    row: &super::arm::ArmRow,
+    (rows, second): ([&super::arm::ArmRow; 2], u8),
     j: usize,
     x: [std::arch::x86_64::__m512d; 5],
     soft: &mut f64,
@@ -911,26 +954,58 @@ unsafe fn eight_blocks<const RAMP: bool, const LINK: bool>(
             b.f.as_mut_ptr().add(arm::block_at(b.stride, j)),
             GROUP * b.stride,
         );
-        let [kd, kh, ke] =
-            arm::group_avx512::<RAMP>(&row.column, group, ds, sds, inv_k, r, b.inv_c_wide);
-        use _mm512_set1_pd as set;
-        let ca = set(row.column.ca_sum);
-        let (fast, memory, slow) = if LINK {
-            (&row.link_fast, row.link_memory, &row.link_slow)
+        let passes = [&rows[0].column, &rows[1].column];
+        let [kd, kh, ke] = if second == 0 {
+            arm::group_avx512::<RAMP, false>(passes, 0, group, ds, sds, inv_k, r, b.inv_c_wide)
         } else {
-            (&row.column_fast, row.column_memory, &row.column_slow)
+            arm::group_avx512::<RAMP, true>(passes, second, group, ds, sds, inv_k, r, b.inv_c_wide)
         };
-        let (q_db, q_dc, memory) = (set(fast.q_db), set(fast.q_dc), set(memory));
-        let (rate, half_h) = (set(row.fast_rate), set(row.slow_half_h));
-        let k = &slow.k;
-        let slow = [
-            set(k[0]),
-            set(k[1]),
-            set(k[2]),
-            set(k[3]),
-            set(k[4]),
-            set(k[5]),
-        ];
+        // Each row's scalars in its lanes: one broadcast, or two blended.
+        macro_rules! per_lane {
+            ($($field:tt)+) => {
+                if second == 0 {
+                    _mm512_set1_pd(rows[0].$($field)+)
+                } else {
+                    _mm512_mask_blend_pd(
+                        second,
+                        _mm512_set1_pd(rows[0].$($field)+),
+                        _mm512_set1_pd(rows[1].$($field)+),
+                    )
+                }
+            };
+        }
+        let ca = per_lane!(column.ca_sum);
+        let (q_db, q_dc, memory) = if LINK {
+            (
+                per_lane!(link_fast.q_db),
+                per_lane!(link_fast.q_dc),
+                per_lane!(link_memory),
+            )
+        } else {
+            (
+                per_lane!(column_fast.q_db),
+                per_lane!(column_fast.q_dc),
+                per_lane!(column_memory),
+            )
+        };
+        let (rate, half_h) = (per_lane!(fast_rate), per_lane!(slow_half_h));
+        macro_rules! slow_lanes {
+            ($step:ident) => {
+                [
+                    per_lane!($step.k[0]),
+                    per_lane!($step.k[1]),
+                    per_lane!($step.k[2]),
+                    per_lane!($step.k[3]),
+                    per_lane!($step.k[4]),
+                    per_lane!($step.k[5]),
+                ]
+            };
+        }
+        let slow = if LINK {
+            slow_lanes!(link_slow)
+        } else {
+            slow_lanes!(column_slow)
+        };
         // The kernel's s ds^2 sum c da + the arms' sums.
         let d = _mm512_add_pd(_mm512_mul_pd(_mm512_mul_pd(sds, ds), ca), kd);
         if RAMP {

@@ -224,8 +224,9 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
 }
 
 /// The AVX-512 group kernel is, lane by lane, the portable block kernel on
-/// the whole group's eight blocks of one row (bitwise: arrays, sums), with
-/// and without a ramp, at several step sizes, temperatures and lumps.
+/// the whole group's eight blocks (bitwise: arrays, sums), in one row and
+/// in two (the second's lanes chosen at random), with and without a ramp,
+/// at several step sizes, temperatures and lumps.
 #[test]
 fn avx512_kernel_is_bitwise_the_portable_kernel() {
     if !wide_available() {
@@ -238,98 +239,109 @@ fn avx512_kernel_is_bitwise_the_portable_kernel() {
     let mut rng = crate::texture::synth::SplitMix64::new(5);
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     for (dt, fast, slow) in [(1.65e-6, 0, 0), (5.5e-8, 3, 2), (5e-4, 5, 6)] {
-        for t in [293.15, 330.0] {
-            let row = model.arm_row(t, dt, fast, slow);
-            let pass = &row.column;
-            let arms = pass.arms();
-            let inv_c = &model.inv_c_arm[fast..model.arms() - slow];
-            let inv_c_wide = super::group_times(inv_c);
-            for k in 0..200 {
-                let f: Vec<f64> = (0..GROUP * arms)
-                    .map(|_| (rng.next_f64() - 0.5) * 10f64.powf(4.0 * rng.next_f64()))
-                    .collect();
-                let lane = |rng: &mut crate::texture::synth::SplitMix64| {
-                    [0; GROUP].map(|_| rng.next_f64())
-                };
-                let ds = lane(&mut rng).map(|x| (x - 0.5) * 1e-6);
-                let link = if k % 3 == 1 { model.link_ratio } else { 1.0 };
-                let s = lane(&mut rng).map(|x| (0.5 + x) * link);
-                let r = lane(&mut rng).map(|x| 0.7 + 0.6 * x);
-                for ramp in [false, true] {
-                    let mut portable = f.clone();
-                    let mut want = [[0.0f64; GROUP]; 3];
-                    for c in 0..GROUP {
-                        let block = if ramp {
-                            ArmPass::block::<true>
-                        } else {
-                            ArmPass::block::<false>
-                        };
-                        let r = if ramp { r[c] } else { 1.0 };
-                        let (d, h, e) = block(
-                            pass,
-                            &mut portable[c..],
-                            GROUP,
-                            ds[c],
-                            s[c],
-                            1.0 / s[c],
-                            r,
-                            inv_c,
-                        );
-                        (want[0][c], want[1][c], want[2][c]) = (d, h, e);
-                    }
-                    let mut wide = f.clone();
-                    // SAFETY: AVX-512F was detected above; the group holds
-                    // eight values per arm.
-                    let got = unsafe {
-                        use std::arch::x86_64::*;
-                        let v = |x: [f64; GROUP]| _mm512_loadu_pd(x.as_ptr());
-                        let sds = std::array::from_fn(|c| s[c] * ds[c]);
-                        let inv = v(s.map(|x| 1.0 / x));
-                        let rv = v(if ramp { r } else { [1.0; GROUP] });
-                        let out = if ramp {
-                            group_avx512::<true>(
-                                pass,
-                                &mut wide,
-                                v(ds),
-                                v(sds),
-                                inv,
-                                rv,
-                                &inv_c_wide,
-                            )
-                        } else {
-                            group_avx512::<false>(
-                                pass,
-                                &mut wide,
-                                v(ds),
-                                v(sds),
-                                inv,
-                                rv,
-                                &inv_c_wide,
-                            )
-                        };
-                        out.map(|x| {
-                            let mut a = [0.0f64; GROUP];
-                            _mm512_storeu_pd(a.as_mut_ptr(), x);
-                            a
-                        })
+        let rows: Vec<ArmRow> = [293.15, 330.0]
+            .iter()
+            .map(|&t| model.arm_row(t, dt, fast, slow))
+            .collect();
+        let arms = rows[0].column.arms();
+        let inv_c = &model.inv_c_arm[fast..model.arms() - slow];
+        let inv_c_wide = super::group_times(inv_c);
+        for k in 0..400 {
+            // Half the groups in one row (either), half in two.
+            let second = if k % 2 == 0 {
+                0
+            } else {
+                (rng.next_f64() * 256.0) as u8
+            };
+            let first = (k / 2) % 2;
+            let passes = [&rows[first].column, &rows[1 - first].column];
+            let pass_of = |c: usize| passes[usize::from(second >> c & 1 == 1)];
+            let f: Vec<f64> = (0..GROUP * arms)
+                .map(|_| (rng.next_f64() - 0.5) * 10f64.powf(4.0 * rng.next_f64()))
+                .collect();
+            let lane =
+                |rng: &mut crate::texture::synth::SplitMix64| [0; GROUP].map(|_| rng.next_f64());
+            let ds = lane(&mut rng).map(|x| (x - 0.5) * 1e-6);
+            let link = if k % 3 == 1 { model.link_ratio } else { 1.0 };
+            let s = lane(&mut rng).map(|x| (0.5 + x) * link);
+            let r = lane(&mut rng).map(|x| 0.7 + 0.6 * x);
+            for ramp in [false, true] {
+                let mut portable = f.clone();
+                let mut want = [[0.0f64; GROUP]; 3];
+                for c in 0..GROUP {
+                    let block = if ramp {
+                        ArmPass::block::<true>
+                    } else {
+                        ArmPass::block::<false>
                     };
-                    assert_eq!(bits(&wide), bits(&portable), "forces, ramp {ramp}");
-                    if arms > 0 {
-                        assert_ne!(bits(&wide), bits(&f));
+                    let r = if ramp { r[c] } else { 1.0 };
+                    let (d, h, e) = block(
+                        pass_of(c),
+                        &mut portable[c..],
+                        GROUP,
+                        ds[c],
+                        s[c],
+                        1.0 / s[c],
+                        r,
+                        inv_c,
+                    );
+                    (want[0][c], want[1][c], want[2][c]) = (d, h, e);
+                }
+                let mut wide = f.clone();
+                // SAFETY: AVX-512F was detected above; the group holds
+                // eight values per arm.
+                let got = unsafe {
+                    use std::arch::x86_64::*;
+                    let v = |x: [f64; GROUP]| _mm512_loadu_pd(x.as_ptr());
+                    let sds = std::array::from_fn(|c| s[c] * ds[c]);
+                    let inv = v(s.map(|x| 1.0 / x));
+                    let rv = v(if ramp { r } else { [1.0; GROUP] });
+                    macro_rules! group {
+                        ($ramp:literal, $two:literal) => {
+                            group_avx512::<$ramp, $two>(
+                                passes,
+                                second,
+                                &mut wide,
+                                v(ds),
+                                v(sds),
+                                inv,
+                                rv,
+                                &inv_c_wide,
+                            )
+                        };
                     }
-                    for c in 0..GROUP {
-                        // The caller adds the s ds^2 ca term, as the portable
-                        // block does.
-                        let sds = s[c] * ds[c];
-                        let ca = sds * ds[c] * pass.ca_sum;
-                        assert_eq!(
-                            (ca + got[0][c]).to_bits(),
-                            want[0][c].to_bits(),
-                            "d, lane {c}"
-                        );
-                        assert_eq!(got[1][c].to_bits(), want[1][c].to_bits(), "h, lane {c}");
-                        assert_eq!(got[2][c].to_bits(), want[2][c].to_bits(), "e, lane {c}");
-                    }
+                    let out = match (ramp, second != 0) {
+                        (false, false) => group!(false, false),
+                        (false, true) => group!(false, true),
+                        (true, false) => group!(true, false),
+                        (true, true) => group!(true, true),
+                    };
+                    out.map(|x| {
+                        let mut a = [0.0f64; GROUP];
+                        _mm512_storeu_pd(a.as_mut_ptr(), x);
+                        a
+                    })
+                };
+                assert_eq!(
+                    bits(&wide),
+                    bits(&portable),
+                    "forces, ramp {ramp}, second {second:#x}"
+                );
+                if arms > 0 {
+                    assert_ne!(bits(&wide), bits(&f));
+                }
+                for c in 0..GROUP {
+                    // The caller adds the s ds^2 ca term, as the portable
+                    // block does.
+                    let sds = s[c] * ds[c];
+                    let ca = sds * ds[c] * pass_of(c).ca_sum;
+                    assert_eq!(
+                        (ca + got[0][c]).to_bits(),
+                        want[0][c].to_bits(),
+                        "d, lane {c}"
+                    );
+                    assert_eq!(got[1][c].to_bits(), want[1][c].to_bits(), "h, lane {c}");
+                    assert_eq!(got[2][c].to_bits(), want[2][c].to_bits(), "e, lane {c}");
                 }
             }
         }

@@ -290,7 +290,7 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow: usize) {
 /// nodes; with a pending
 /// Kraus ramp and without, with slow arms lumped (their integrals too) and
 /// without, the columns' range tracked and not, on groups of eight in one
-/// bin and on arbitrary bins (rows change inside a group of four).
+/// bin, in two and on arbitrary bins (rows change inside a group of four).
 #[test]
 fn the_passes_avx_code_is_bitwise_their_portable_code() {
     if !crate::chain::arm::simd_available() {
@@ -311,11 +311,23 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize, range: b
     let (model, mut table, mut chain, mut rng) = random_chain(13, slow);
     let n = model.n;
     // The first hundred EREs in one bin: their groups take the
-    // coefficients' broadcast path, the rest the transposed one.
+    // coefficients' broadcast path, the rest the transposed one; then
+    // groups of eight in two bins, the second from lane g + 1 of group g
+    // on (the AVX-512 code's blend; the AVX code's halves in one row, in
+    // two or, at g = 3, each in one).
     table.ensure(3, &model);
+    table.ensure(4, &model);
     for j in 0..100 {
         chain.bin_col[j] = 3;
         chain.bin_link[j] = 3;
+    }
+    for g in 0..7 {
+        for l in 0..8 {
+            let j = 104 + 8 * g + l;
+            let bin = if l > g { 4 } else { 3 };
+            chain.bin_col[j] = bin;
+            chain.bin_link[j] = bin;
+        }
     }
     chain.refresh_history(&model, &table);
     // The column pass has a copy with the range tracked and one without.
