@@ -283,8 +283,8 @@ impl SlowSums {
         }
     }
 
-    /// [`SlowSums::step_avx`] in eight lanes (one row for all eight: its
-    /// coefficients broadcast in `k`), bitwise its numbers.
+    /// [`SlowSums::step_avx`] in eight lanes (each lane's row coefficients
+    /// in `k`, broadcast or two rows blended), bitwise its numbers.
     ///
     /// # Safety
     /// The CPU must have AVX-512F, and `pg` must point at eight values.
@@ -873,12 +873,15 @@ pub(crate) fn group_times(x: &[f64]) -> Vec<f64> {
 }
 
 /// Whether this CPU runs the AVX-512 kernels too ([`group_avx512`]): AVX-512F
-/// besides AVX and FMA (checked once, then cached by std).
+/// and AVX2 besides AVX and FMA (checked once, then cached by std).
 #[inline]
 pub fn wide_available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        simd_available() && std::arch::is_x86_feature_detected!("avx512f")
+        // The AVX-512 code uses AVX2 too (a VM may hide either bit).
+        simd_available()
+            && std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("avx512f")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {

@@ -31,8 +31,8 @@ pub(super) fn simd() -> bool {
 }
 
 /// Whether the arm passes run their AVX-512 code too, eight blocks to a
-/// register where the eight of a group share a row (the tests can ask for
-/// the AVX code alone, to compare the two).
+/// register where the eight of a group lie in one or two rows (the tests
+/// can ask for the AVX code alone, to compare the two).
 #[inline]
 pub(super) fn wide() -> bool {
     #[cfg(test)]
@@ -49,6 +49,9 @@ thread_local! {
     /// Run the passes' AVX code without their AVX-512 code on this thread
     /// (tests only).
     pub(super) static NARROW: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    /// The groups of eight the passes' AVX-512 code ran on this thread, in
+    /// one row and in two (tests only: that the code the tests compare ran).
+    pub(super) static EIGHT: std::cell::Cell<[usize; 2]> = const { std::cell::Cell::new([0, 0]) };
 }
 
 /// The passes' partial sums added up, in a fixed order.
@@ -152,8 +155,8 @@ impl ColumnPass<'_> {
     }
 
     /// The kernel of [`column_variant`]'s copy: `SIMD` 0 is the portable
-    /// code, 1 the AVX code, 2 the AVX code with whole groups of one row in
-    /// AVX-512; `RANGE` and `SLOW` say whether `range` and `slow` are set
+    /// code, 1 the AVX code, 2 the AVX code with whole groups of one or two
+    /// rows in AVX-512; `RANGE` and `SLOW` say whether `range` and `slow` are set
     /// (a range set otherwise panics).
     ///
     /// # Safety
@@ -218,10 +221,12 @@ impl ColumnPass<'_> {
             // arms (arm i of the four in one register) and the rest of the
             // update, each lane the operations of the per-column code below
             // in its order, its partial sums too (bitwise its numbers).
-            // SAFETY: AVX and FMA are present (the caller's contract); every
-            // load and store is of four values inside the sliced arrays
-            // (j + 4 <= n), unaligned.
-            // four_blocks takes each group's forces without a check.
+            // SAFETY: AVX and FMA are present (the caller's contract; with
+            // SIMD 2 AVX-512F and AVX2 too); every load and store is of four
+            // values inside the sliced arrays (j + 4 <= n), or of eight in
+            // the eight-lane step (j + 8 <= n), unaligned.
+            // four_blocks and eight_blocks take each group's forces without
+            // a check.
             assert!(
                 f.len() >= arm::state_len(whole, stride),
                 "the arm state holds every group"
@@ -231,8 +236,8 @@ impl ColumnPass<'_> {
                 let (mut vdiss, mut vforce) = (_mm256_setzero_pd(), _mm256_setzero_pd());
                 while start + 4 <= n {
                     let j = start;
-                    // A whole group in one bin: its eight columns in the
-                    // eight lanes of AVX-512 registers, the operations of
+                    // A whole group in one or two bins: its eight columns in
+                    // the eight lanes of AVX-512 registers, the operations of
                     // the four-lane code below, and its partial sums' order
                     // (the group's first four columns, then the others).
                     let two = if SIMD == 2 && j % GROUP == 0 && j + GROUP <= n {
@@ -242,6 +247,12 @@ impl ColumnPass<'_> {
                     };
                     if let Some((b0, b1, second)) = two {
                         let rows = eight_rows(self.table, (&mut bin, &mut row), b0, b1);
+                        #[cfg(test)]
+                        EIGHT.with(|e| {
+                            let mut c = e.get();
+                            c[usize::from(second != 0)] += 1;
+                            e.set(c);
+                        });
                         let ld = |a: &[f64]| a.as_ptr().add(j);
                         let u_new = _mm512_add_pd(
                             _mm512_sub_pd(_mm512_loadu_pd(ld(y_new)), _mm512_set1_pd(rim)),
@@ -525,10 +536,13 @@ impl LinkPass<'_> {
         if SIMD > 0 {
             use std::arch::x86_64::*;
             // Four links at a time, as the column pass does (and eight).
-            // SAFETY: AVX and FMA are present (the caller's contract); every
-            // load and store is of four values inside the sliced arrays
-            // (j + 4 <= nl, and y, y_new have nl + 1), unaligned.
-            // four_blocks takes each group's forces without a check.
+            // SAFETY: AVX and FMA are present (the caller's contract; with
+            // SIMD 2 AVX-512F and AVX2 too); every load and store is of four
+            // values inside the sliced arrays (j + 4 <= nl, and y, y_new
+            // have nl + 1), or of eight (j + 8 <= nl, y and y_new read up
+            // to j + 9 <= nl + 1), unaligned.
+            // four_blocks and eight_blocks take each group's forces without
+            // a check.
             assert!(
                 f.len() >= arm::state_len(whole, stride),
                 "the arm state holds every group"
@@ -546,6 +560,12 @@ impl LinkPass<'_> {
                     };
                     if let Some((b0, b1, second)) = two {
                         let rows = eight_rows(self.table, (&mut bin, &mut row), b0, b1);
+                        #[cfg(test)]
+                        EIGHT.with(|e| {
+                            let mut c = e.get();
+                            c[usize::from(second != 0)] += 1;
+                            e.set(c);
+                        });
                         // (A macro, not a closure: a closure would not
                         // inherit the pass's target features.)
                         macro_rules! ld {
@@ -674,7 +694,8 @@ impl LinkPass<'_> {
     }
 }
 
-/// What [`four_blocks`] reads and writes besides the blocks' lanes.
+/// What [`four_blocks`] and [`eight_blocks`] read and write besides the
+/// blocks' lanes.
 #[cfg(target_arch = "x86_64")]
 struct Four<'a, 't> {
     table: &'t ArmTable,

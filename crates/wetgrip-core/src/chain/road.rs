@@ -103,7 +103,11 @@ impl Road {
             if !self.periodic && last < n {
                 let g = &self.grid[shift_steps..];
                 #[cfg(target_arch = "x86_64")]
-                if self.stride.floor() == 2.0 && super::passes::simd() {
+                // (Its cells are 32-bit integers in lanes.)
+                if self.stride.floor() == 2.0
+                    && g.len() <= i32::MAX as usize
+                    && super::passes::simd()
+                {
                     // SAFETY: AVX is present.
                     unsafe { fill_two_avx(g, self.stride, out) };
                     return;
@@ -181,9 +185,9 @@ unsafe fn fill_two_avx(g: &[f64], stride: f64, out: &mut [f64]) {
     let mut jv = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
     let mut j = 0;
     while j < nodes {
-        // The four nodes' positions, and their cells as 32-bit integers (a
-        // cell past i32::MAX reads as i32::MIN, which fails the range check
-        // below and takes the one-by-one way).
+        // The four nodes' positions, and their cells as 32-bit integers
+        // (the caller keeps the grid within i32::MAX, and a node in range
+        // has its cell in the grid; lanes past the last node are not used).
         let pos = _mm256_mul_pd(jv, vs);
         let cells = _mm256_cvttpd_epi32(pos);
         let (k, k3) = (

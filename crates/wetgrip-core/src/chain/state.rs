@@ -30,7 +30,7 @@ pub struct Chain {
     /// Arms in state per column and per link in `f_col` and `f_link`: the
     /// arms between the fast and the slow ones, no padding within a block
     /// (the arm state is the step's main memory traffic; the last group of
-    /// four blocks is padded to whole).
+    /// eight blocks is padded to whole).
     pub(super) stride: usize,
     /// Node heights y_j, m.
     pub(super) y: Vec<f64>,
@@ -44,7 +44,7 @@ pub struct Chain {
     pub(super) u_max: Vec<f64>,
     pub(super) track_range: bool,
     /// Column arm forces f_ij of the stateful arms (between the fast and the
-    /// slow ones), N, `stride` per ERE, in groups of four EREs
+    /// slow ones), N, `stride` per ERE, in groups of eight EREs
     /// ([`super::arm::slot`]).
     pub(super) f_col: Vec<f64>,
     /// Link arm forces g_ij likewise, N, by link (n - 1 links).

@@ -103,9 +103,10 @@ fn the_layout_puts_every_arm_of_every_block_in_its_own_place() {
 }
 
 /// The AVX group kernel is, lane by lane, the portable block kernel on the
-/// group's blocks (bitwise: arrays, sums), with four blocks of one row
-/// (coefficients broadcast) and of four rows (transposed), with and
-/// without a ramp, at several step sizes, temperatures and lumps.
+/// half group's blocks (bitwise: arrays, sums), either half of a group,
+/// with four blocks of one row (coefficients broadcast) and of four rows
+/// (transposed), with and without a ramp, at several step sizes,
+/// temperatures and lumps.
 #[test]
 fn avx_kernel_is_bitwise_the_portable_kernel() {
     if !simd_available() {
@@ -124,10 +125,13 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
             .collect();
         let arms = rows[0].column.arms();
         let inv_c = &model.inv_c_arm[fast..model.arms() - slow];
-        // The AVX kernel's weights: each four times over.
+        // The vector kernels' weights: each eight times over.
         let inv_c_wide = super::group_times(inv_c);
         for k in 0..400 {
             let mixed = k % 2 == 1;
+            // The group's first half, or its second (the slice from its
+            // first arm is then exactly `half_len` long).
+            let half = if k % 4 >= 2 { HALF } else { 0 };
             let passes: [&ArmPass; 4] = if mixed {
                 [0, 1, 2, 3].map(|c| &rows[c].column)
             } else {
@@ -153,7 +157,7 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
                     let r = if ramp { r[c] } else { 1.0 };
                     let (d, h, e) = block(
                         passes[c],
-                        &mut portable[c..],
+                        &mut portable[half + c..],
                         GROUP,
                         ds[c],
                         s[c],
@@ -176,7 +180,7 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
                         ($ramp:literal, $same:literal) => {
                             group_avx::<$ramp, $same>(
                                 passes,
-                                &mut avx,
+                                &mut avx[half..],
                                 v(ds),
                                 v(sds),
                                 inv,

@@ -14,7 +14,13 @@ fn the_road_fill_avx_build_is_bitwise_its_portable_build() {
     }
     let p = synthetic(20e-3, 10e-6, 17);
     let dx = 3.3e-6;
-    for (stride, nodes) in [(2.00046, 3001), (2.5, 302), (2.9, 57), (1.7, 100)] {
+    for (stride, nodes) in [
+        (2.00046, 3001),
+        (2.2, 501),
+        (2.5, 302),
+        (2.9, 57),
+        (1.7, 100),
+    ] {
         let step = dx / stride;
         let length = nodes as f64 * dx + 1e-3;
         let road = Road::new(&p, 1e-3, length, step, dx, false).unwrap();

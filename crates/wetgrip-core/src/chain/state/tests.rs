@@ -9,9 +9,14 @@ use crate::texture::synth::SplitMix64;
 /// slow integrals and temperature bins (the table has every bin it uses),
 /// and the generator that drew them, from `seed`.
 fn random_chain(seed: u64, slow: usize) -> (ChainModel, ArmTable, Chain, SplitMix64) {
+    random_chain_of(302, seed, slow)
+}
+
+/// [`random_chain`] of `n` EREs.
+fn random_chain_of(n: usize, seed: u64, slow: usize) -> (ChainModel, ArmTable, Chain, SplitMix64) {
     let material = Material::builtin();
     let s = ChainSettings {
-        elements: 302,
+        elements: n,
         ..ChainSettings::default()
     };
     let model = ChainModel::new(&material, &s);
@@ -298,18 +303,22 @@ fn the_passes_avx_code_is_bitwise_their_portable_code() {
     } else if !crate::chain::arm::wide_available() {
         eprintln!("no AVX-512 here: the wide run takes the AVX code");
     }
-    for slow in [0, 6] {
-        for range in [false, true] {
-            the_passes_avx_code_is_bitwise_their_portable_code_with(slow, range);
+    // 302 EREs leave a tail of two; 304 end on a whole group of columns,
+    // 297 on a whole group of links.
+    for n in [302, 304, 297] {
+        for slow in [0, 6] {
+            for range in [false, true] {
+                the_passes_avx_code_is_bitwise_their_portable_code_with(n, slow, range);
+            }
         }
     }
 }
 
-fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize, range: bool) {
-    use crate::chain::passes::{NARROW, PORTABLE};
+fn the_passes_avx_code_is_bitwise_their_portable_code_with(n: usize, slow: usize, range: bool) {
+    use crate::chain::passes::{EIGHT, NARROW, PORTABLE};
     use crate::chain::step::RimDrive;
-    let (model, mut table, mut chain, mut rng) = random_chain(13, slow);
-    let n = model.n;
+    let (model, mut table, mut chain, mut rng) = random_chain_of(n, 13, slow);
+    assert_eq!(model.n, n);
     // The first hundred EREs in one bin: their groups take the
     // coefficients' broadcast path, the rest the transposed one; then
     // groups of eight in two bins, the second from lane g + 1 of group g
@@ -327,6 +336,23 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize, range: b
             let bin = if l > g { 4 } else { 3 };
             chain.bin_col[j] = bin;
             chain.bin_link[j] = bin;
+        }
+    }
+    // The last two whole groups (of columns; of links at n = 297) in one
+    // bin, then in two, the second bin's lanes first.
+    let end = (n - 1) / 8 * 8;
+    for j in end - 16..end {
+        let bin = if j >= end - 8 && j % 8 < 3 { 4 } else { 3 };
+        chain.bin_col[j] = bin;
+        chain.bin_link[j] = bin;
+    }
+    if n.is_multiple_of(8) {
+        for j in n - 8..n {
+            let bin = if j % 8 < 5 { 3 } else { 4 };
+            chain.bin_col[j] = bin;
+            if j < n - 1 {
+                chain.bin_link[j] = bin;
+            }
         }
     }
     chain.refresh_history(&model, &table);
@@ -357,6 +383,7 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize, range: b
         let mut c = chain.clone();
         PORTABLE.with(|p| p.set(portable));
         NARROW.with(|p| p.set(narrow));
+        EIGHT.with(|e| e.set([0, 0]));
         let soft = if ramp {
             c.ramp_rescale(&model, ramped)
         } else {
@@ -369,6 +396,13 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(slow: usize, range: b
     };
     for (ramp, narrow) in [(false, false), (true, false), (false, true), (true, true)] {
         let (a, soft_a, out_a) = run(ramp, false, narrow);
+        // The AVX-512 code ran groups in one row and in two, where it ran.
+        let eight = EIGHT.with(|e| e.get());
+        if crate::chain::arm::wide_available() && !narrow {
+            assert!(eight[0] > 0 && eight[1] > 0, "groups of eight: {eight:?}");
+        } else {
+            assert_eq!(eight, [0, 0], "no AVX-512 code");
+        }
         let (b, soft_b, out_b) = run(ramp, true, false);
         let label = format!("ramp {ramp}, AVX alone {narrow}");
         for (x, y, what) in [
