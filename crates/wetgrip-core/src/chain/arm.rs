@@ -480,7 +480,8 @@ impl FastLump {
 }
 
 /// Blocks (columns or links) per group of the arm state's layout: arm i of
-/// eight neighbouring blocks side by side (one 64-byte cache line), so the
+/// eight neighbouring blocks side by side (64 bytes, a cache line's worth:
+/// the array is not aligned to lines, so it mostly spans two), so the
 /// passes update the eight blocks' arm i in one AVX-512 register, or each
 /// half of them in an AVX one (no sums across lanes, no per-block setup).
 pub const GROUP: usize = 8;
@@ -719,7 +720,7 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
         if SAME {
             // The coefficients stored four times over, so each is an operand
             // read from memory (no broadcast of its own); two arms a round
-            // (each arm's forces a cache line of their own, with the other
+            // (each arm's forces 64 bytes of their own, with the other
             // half's).
             // (A macro, not a closure: a closure would not inherit the
             // caller's target features.)
