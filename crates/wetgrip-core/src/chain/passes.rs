@@ -248,11 +248,7 @@ impl ColumnPass<'_> {
                     if let Some((b0, b1, second)) = two {
                         let rows = eight_rows(self.table, (&mut bin, &mut row), b0, b1);
                         #[cfg(test)]
-                        EIGHT.with(|e| {
-                            let mut c = e.get();
-                            c[usize::from(second != 0)] += 1;
-                            e.set(c);
-                        });
+                        count_eight(second);
                         let ld = |a: &[f64]| a.as_ptr().add(j);
                         let u_new = _mm512_add_pd(
                             _mm512_sub_pd(_mm512_loadu_pd(ld(y_new)), _mm512_set1_pd(rim)),
@@ -561,11 +557,7 @@ impl LinkPass<'_> {
                     if let Some((b0, b1, second)) = two {
                         let rows = eight_rows(self.table, (&mut bin, &mut row), b0, b1);
                         #[cfg(test)]
-                        EIGHT.with(|e| {
-                            let mut c = e.get();
-                            c[usize::from(second != 0)] += 1;
-                            e.set(c);
-                        });
+                        count_eight(second);
                         // (A macro, not a closure: a closure would not
                         // inherit the pass's target features.)
                         macro_rules! ld {
@@ -913,6 +905,17 @@ fn eight_rows<'t>(
         *row = table.row(b1);
     }
     [first, *row]
+}
+
+/// Counts a group of eight the AVX-512 code ran, in one row (`second`
+/// 0) or in two, in [`EIGHT`] (tests only).
+#[cfg(test)]
+fn count_eight(second: u8) {
+    EIGHT.with(|e| {
+        let mut c = e.get();
+        c[usize::from(second != 0)] += 1;
+        e.set(c);
+    });
 }
 
 /// `acc` plus the first four lanes of `x`, then plus its last four: the

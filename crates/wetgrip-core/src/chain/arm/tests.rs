@@ -102,6 +102,72 @@ fn the_layout_puts_every_arm_of_every_block_in_its_own_place() {
     }
 }
 
+/// The portable block kernel on the `N` blocks of a group from block
+/// `first` (block c's row `pass_of(c)`; per block `ds`, `s` and, with a
+/// ramp, `r`): the forces after it, and per block (d, h, e), the reference
+/// the vector kernels' tests compare with.
+fn portable_blocks<'p, const N: usize>(
+    pass_of: &dyn Fn(usize) -> &'p ArmPass,
+    f: &[f64],
+    first: usize,
+    (ds, s): ([f64; N], [f64; N]),
+    r: Option<[f64; N]>,
+    inv_c: &[f64],
+) -> (Vec<f64>, [[f64; N]; 3]) {
+    let mut forces = f.to_vec();
+    let mut sums = [[0.0f64; N]; 3];
+    for c in 0..N {
+        let block = if r.is_some() {
+            ArmPass::block::<true>
+        } else {
+            ArmPass::block::<false>
+        };
+        let rc = r.map_or(1.0, |r| r[c]);
+        let (d, h, e) = block(
+            pass_of(c),
+            &mut forces[first + c..],
+            GROUP,
+            ds[c],
+            s[c],
+            1.0 / s[c],
+            rc,
+            inv_c,
+        );
+        (sums[0][c], sums[1][c], sums[2][c]) = (d, h, e);
+    }
+    (forces, sums)
+}
+
+/// Asserts that a vector kernel's forces and per-lane sums `got` are
+/// bitwise the portable ones `want` ([`portable_blocks`]), and that it moved
+/// the forces `before` (when there are arms); the kernel leaves the
+/// s ds^2 ca term to its caller, which adds it as the portable block does.
+fn assert_kernel_is_portable<'p, const N: usize>(
+    what: &str,
+    before: &[f64],
+    got: (&[f64], [[f64; N]; 3]),
+    want: (&[f64], [[f64; N]; 3]),
+    pass_of: &dyn Fn(usize) -> &'p ArmPass,
+    (ds, s): ([f64; N], [f64; N]),
+) {
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(got.0), bits(want.0), "forces, {what}");
+    if !before.is_empty() {
+        assert_ne!(bits(got.0), bits(before), "the forces moved, {what}");
+    }
+    for c in 0..N {
+        let ca = s[c] * ds[c] * ds[c] * pass_of(c).ca_sum;
+        let (g, w) = (got.1, want.1);
+        assert_eq!(
+            (ca + g[0][c]).to_bits(),
+            w[0][c].to_bits(),
+            "d, lane {c}, {what}"
+        );
+        assert_eq!(g[1][c].to_bits(), w[1][c].to_bits(), "h, lane {c}, {what}");
+        assert_eq!(g[2][c].to_bits(), w[2][c].to_bits(), "e, lane {c}, {what}");
+    }
+}
+
 /// The AVX group kernel is, lane by lane, the portable block kernel on the
 /// half group's blocks (bitwise: arrays, sums), either half of a group,
 /// with four blocks of one row (coefficients broadcast) and of four rows
@@ -117,7 +183,6 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
     let model =
         crate::chain::model::ChainModel::new(&material, &crate::chain::ChainSettings::default());
     let mut rng = crate::texture::synth::SplitMix64::new(3);
-    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     for (dt, fast, slow) in [(1.65e-6, 0, 0), (5.5e-8, 3, 2), (5e-4, 5, 6)] {
         let rows: Vec<ArmRow> = [293.15, 310.0, 280.0, 330.0]
             .iter()
@@ -145,30 +210,10 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
             let link = if k % 3 == 1 { model.link_ratio } else { 1.0 };
             let s = lane(&mut rng).map(|x| (0.5 + x) * link);
             let r = lane(&mut rng).map(|x| 0.7 + 0.6 * x);
+            let pass_of = |c: usize| passes[c];
             for ramp in [false, true] {
-                let mut portable = f.clone();
-                let mut want = [[0.0f64; 4]; 3];
-                for c in 0..4 {
-                    let block = if ramp {
-                        ArmPass::block::<true>
-                    } else {
-                        ArmPass::block::<false>
-                    };
-                    let r = if ramp { r[c] } else { 1.0 };
-                    let (d, h, e) = block(
-                        passes[c],
-                        &mut portable[half + c..],
-                        GROUP,
-                        ds[c],
-                        s[c],
-                        1.0 / s[c],
-                        r,
-                        inv_c,
-                    );
-                    want[0][c] = d;
-                    want[1][c] = h;
-                    want[2][c] = e;
-                }
+                let (portable, want) =
+                    portable_blocks(&pass_of, &f, half, (ds, s), ramp.then_some(r), inv_c);
                 let mut avx = f.clone();
                 // SAFETY: AVX and FMA were detected above; the group holds four values per arm.
                 let got = unsafe {
@@ -201,27 +246,14 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
                         a
                     })
                 };
-                assert_eq!(
-                    bits(&avx),
-                    bits(&portable),
-                    "forces, ramp {ramp}, mixed {mixed}"
+                assert_kernel_is_portable(
+                    &format!("ramp {ramp}, mixed {mixed}, half {half}"),
+                    if arms > 0 { &f } else { &[] },
+                    (&avx, got),
+                    (&portable, want),
+                    &pass_of,
+                    (ds, s),
                 );
-                if arms > 0 {
-                    assert_ne!(bits(&avx), bits(&f));
-                }
-                for c in 0..4 {
-                    // The group kernel leaves the s ds^2 ca term to its caller,
-                    // which adds it as the portable block does.
-                    let sds = s[c] * ds[c];
-                    let ca = sds * ds[c] * passes[c].ca_sum;
-                    assert_eq!(
-                        (ca + got[0][c]).to_bits(),
-                        want[0][c].to_bits(),
-                        "d, lane {c}"
-                    );
-                    assert_eq!(got[1][c].to_bits(), want[1][c].to_bits(), "h, lane {c}");
-                    assert_eq!(got[2][c].to_bits(), want[2][c].to_bits(), "e, lane {c}");
-                }
             }
         }
     }
@@ -241,7 +273,6 @@ fn avx512_kernel_is_bitwise_the_portable_kernel() {
     let model =
         crate::chain::model::ChainModel::new(&material, &crate::chain::ChainSettings::default());
     let mut rng = crate::texture::synth::SplitMix64::new(5);
-    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     for (dt, fast, slow) in [(1.65e-6, 0, 0), (5.5e-8, 3, 2), (5e-4, 5, 6)] {
         let rows: Vec<ArmRow> = [293.15, 330.0]
             .iter()
@@ -270,27 +301,8 @@ fn avx512_kernel_is_bitwise_the_portable_kernel() {
             let s = lane(&mut rng).map(|x| (0.5 + x) * link);
             let r = lane(&mut rng).map(|x| 0.7 + 0.6 * x);
             for ramp in [false, true] {
-                let mut portable = f.clone();
-                let mut want = [[0.0f64; GROUP]; 3];
-                for c in 0..GROUP {
-                    let block = if ramp {
-                        ArmPass::block::<true>
-                    } else {
-                        ArmPass::block::<false>
-                    };
-                    let r = if ramp { r[c] } else { 1.0 };
-                    let (d, h, e) = block(
-                        pass_of(c),
-                        &mut portable[c..],
-                        GROUP,
-                        ds[c],
-                        s[c],
-                        1.0 / s[c],
-                        r,
-                        inv_c,
-                    );
-                    (want[0][c], want[1][c], want[2][c]) = (d, h, e);
-                }
+                let (portable, want) =
+                    portable_blocks(&pass_of, &f, 0, (ds, s), ramp.then_some(r), inv_c);
                 let mut wide = f.clone();
                 // SAFETY: AVX-512F was detected above; the group holds
                 // eight values per arm.
@@ -326,27 +338,14 @@ fn avx512_kernel_is_bitwise_the_portable_kernel() {
                         a
                     })
                 };
-                assert_eq!(
-                    bits(&wide),
-                    bits(&portable),
-                    "forces, ramp {ramp}, second {second:#x}"
+                assert_kernel_is_portable(
+                    &format!("ramp {ramp}, second {second:#x}"),
+                    if arms > 0 { &f } else { &[] },
+                    (&wide, got),
+                    (&portable, want),
+                    &pass_of,
+                    (ds, s),
                 );
-                if arms > 0 {
-                    assert_ne!(bits(&wide), bits(&f));
-                }
-                for c in 0..GROUP {
-                    // The caller adds the s ds^2 ca term, as the portable
-                    // block does.
-                    let sds = s[c] * ds[c];
-                    let ca = sds * ds[c] * pass_of(c).ca_sum;
-                    assert_eq!(
-                        (ca + got[0][c]).to_bits(),
-                        want[0][c].to_bits(),
-                        "d, lane {c}"
-                    );
-                    assert_eq!(got[1][c].to_bits(), want[1][c].to_bits(), "h, lane {c}");
-                    assert_eq!(got[2][c].to_bits(), want[2][c].to_bits(), "e, lane {c}");
-                }
             }
         }
     }
