@@ -69,7 +69,6 @@ pub(super) struct ColumnPass<'a> {
     pub(super) y_new: &'a [f64],
     pub(super) bins: &'a [u32],
     pub(super) scale: &'a [f64],
-    pub(super) inv_scale: &'a [f64],
     /// Arms in state per column.
     pub(super) stride: usize,
     pub(super) u: &'a mut [f64],
@@ -175,7 +174,7 @@ impl ColumnPass<'_> {
         // bin changes from the last column's: this loop's fixed cost per
         // column is of the order of its arm kernel's.
         let (y_new, bins) = (&self.y_new[..n], &self.bins[..n]);
-        let (scale, inv_scale) = (&self.scale[..n], &self.inv_scale[..n]);
+        let scale = &self.scale[..n];
         let (u, w) = (&mut self.u[..n], &mut self.w[..n]);
         let (diss_out, totals) = (&mut self.diss[..n], &mut self.totals[..n]);
         let (stiffness, history) = (&self.stiffness[..n], &mut self.history[..n]);
@@ -257,7 +256,7 @@ impl ColumnPass<'_> {
                         let u_old = _mm512_loadu_pd(ld(u));
                         let du = _mm512_sub_pd(u_new, u_old);
                         let s = _mm512_loadu_pd(ld(scale));
-                        let inv_s = _mm512_loadu_pd(ld(inv_scale));
+                        let inv_s = _mm512_div_pd(_mm512_set1_pd(1.0), s);
                         let sds = _mm512_mul_pd(s, du);
                         let (d, h, [memory, hh], k) = eight_blocks::<RAMP, false>(
                             Four {
@@ -306,7 +305,7 @@ impl ColumnPass<'_> {
                     );
                     let du = _mm256_sub_pd(u_new, _mm256_loadu_pd(u.as_ptr().add(j)));
                     let s = _mm256_loadu_pd(scale.as_ptr().add(j));
-                    let inv_s = _mm256_loadu_pd(inv_scale.as_ptr().add(j));
+                    let inv_s = _mm256_div_pd(_mm256_set1_pd(1.0), s);
                     let sds = _mm256_mul_pd(s, du);
                     let (d, h, [memory, hh], k) = four_blocks::<RAMP, false>(
                         Four {
@@ -359,7 +358,7 @@ impl ColumnPass<'_> {
             let u_new = y_new[j] - rim + l0;
             let du = u_new - u[j];
             let s = scale[j];
-            let inv_s = inv_scale[j];
+            let inv_s = 1.0 / s;
             let r = if RAMP { ratios[j] } else { 1.0 };
             let (d, h, e) = row.column.block::<RAMP>(
                 &mut f[arm::block_at(stride, j)..],
@@ -420,7 +419,6 @@ pub(super) struct LinkPass<'a> {
     pub(super) y_new: &'a [f64],
     pub(super) bins: &'a [u32],
     pub(super) scale: &'a [f64],
-    pub(super) inv_scale: &'a [f64],
     /// Arms in state per link.
     pub(super) stride: usize,
     /// The links' arm forces, laid out by [`arm::slot`].
@@ -502,7 +500,7 @@ impl LinkPass<'_> {
         let nl = self.history.len();
         // Sliced up front and the row cached by bin, as in the column pass.
         let (y, y_new) = (&self.y[..nl + 1], &self.y_new[..nl + 1]);
-        let (bins, scale, inv_scale) = (&self.bins[..nl], &self.scale[..nl], &self.inv_scale[..nl]);
+        let (bins, scale) = (&self.bins[..nl], &self.scale[..nl]);
         let (w, diss_out, history) = (
             &mut self.w[..nl],
             &mut self.diss[..nl],
@@ -568,7 +566,7 @@ impl LinkPass<'_> {
                         let d_old = _mm512_sub_pd(ld!(y, j + 1), ld!(y, j));
                         let d_new = _mm512_sub_pd(ld!(y_new, j + 1), ld!(y_new, j));
                         let s = ld!(scale, j);
-                        let inv_s = ld!(inv_scale, j);
+                        let inv_s = _mm512_div_pd(_mm512_set1_pd(1.0), s);
                         let dd = _mm512_sub_pd(d_new, d_old);
                         let sds = _mm512_mul_pd(_mm512_mul_pd(s, _mm512_set1_pd(ratio)), dd);
                         let inv_k = _mm512_mul_pd(inv_s, _mm512_set1_pd(inv_ratio));
@@ -607,7 +605,7 @@ impl LinkPass<'_> {
                         _mm256_loadu_pd(at(y_new, j)),
                     );
                     let s = _mm256_loadu_pd(at(scale, j));
-                    let inv_s = _mm256_loadu_pd(at(inv_scale, j));
+                    let inv_s = _mm256_div_pd(_mm256_set1_pd(1.0), s);
                     let dd = _mm256_sub_pd(d_new, d_old);
                     // The kernel's scale is s ratio, its inverse inv_s / ratio.
                     let sds = _mm256_mul_pd(_mm256_mul_pd(s, vratio), dd);
@@ -650,7 +648,7 @@ impl LinkPass<'_> {
             let d_old = y[j + 1] - y[j];
             let d_new = y_new[j + 1] - y_new[j];
             let s = scale[j];
-            let (dd, inv_s) = (d_new - d_old, inv_scale[j]);
+            let (dd, inv_s) = (d_new - d_old, 1.0 / s);
             // The column coefficients with the link springs' ratio folded
             // into the scale: c_ki g s = c_i g (ratio s).
             let r = if RAMP { ratios[j] } else { 1.0 };

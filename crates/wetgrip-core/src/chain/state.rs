@@ -75,9 +75,7 @@ pub struct Chain {
     pub(super) f_int: Vec<f64>,
     /// Kraus storage factor s'_j per ERE (set through [`Chain::rescale`]).
     pub(super) scale: Vec<f64>,
-    pub(super) inv_scale: Vec<f64>,
     pub(super) link_s: Vec<f64>,
-    pub(super) inv_link_s: Vec<f64>,
     /// Temperature of each ERE, K.
     pub(super) temp: Vec<f64>,
     /// Arm-table bin of each column.
@@ -252,9 +250,7 @@ impl Chain {
             acc: vec![0.0; n],
             f_int: vec![0.0; n],
             scale: vec![1.0; n],
-            inv_scale: vec![1.0; n],
             link_s: vec![1.0; nl],
-            inv_link_s: vec![1.0; nl],
             temp: vec![t0_k; n],
             bin_col: vec![0; n],
             bin_link: vec![0; nl],
@@ -563,12 +559,11 @@ impl Chain {
         let mut soft = 0.0;
         for j in 0..self.n {
             let old = self.scale[j];
-            let r = ratio(new_scale[j], old, self.inv_scale[j]);
+            let r = ratio(new_scale[j], old, 1.0 / old);
             if r != 1.0 {
                 soft += self.scale_column(model, j, old, r);
             }
             self.scale[j] = new_scale[j];
-            self.inv_scale[j] = 1.0 / self.scale[j];
             if j > 0 {
                 let l = j - 1;
                 soft += self.scale_link(model, l);
@@ -617,9 +612,9 @@ impl Chain {
     /// scales; returns the softening work (1 - r) E_s of its springs, J.
     #[inline]
     fn scale_link(&mut self, model: &ChainModel, l: usize) -> f64 {
-        let (old_link, inv_old) = (self.link_s[l], self.inv_link_s[l]);
+        let old_link = self.link_s[l];
+        let inv_old = 1.0 / old_link;
         self.link_s[l] = self.link_scale(l);
-        self.inv_link_s[l] = 1.0 / self.link_s[l];
         let r = ratio(self.link_s[l], old_link, inv_old);
         if r == 1.0 {
             return 0.0;
@@ -760,7 +755,8 @@ impl Chain {
             let (mut v_soft, mut v_rf) = (_mm256_setzero_pd(), _mm256_setzero_pd());
             let (vc0, vfs1, vpart) = (set(c0), set(fs1), set(new.part));
             for j in (0..whole).step_by(LANES) {
-                let (old, inv_old) = (ld(&self.scale, j), ld(&self.inv_scale, j));
+                let old = ld(&self.scale, j);
+                let inv_old = _mm256_div_pd(one, old);
                 // `RampScales::at`'s operations.
                 let (a, b) = (ld(from, j), ld(to, j));
                 let ns = _mm256_add_pd(a, _mm256_mul_pd(_mm256_sub_pd(b, a), vpart));
@@ -784,7 +780,6 @@ impl Chain {
                 st(&mut self.col_total, j, total);
                 v_rf = _mm256_add_pd(v_rf, total);
                 st(&mut self.scale, j, ns);
-                st(&mut self.inv_scale, j, _mm256_div_pd(one, ns));
             }
             _mm256_storeu_pd(soft.as_mut_ptr(), v_soft);
             _mm256_storeu_pd(rf.as_mut_ptr(), v_rf);
@@ -794,7 +789,8 @@ impl Chain {
             let mut v_soft = _mm256_loadu_pd(soft.as_ptr());
             let (vck0, vfs3, vhir) = (set(ck0), set(fs3), set(half_inv_ratio));
             for l in (0..whole_l).step_by(LANES) {
-                let (old, inv_old) = (ld(&self.link_s, l), ld(&self.inv_link_s, l));
+                let old = ld(&self.link_s, l);
+                let inv_old = _mm256_div_pd(one, old);
                 let new = _mm256_mul_pd(
                     half,
                     _mm256_add_pd(ld(&self.scale, l), ld(&self.scale, l + 1)),
@@ -824,7 +820,6 @@ impl Chain {
                 let x = _mm256_mul_pd(ld(&self.kl, l), r);
                 st(&mut self.kl, l, x);
                 st(&mut self.link_s, l, new);
-                st(&mut self.inv_link_s, l, _mm256_div_pd(one, new));
             }
             _mm256_storeu_pd(soft.as_mut_ptr(), v_soft);
             self.ramp_links(model, whole_l, &mut soft);
@@ -837,10 +832,12 @@ impl Chain {
     /// equilibrium springs and lumped arms J, the rim force N). Columns,
     /// then links (each link's EREs have their new scales by then), four
     /// at a time in lanes with a partial sum per lane, so the compiler
-    /// vectorises them; branch-free, two divisions per column and link (the
-    /// new scales' reciprocals: each ratio multiplies by the old one kept in
-    /// `inv_scale` or `inv_link_s`). A block whose scale stays gets r = 1 and
-    /// weight 0, which change nothing.
+    /// vectorises them; branch-free, one division per column and per link
+    /// (the old scale's reciprocal, which the ratio multiplies by). No
+    /// reciprocal is stored: the arm passes divide for theirs, the same
+    /// correctly rounded 1 / s, cheaper than two more arrays streamed
+    /// through the cache every step. A block whose scale stays gets r = 1
+    /// and weight 0, which change nothing.
     fn ramp_lanes(&mut self, model: &ChainModel, new: RampScales<'_>) -> (f64, f64) {
         let (mut soft, mut rf) = ([0.0f64; LANES], [0.0f64; LANES]);
         self.ramp_columns(model, new, 0, &mut soft, &mut rf);
@@ -870,7 +867,7 @@ impl Chain {
             // check inside a group (but the ramp's scales, read through
             // `RampScales::at`: this is the portable code and the AVX
             // build's last n % 4 columns).
-            let (sc, isc) = (&mut self.scale[..n], &mut self.inv_scale[..n]);
+            let sc = &mut self.scale[..n];
             let (u, g, w) = (&self.u[..n], &self.g_col[..n], &mut self.w_col[..n]);
             let (hc, kc, total) = (
                 &mut self.hc[..n],
@@ -882,11 +879,12 @@ impl Chain {
             // AVX build (nor vectorised there). Over four EREs it works on
             // slices of four, so no index is checked in the group.
             macro_rules! col {
-                ($ns:expr, $sc:expr, $isc:expr, $u:expr, $g:expr, $w:expr, $hc:expr,
+                ($ns:expr, $sc:expr, $u:expr, $g:expr, $w:expr, $hc:expr,
                  $kc:expr, $total:expr, $rr:expr, $kk:expr, $j:expr, $l:expr) => {{
                     let (j, l): (usize, usize) = ($j, $l);
                     let ns: f64 = $ns;
-                    let (old, inv_old) = ($sc[j], $isc[j]);
+                    let old = $sc[j];
+                    let inv_old = 1.0 / old;
                     let r = ratio(ns, old, inv_old);
                     let (uj, wj) = ($u[j], $w[j]);
                     let e = 0.5 * old * c0 * uj * uj
@@ -901,13 +899,12 @@ impl Chain {
                     $total[j] *= r;
                     rf[l] += $total[j];
                     $sc[j] = ns;
-                    $isc[j] = 1.0 / ns;
                 }};
             }
             let whole = n - n % LANES;
             for j in (from..whole).step_by(LANES) {
                 let q = j..j + LANES;
-                let (sc4, isc4) = (&mut sc[q.clone()], &mut isc[q.clone()]);
+                let sc4 = &mut sc[q.clone()];
                 let (u4, g4, w4) = (&u[q.clone()], &g[q.clone()], &mut w[q.clone()]);
                 let (hc4, kc4, t4) = (
                     &mut hc[q.clone()],
@@ -916,39 +913,11 @@ impl Chain {
                 );
                 let (rr4, kk4) = (&mut rr[q.clone()], &mut kk[q]);
                 for l in 0..LANES {
-                    col!(
-                        new.at(j + l),
-                        sc4,
-                        isc4,
-                        u4,
-                        g4,
-                        w4,
-                        hc4,
-                        kc4,
-                        t4,
-                        rr4,
-                        kk4,
-                        l,
-                        l
-                    );
+                    col!(new.at(j + l), sc4, u4, g4, w4, hc4, kc4, t4, rr4, kk4, l, l);
                 }
             }
             for j in whole.max(from)..n {
-                col!(
-                    new.at(j),
-                    sc,
-                    isc,
-                    u,
-                    g,
-                    w,
-                    hc,
-                    kc,
-                    total,
-                    rr,
-                    kk,
-                    j,
-                    j - whole
-                );
+                col!(new.at(j), sc, u, g, w, hc, kc, total, rr, kk, j, j - whole);
             }
         }
     }
@@ -965,15 +934,16 @@ impl Chain {
         let slow_link = self.slow_sums[1];
         {
             let sc = &self.scale[..n];
-            let (ls, ils) = (&mut self.link_s[..nl], &mut self.inv_link_s[..nl]);
+            let ls = &mut self.link_s[..nl];
             let (y, g, w) = (&self.y[..n], &self.g_link[..nl], &mut self.w_link[..nl]);
             let (hl, kl) = (&mut self.hl[..nl], &mut self.kl[..nl]);
             let (rr, kk) = (&mut self.ramp.r_link[..nl], &mut self.ramp.k_link[..nl]);
             macro_rules! link {
-                ($sc:expr, $ls:expr, $ils:expr, $y:expr, $g:expr, $w:expr, $hl:expr,
+                ($sc:expr, $ls:expr, $y:expr, $g:expr, $w:expr, $hl:expr,
                  $kl:expr, $rr:expr, $kk:expr, $l:expr, $lane:expr) => {{
                     let (l, lane): (usize, usize) = ($l, $lane);
-                    let (old, inv_old) = ($ls[l], $ils[l]);
+                    let old = $ls[l];
+                    let inv_old = 1.0 / old;
                     let new = 0.5 * ($sc[l] + $sc[l + 1]);
                     let r = ratio(new, old, inv_old);
                     let (d, wl) = ($y[l + 1] - $y[l], $w[l]);
@@ -991,7 +961,6 @@ impl Chain {
                     $hl[l] *= r;
                     $kl[l] *= r;
                     $ls[l] = new;
-                    $ils[l] = 1.0 / new;
                 }};
             }
             let whole = nl - nl % LANES;
@@ -999,15 +968,15 @@ impl Chain {
                 let q = l..l + LANES;
                 // The link's two EREs: one more scale and height.
                 let (sc5, y5) = (&sc[l..l + LANES + 1], &y[l..l + LANES + 1]);
-                let (ls4, ils4, g4) = (&mut ls[q.clone()], &mut ils[q.clone()], &g[q.clone()]);
+                let (ls4, g4) = (&mut ls[q.clone()], &g[q.clone()]);
                 let (w4, hl4, kl4) = (&mut w[q.clone()], &mut hl[q.clone()], &mut kl[q.clone()]);
                 let (rr4, kk4) = (&mut rr[q.clone()], &mut kk[q]);
                 for lane in 0..LANES {
-                    link!(sc5, ls4, ils4, y5, g4, w4, hl4, kl4, rr4, kk4, lane, lane);
+                    link!(sc5, ls4, y5, g4, w4, hl4, kl4, rr4, kk4, lane, lane);
                 }
             }
             for l in whole.max(from)..nl {
-                link!(sc, ls, ils, y, g, w, hl, kl, rr, kk, l, l - whole);
+                link!(sc, ls, y, g, w, hl, kl, rr, kk, l, l - whole);
             }
         }
     }

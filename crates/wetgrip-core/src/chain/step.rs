@@ -379,7 +379,6 @@ impl Chain {
             y_new: &self.ws.y_new,
             bins: &self.bin_col,
             scale: &self.scale,
-            inv_scale: &self.inv_scale,
             stride: self.stride,
             u: &mut self.u,
             range: self
@@ -407,7 +406,6 @@ impl Chain {
             y_new: &self.ws.y_new,
             bins: &self.bin_link,
             scale: &self.link_s,
-            inv_scale: &self.inv_link_s,
             stride: self.stride,
             f: &mut self.f_link,
             w: &mut self.w_link,

@@ -140,9 +140,7 @@ fn fused_rescale_and_refresh_equals_the_two_passes_with(slow: usize) {
             (&chain.w_col, &two.w_col),
             (&chain.w_link, &two.w_link),
             (&chain.scale, &two.scale),
-            (&chain.inv_scale, &two.inv_scale),
             (&chain.link_s, &two.link_s),
-            (&chain.inv_link_s, &two.inv_link_s),
             (&chain.hc, &two.hc),
             (&chain.kc, &two.kc),
             (&chain.hl, &two.hl),
@@ -423,9 +421,7 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(n: usize, slow: usize
             (&a.kc, &b.kc, "column stiffnesses"),
             (&a.kl, &b.kl, "link stiffnesses"),
             (&a.scale, &b.scale, "scales"),
-            (&a.inv_scale, &b.inv_scale, "inverse scales"),
             (&a.link_s, &b.link_s, "link scales"),
-            (&a.inv_link_s, &b.inv_link_s, "inverse link scales"),
             (&a.y, &b.y, "heights"),
             (&a.fc, &b.fc, "contact forces"),
             (&a.w, &b.w, "road heights kept"),
@@ -562,7 +558,6 @@ fn a_ramp_made_where_it_is_loaded_is_the_ramp_of_its_scales() {
         );
         for (x, y, what) in [
             (&a.scale, &b.scale, "scales"),
-            (&a.inv_scale, &b.inv_scale, "inverse scales"),
             (&a.link_s, &b.link_s, "link scales"),
             (&a.kc, &b.kc, "column stiffness"),
             (&a.hl, &b.hl, "link history"),
