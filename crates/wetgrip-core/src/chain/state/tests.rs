@@ -291,7 +291,9 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow: usize) {
 /// own loops (`Chain::step` compiled for AVX): heights, contact forces and
 /// the road's and the load's work, the road pressing a third of the
 /// nodes; with a pending
-/// Kraus ramp and without, with slow arms lumped (their integrals too) and
+/// Kraus ramp and without (the ramp from scales away from 1, a third of
+/// them staying, where its ratio must be exactly 1 though s (1 / s) need
+/// not round to 1), with slow arms lumped (their integrals too) and
 /// without, the columns' range tracked and not, on groups of eight in one
 /// bin, in two and on arbitrary bins (rows change inside a group of four).
 #[test]
@@ -353,16 +355,26 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(n: usize, slow: usize
             }
         }
     }
+    // Scales away from 1 (so 1 / s is not exact, and s (1 / s) need not
+    // round to 1 where a scale stays).
+    let first: Vec<f64> = (0..n).map(|_| 0.55 + 0.9 * rng.next_f64()).collect();
+    chain.rescale(&model, &first);
     chain.refresh_history(&model, &table);
     // The column pass has a copy with the range tracked and one without.
     if range {
         chain.reset_range();
     }
     let (lo, hi) = (chain.u_min.clone(), chain.u_max.clone());
-    // A ramp part of the way from the chain's scales to new ones: the
-    // scales are made where the ramp loads them.
-    let targets = ramp_scales(&mut rng, n, 3);
+    // A ramp part of the way from the chain's scales to new ones (every
+    // third ERE's scale staying, so its ratio is exactly 1): the scales
+    // are made where the ramp loads them.
     let starts = chain.scale.clone();
+    let targets: Vec<f64> = ramp_scales(&mut rng, n, 3)
+        .iter()
+        .zip(&starts)
+        .enumerate()
+        .map(|(j, (t, s))| if j % 3 == 0 { *s } else { *t })
+        .collect();
     let ramped = RampScales {
         from: &starts,
         to: &targets,
