@@ -99,7 +99,7 @@ impl Road {
             // Node j sits at grid position j stride + k: its cell is
             // floor(j stride) + k and its weight in the cell the fraction
             // of j stride, the same for every step.
-            let last = cell_of(out.len().saturating_sub(1), self.stride) + shift_steps + 1;
+            let last = cell_of(out.len().saturating_sub(1), self.stride).0 + shift_steps + 1;
             if !self.periodic && last < n {
                 let g = &self.grid[shift_steps..];
                 #[cfg(target_arch = "x86_64")]
@@ -131,8 +131,8 @@ impl Road {
         let base = self.base.get_or_init(|| {
             (0..nodes)
                 .map(|j| {
-                    let k = cell_of(j, self.stride);
-                    (k as u32, j as f64 * self.stride - k as f64)
+                    let (k, f) = cell_of(j, self.stride);
+                    (k as u32, f)
                 })
                 .collect()
         });
@@ -153,11 +153,14 @@ fn lerp(a: f64, b: f64, f: f64) -> f64 {
     a + f * (b - a)
 }
 
-/// Node `j`'s cell at shift 0 for EREs `stride` grid steps apart: the
-/// floor of its position j stride (truncation, as it is >= 0).
+/// Node `j`'s cell at shift 0 for EREs `stride` grid steps apart, the
+/// floor of its position j stride (truncation, as it is >= 0), and its
+/// weight in the cell, the position less the cell.
 #[inline(always)]
-fn cell_of(j: usize, stride: f64) -> usize {
-    (j as f64 * stride) as usize
+fn cell_of(j: usize, stride: f64) -> (usize, f64) {
+    let pos = j as f64 * stride;
+    let k = pos as usize;
+    (k, pos - k as f64)
 }
 
 /// [`Road::fill`]'s interpolation where the stride is between 2 and 3 grid
@@ -213,8 +216,8 @@ unsafe fn fill_two_avx(g: &[f64], stride: f64, out: &mut [f64]) {
             j += 4;
             jv = _mm256_add_pd(jv, four);
         } else {
-            let k = cell_of(j, stride);
-            out[j] = lerp(g[k], g[k + 1], j as f64 * stride - k as f64);
+            let (k, f) = cell_of(j, stride);
+            out[j] = lerp(g[k], g[k + 1], f);
             j += 1;
             jv = _mm256_add_pd(jv, one);
         }
