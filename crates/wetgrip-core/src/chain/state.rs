@@ -835,9 +835,9 @@ impl Chain {
     /// vectorises them; branch-free, one division per column and per link
     /// (the old scale's reciprocal, which the ratio multiplies by). No
     /// reciprocal is stored: the arm passes divide for theirs, the same
-    /// correctly rounded 1 / s, cheaper than two more arrays streamed
-    /// through the cache every step. A block whose scale stays gets r = 1
-    /// and weight 0, which change nothing.
+    /// correctly rounded 1 / s, so there are two arrays fewer to stream
+    /// every step and to keep in step with the scales. A block whose scale
+    /// stays gets r = 1 and weight 0, which change nothing.
     fn ramp_lanes(&mut self, model: &ChainModel, new: RampScales<'_>) -> (f64, f64) {
         let (mut soft, mut rf) = ([0.0f64; LANES], [0.0f64; LANES]);
         self.ramp_columns(model, new, 0, &mut soft, &mut rf);
@@ -1025,9 +1025,10 @@ impl Chain {
     }
 }
 
-/// The ratio r = new / old of a Kraus rescale, as new x (1 / old) (a
-/// multiply where a division would be the ramp's cost), and exactly 1 for
-/// a scale that stays (x (1 / x) need not round to 1).
+/// The ratio r = new / old of a Kraus rescale, as new x (1 / old) (the
+/// callers divide for 1 / old once: it weighs the old springs' energies
+/// too), and exactly 1 for a scale that stays (x (1 / x) need not round
+/// to 1).
 #[inline(always)]
 fn ratio(new: f64, old: f64, inv_old: f64) -> f64 {
     if new == old {
