@@ -102,6 +102,26 @@ fn the_layout_puts_every_arm_of_every_block_in_its_own_place() {
     }
 }
 
+/// A vector kernel test's random inputs for one group of `arms` arms per
+/// block: the forces (a whole group's, magnitudes over four decades), and
+/// per lane (`N` blocks) ds, s (times `link`, the link pass's scale) and a
+/// ramp's r, in that order from `rng`.
+#[allow(clippy::type_complexity)]
+fn kernel_inputs<const N: usize>(
+    rng: &mut crate::texture::synth::SplitMix64,
+    arms: usize,
+    link: f64,
+) -> (Vec<f64>, [f64; N], [f64; N], [f64; N]) {
+    let f: Vec<f64> = (0..GROUP * arms)
+        .map(|_| (rng.next_f64() - 0.5) * 10f64.powf(4.0 * rng.next_f64()))
+        .collect();
+    let mut lane = || [0; N].map(|_| rng.next_f64());
+    let ds = lane().map(|x| (x - 0.5) * 1e-6);
+    let s = lane().map(|x| (0.5 + x) * link);
+    let r = lane().map(|x| 0.7 + 0.6 * x);
+    (f, ds, s, r)
+}
+
 /// The portable block kernel on the `N` blocks of a group from block
 /// `first` (block c's row `pass_of(c)`; per block `ds`, `s` and, with a
 /// ramp, `r`): the forces after it, and per block (d, h, e), the reference
@@ -202,14 +222,8 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
             } else {
                 [&rows[k % 4].column; 4]
             };
-            let f: Vec<f64> = (0..GROUP * arms)
-                .map(|_| (rng.next_f64() - 0.5) * 10f64.powf(4.0 * rng.next_f64()))
-                .collect();
-            let lane = |rng: &mut crate::texture::synth::SplitMix64| [0; 4].map(|_| rng.next_f64());
-            let ds = lane(&mut rng).map(|x| (x - 0.5) * 1e-6);
             let link = if k % 3 == 1 { model.link_ratio } else { 1.0 };
-            let s = lane(&mut rng).map(|x| (0.5 + x) * link);
-            let r = lane(&mut rng).map(|x| 0.7 + 0.6 * x);
+            let (f, ds, s, r) = kernel_inputs::<HALF>(&mut rng, arms, link);
             let pass_of = |c: usize| passes[c];
             for ramp in [false, true] {
                 let (portable, want) =
@@ -291,15 +305,8 @@ fn avx512_kernel_is_bitwise_the_portable_kernel() {
             let first = (k / 2) % 2;
             let passes = [&rows[first].column, &rows[1 - first].column];
             let pass_of = |c: usize| passes[usize::from(second >> c & 1 == 1)];
-            let f: Vec<f64> = (0..GROUP * arms)
-                .map(|_| (rng.next_f64() - 0.5) * 10f64.powf(4.0 * rng.next_f64()))
-                .collect();
-            let lane =
-                |rng: &mut crate::texture::synth::SplitMix64| [0; GROUP].map(|_| rng.next_f64());
-            let ds = lane(&mut rng).map(|x| (x - 0.5) * 1e-6);
             let link = if k % 3 == 1 { model.link_ratio } else { 1.0 };
-            let s = lane(&mut rng).map(|x| (0.5 + x) * link);
-            let r = lane(&mut rng).map(|x| 0.7 + 0.6 * x);
+            let (f, ds, s, r) = kernel_inputs::<GROUP>(&mut rng, arms, link);
             for ramp in [false, true] {
                 let (portable, want) =
                     portable_blocks(&pass_of, &f, 0, (ds, s), ramp.then_some(r), inv_c);
