@@ -9,7 +9,7 @@
 use super::arm::{block_at, group_times, slot, state_len, SlowSums, GROUP};
 use super::model::ChainModel;
 use super::table::ArmTable;
-use super::tridiag::SUM_BLOCK;
+use super::tridiag::{Windows, SUM_BLOCK};
 
 /// Lanes of the ramp loop's partial sums (one AVX register of them).
 const LANES: usize = 4;
@@ -99,6 +99,10 @@ pub struct Chain {
     pub(super) hl: Vec<f64>,
     pub(super) kc: Vec<f64>,
     pub(super) kl: Vec<f64>,
+    /// Whether `kc` or `kl` was written since the last step's first
+    /// (full) sweep: every writer sets it, so that sweep makes q anew
+    /// (see [`super::tridiag::Rows::stiffness_stands`]).
+    pub(super) stiffness_changed: bool,
     /// The step's scratch and what it keeps between steps.
     pub(super) ws: Workspace,
     /// 1 / c_i of the stateful column arms, 1/(N/m): the energy weights of
@@ -152,13 +156,18 @@ pub(super) struct Workspace {
     pub(super) qf: Vec<f64>,
     pub(super) kp_block: Vec<f64>,
     pub(super) kq_block: Vec<f64>,
-    pub(super) dirty_block: Vec<bool>,
+    pub(super) dirty_p: Vec<bool>,
+    pub(super) dirty_q: Vec<bool>,
     pub(super) changes: Vec<usize>,
     /// The columns (`false`) and links (`true`) whose temperature bin moved
     /// at the last temperature update (room for every one).
     pub(super) moved: Vec<(bool, u32)>,
-    pub(super) windows: Vec<(usize, usize)>,
+    pub(super) windows: Windows,
     pub(super) has_previous: bool,
+    /// The stiffnesses the last full sweep saw, to check
+    /// [`Chain::stiffness_changed`] against (debug builds).
+    #[cfg(debug_assertions)]
+    pub(super) seen: (Vec<f64>, Vec<f64>),
 }
 
 /// A Kraus ramp's new scales (MODEL.md 2.3), ERE by ERE `from + (to -
@@ -281,13 +290,17 @@ impl Chain {
                 qf: vec![0.0; n],
                 kp_block: vec![0.0; n.div_ceil(SUM_BLOCK)],
                 kq_block: vec![0.0; n.div_ceil(SUM_BLOCK)],
-                dirty_block: vec![false; n.div_ceil(SUM_BLOCK)],
+                dirty_p: vec![false; n.div_ceil(SUM_BLOCK)],
+                dirty_q: vec![false; n.div_ceil(SUM_BLOCK)],
                 // Room for every row up front: the step never allocates.
                 changes: Vec::with_capacity(n),
                 moved: Vec::with_capacity(2 * n),
-                windows: Vec::with_capacity(n),
+                windows: Windows::with_capacity(n),
                 has_previous: false,
+                #[cfg(debug_assertions)]
+                seen: (vec![0.0; n], vec![0.0; nl]),
             },
+            stiffness_changed: true,
             inv_c: model.inv_c_arm.clone(),
             inv_c_wide: group_times(&model.inv_c_arm),
             col_total: vec![0.0; n],
@@ -425,6 +438,20 @@ impl Chain {
 
     /// History and stiffness of column j: f_col^(n+1) = kc u^(n+1) + hc.
     pub fn refresh_column(&mut self, model: &ChainModel, table: &ArmTable, j: usize) {
+        self.column_terms(model, table, j);
+        self.stiffness_changed = true;
+    }
+
+    /// History and stiffness of link j: g^(n+1) = kl d^(n+1) + hl.
+    pub fn refresh_link(&mut self, model: &ChainModel, table: &ArmTable, j: usize) {
+        self.link_terms(model, table, j);
+        self.stiffness_changed = true;
+    }
+
+    /// [`Chain::refresh_column`] but for the word that kc changed (which
+    /// a caller refreshing many sets once).
+    #[inline]
+    fn column_terms(&mut self, model: &ChainModel, table: &ArmTable, j: usize) {
         let row = table.row(self.bin_col[j]);
         let s = self.scale[j];
         let f = &self.f_col[block_at(self.stride, j)..];
@@ -435,8 +462,9 @@ impl Chain {
         self.kc[j] = s * (model.c0 + row.column_stiffness);
     }
 
-    /// History and stiffness of link j: g^(n+1) = kl d^(n+1) + hl.
-    pub fn refresh_link(&mut self, model: &ChainModel, table: &ArmTable, j: usize) {
+    /// [`Chain::refresh_link`] but for the word that kl changed.
+    #[inline]
+    fn link_terms(&mut self, model: &ChainModel, table: &ArmTable, j: usize) {
         let row = table.row(self.bin_link[j]);
         let s = self.link_scale(j);
         let g = &self.f_link[block_at(self.stride, j)..];
@@ -555,6 +583,9 @@ impl Chain {
         refresh: Option<&ArmTable>,
     ) -> f64 {
         debug_assert!(!self.ramp.pending, "a ramp is settled by a step first");
+        if refresh.is_some() {
+            self.stiffness_changed = true;
+        }
         let mut rf = 0.0;
         let mut soft = 0.0;
         for j in 0..self.n {
@@ -568,14 +599,14 @@ impl Chain {
                 let l = j - 1;
                 soft += self.scale_link(model, l);
                 if let Some(table) = refresh {
-                    self.refresh_link(model, table, l);
+                    self.link_terms(model, table, l);
                 }
             }
             let total = self.column_force(model, j);
             self.col_total[j] = total;
             rf += total;
             if let Some(table) = refresh {
-                self.refresh_column(model, table, j);
+                self.column_terms(model, table, j);
             }
         }
         self.rim_force = rf;
@@ -656,6 +687,8 @@ impl Chain {
     /// [`Chain::settle_ramp`] applies a pending scaling without a step.
     pub fn ramp_rescale(&mut self, model: &ChainModel, new_scale: RampScales<'_>) -> f64 {
         debug_assert!(!self.ramp.pending, "a ramp is settled by a step first");
+        // The ramp scales kc and kl.
+        self.stiffness_changed = true;
         if !self.col_total_valid {
             for j in 0..self.n {
                 self.col_total[j] = self.column_force(model, j);

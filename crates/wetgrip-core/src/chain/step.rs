@@ -241,6 +241,24 @@ impl Chain {
                 active[j] = active[j] || w_new[j] >= y[j];
             }
         }
+        // A q = kc changes only where the pivots do while kc and kl stand
+        // (always without heating and Kraus ramps): the first sweep keeps
+        // the rest of q.
+        let stiffness_stands = !self.stiffness_changed;
+        #[cfg(debug_assertions)]
+        {
+            let (kc_seen, kl_seen) = &mut self.ws.seen;
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            if stiffness_stands {
+                assert!(
+                    bits(kc_seen) == bits(&self.kc) && bits(kl_seen) == bits(&self.kl),
+                    "kc or kl changed without Chain::stiffness_changed"
+                );
+            }
+            kc_seen.copy_from_slice(&self.kc);
+            kl_seen.copy_from_slice(&self.kl);
+        }
+        self.stiffness_changed = false;
         let mut iterations = 0;
         // After the first solve of a step (a new right side everywhere), only
         // the contact set changes: the re-solves sweep around its changes.
@@ -276,6 +294,8 @@ impl Chain {
                     rhs: &self.ws.rhs,
                     kc: &self.kc,
                     kl: &self.kl,
+                    // A re-solve changes no stiffness.
+                    stiffness_stands: stiffness_stands || !full,
                 },
                 Sweep {
                     cp: &mut self.ws.cp,
@@ -297,7 +317,8 @@ impl Chain {
                     q: &mut self.ws.q,
                     kp: &mut self.ws.kp_block,
                     kq: &mut self.ws.kq_block,
-                    dirty: &mut self.ws.dirty_block,
+                    dirty_p: &mut self.ws.dirty_p,
+                    dirty_q: &mut self.ws.dirty_q,
                 },
             );
             // The rim: y = p + R q; load control closes sum_j f_col_j = F.

@@ -11,6 +11,30 @@ pub(super) struct Rows<'a> {
     pub(super) rhs: &'a [f64],
     pub(super) kc: &'a [f64],
     pub(super) kl: &'a [f64],
+    /// Whether `kc` and `kl` are bitwise what the last solve saw (so are
+    /// A q = kc's right side and off-diagonals): a full sweep then makes
+    /// q anew only where the pivots changed, and as far as that carries.
+    pub(super) stiffness_stands: bool,
+}
+
+/// The rows a sweep changed, as windows `[start, end)` in order, `start`
+/// even and `end` even or n: those of p's elimination and those of q's
+/// (the same but in a full sweep whose stiffnesses stood). Room for
+/// every row, so a sweep never allocates.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Windows {
+    pub(super) p: Vec<(usize, usize)>,
+    pub(super) q: Vec<(usize, usize)>,
+}
+
+impl Windows {
+    /// Room for the windows of n rows.
+    pub(super) fn with_capacity(n: usize) -> Windows {
+        Windows {
+            p: Vec::with_capacity(n),
+            q: Vec::with_capacity(n),
+        }
+    }
 }
 
 /// The forward elimination's outputs: super-diagonal factors and the two
@@ -51,7 +75,10 @@ pub(super) struct Sweep<'a> {
 /// whose outputs come out bitwise as before (every later row would too, up
 /// to the next change). The windows swept, `[start, end)` with `start`
 /// even and `end` the matching pair's first row or n, are left in
-/// `windows`. Without, every row is swept.
+/// `windows` (the same for p and q). Without, every row is swept for p;
+/// q's eliminated side too where the stiffnesses changed, else only from
+/// a row whose pivot changed to the first pair whose qf comes out
+/// bitwise as before (the rest stands): q's windows.
 #[inline(never)]
 pub(super) fn forward(
     changes: Option<&[usize]>,
@@ -60,7 +87,7 @@ pub(super) fn forward(
     active: &[bool],
     r: Rows<'_>,
     s: Sweep<'_>,
-    windows: &mut Vec<(usize, usize)>,
+    windows: &mut Windows,
 ) {
     #[cfg(target_arch = "x86_64")]
     if super::passes::simd() {
@@ -83,7 +110,7 @@ unsafe fn forward_fma(
     active: &[bool],
     r: Rows<'_>,
     s: Sweep<'_>,
-    windows: &mut Vec<(usize, usize)>,
+    windows: &mut Windows,
 ) {
     forward_with(changes, c_asp, w, active, r, s, windows)
 }
@@ -97,7 +124,7 @@ fn forward_with(
     active: &[bool],
     r: Rows<'_>,
     s: Sweep<'_>,
-    windows: &mut Vec<(usize, usize)>,
+    windows: &mut Windows,
 ) {
     let n = r.diag.len();
     let (diag, rhs, kc, kl) = (
@@ -114,7 +141,9 @@ fn forward_with(
         &mut s.qf[..n],
     );
     let (w, active) = (&w[..n], &active[..n]);
-    windows.clear();
+    let stands = r.stiffness_stands;
+    windows.p.clear();
+    windows.q.clear();
     let mut e = Elim {
         n,
         c_asp,
@@ -129,43 +158,12 @@ fn forward_with(
         dprev,
     };
     let Some(starts) = changes else {
-        // Every row, without the windows' bookkeeping: the sweep every step
-        // starts with, the same operations in the same order.
-        let (mut i_prev, mut pf_prev, mut qf_prev, mut kl_prev) = (0.0, 0.0, 0.0, 0.0);
-        let mut carry = n > 0 && e.dprev[0].is_nan();
-        let mut j = 0;
-        while j < n {
-            // Four rows whose pivots all stand (nothing carried in, every
-            // diagonal bitwise the last solve's: most rows of most steps)
-            // take `Elim::pair`'s reuse branch twice without its tests:
-            // the same operations on the right sides, so the same numbers.
-            if !carry && j + 4 < n && e.four_stand(j) {
-                for r in [j, j + 2] {
-                    let [p0, q0, p1, q1] =
-                        e.right_sides(r, kl_prev, e.inv[r], e.inv[r + 1], (pf_prev, qf_prev));
-                    (pf[r], qf[r], pf[r + 1], qf[r + 1]) = (p0, q0, p1, q1);
-                    (pf_prev, qf_prev) = (p1, q1);
-                    kl_prev = kl[r + 1];
-                }
-                i_prev = e.inv[j + 3];
-                j += 4;
-                continue;
-            }
-            if j + 1 < n {
-                let [p0, q0, p1, q1] =
-                    e.pair(j, kl_prev, &mut i_prev, &mut carry, (pf_prev, qf_prev));
-                (pf[j], qf[j], pf[j + 1], qf[j + 1]) = (p0, q0, p1, q1);
-                (pf_prev, qf_prev) = (p1, q1);
-                kl_prev = if j + 2 < n { kl[j + 1] } else { 0.0 };
-                j += 2;
-            } else {
-                (pf_prev, qf_prev) = e.row(j, kl_prev, &mut i_prev, &mut carry, (pf_prev, qf_prev));
-                pf[j] = pf_prev;
-                qf[j] = qf_prev;
-                j += 1;
-            }
+        windows.p.push((0, n));
+        if stands {
+            full_sweep::<true>(&mut e, pf, qf, &mut windows.q);
+        } else {
+            full_sweep::<false>(&mut e, pf, qf, &mut windows.q);
         }
-        windows.push((0, n));
         return;
     };
     let mut next = 0;
@@ -222,10 +220,102 @@ fn forward_with(
             }
             j += rows;
         }
-        windows.push((start, end));
+        windows.p.push((start, end));
         if end == n {
             break;
         }
+    }
+    windows.q.extend_from_slice(&windows.p);
+}
+
+/// [`forward`] over every row, without the windows' bookkeeping: the sweep
+/// every step starts with. `KEEP_Q` (the stiffnesses stand): where the
+/// pivots stand and the row above's qf came out as before, qf is kept
+/// (A q = kc has the same rows and right side there, so the same
+/// solution), and the pairs whose qf or factors changed are left in `qwin`
+/// as windows; without, every row's qf is made and `qwin` is every row.
+/// The same operations on each value made, so the same numbers.
+#[inline(always)]
+fn full_sweep<const KEEP_Q: bool>(
+    e: &mut Elim<'_>,
+    pf: &mut [f64],
+    qf: &mut [f64],
+    qwin: &mut Vec<(usize, usize)>,
+) {
+    let n = e.n;
+    let (mut i_prev, mut pf_prev, mut qf_prev, mut kl_prev) = (0.0, 0.0, 0.0, 0.0);
+    let mut carry = n > 0 && e.dprev[0].is_nan();
+    // KEEP_Q: whether the last row's qf changed (the next row's may too),
+    // and the first row of the window of q's changes open, if any.
+    let mut q_carry = false;
+    let mut open: Option<usize> = None;
+    let same = |x: f64, y: f64| x.to_bits() == y.to_bits();
+    // Opens or closes q's window at pair (or lone row) j.
+    let mut mark = |j: usize, changed: bool, open: &mut Option<usize>| {
+        if changed {
+            open.get_or_insert(j);
+        } else if let Some(start) = open.take() {
+            qwin.push((start, j));
+        }
+    };
+    let mut j = 0;
+    while j < n {
+        // Four rows whose pivots all stand (nothing carried in, every
+        // diagonal bitwise the last solve's: most rows of most steps)
+        // take `Elim::pair`'s reuse branch twice without its tests: the
+        // same operations on the right sides, so the same numbers.
+        if !carry && j + 4 < n && e.four_stand(j) {
+            if KEEP_Q && !q_carry {
+                for r in [j, j + 2] {
+                    let [p0, p1] = e.right_sides_p(r, kl_prev, e.inv[r], e.inv[r + 1], pf_prev);
+                    (pf[r], pf[r + 1]) = (p0, p1);
+                    pf_prev = p1;
+                    kl_prev = e.kl[r + 1];
+                }
+                qf_prev = qf[j + 3];
+                mark(j, false, &mut open);
+            } else {
+                for r in [j, j + 2] {
+                    let [p0, q0, p1, q1] =
+                        e.right_sides(r, kl_prev, e.inv[r], e.inv[r + 1], (pf_prev, qf_prev));
+                    if KEEP_Q {
+                        q_carry = !same(q1, qf[r + 1]);
+                        mark(r, q_carry || !same(q0, qf[r]), &mut open);
+                    }
+                    (pf[r], qf[r], pf[r + 1], qf[r + 1]) = (p0, q0, p1, q1);
+                    (pf_prev, qf_prev) = (p1, q1);
+                    kl_prev = e.kl[r + 1];
+                }
+            }
+            i_prev = e.inv[j + 3];
+            j += 4;
+            continue;
+        }
+        if j + 1 < n {
+            let [p0, q0, p1, q1] = e.pair(j, kl_prev, &mut i_prev, &mut carry, (pf_prev, qf_prev));
+            if KEEP_Q {
+                // `carry`: a pivot or factor of the pair changed.
+                q_carry = !same(q1, qf[j + 1]);
+                mark(j, carry || q_carry || !same(q0, qf[j]), &mut open);
+            }
+            (pf[j], qf[j], pf[j + 1], qf[j + 1]) = (p0, q0, p1, q1);
+            (pf_prev, qf_prev) = (p1, q1);
+            kl_prev = if j + 2 < n { e.kl[j + 1] } else { 0.0 };
+            j += 2;
+        } else {
+            (pf_prev, qf_prev) = e.row(j, kl_prev, &mut i_prev, &mut carry, (pf_prev, qf_prev));
+            if KEEP_Q {
+                mark(j, carry || !same(qf_prev, qf[j]), &mut open);
+            }
+            pf[j] = pf_prev;
+            qf[j] = qf_prev;
+            j += 1;
+        }
+    }
+    if !KEEP_Q {
+        qwin.push((0, n));
+    } else if let Some(start) = open {
+        qwin.push((start, n));
     }
 }
 
@@ -351,6 +441,21 @@ impl Elim<'_> {
         ]
     }
 
+    /// [`Elim::right_sides`]' p half: rows j and j + 1's pf from row j -
+    /// 1's, the same operations.
+    #[inline(always)]
+    fn right_sides_p(&self, j: usize, kl_prev: f64, i0: f64, i1: f64, pf: f64) -> [f64; 2] {
+        let c0 = self.contact(j);
+        let c1 = self.contact(j + 1);
+        let (b0, b1) = (kl_prev * i0, self.kl[j] * i1);
+        let b = b1 * b0;
+        let (t0, t1) = (
+            (self.rhs[j] + c0 * self.w[j]) * i0,
+            (self.rhs[j + 1] + c1 * self.w[j + 1]) * i1,
+        );
+        [b0.mul_add(pf, t0), b.mul_add(pf, b1.mul_add(t0, t1))]
+    }
+
     /// Row j alone (the last row of an odd n): its pivot inverse (reused
     /// where its diagonal and the row above's pivot and factor are bitwise
     /// what the last solve saw; `carry`: one of those changed in this
@@ -395,25 +500,28 @@ impl Elim<'_> {
 pub(super) const SUM_BLOCK: usize = 512;
 
 /// The back substitution's state kept across solves: p, q and the rim sums
-/// per block.
+/// per block, with the blocks whose p or q changed.
 pub(super) struct Back<'a> {
     pub(super) p: &'a mut [f64],
     pub(super) q: &'a mut [f64],
     pub(super) kp: &'a mut [f64],
     pub(super) kq: &'a mut [f64],
-    pub(super) dirty: &'a mut [bool],
+    pub(super) dirty_p: &'a mut [bool],
+    pub(super) dirty_q: &'a mut [bool],
 }
 
 /// Back substitution into p and q over the rows the forward `windows`
-/// changed; returns (sum kc p, sum kc (q - 1)) for the rim equation.
+/// changed (each its own); returns (sum kc p, sum kc (q - 1)) for the rim
+/// equation.
 ///
 /// Above a window's end nothing changed; below its start the forward
 /// outputs are the old ones, so the substitution leaves the window at the
 /// first such row that comes out bitwise as before and goes on at the next
-/// window down. Only the sums of blocks it rewrote are recomputed.
+/// window down. Only the sums of blocks it rewrote are recomputed (kc is
+/// the last solve's wherever q's windows leave a block alone).
 #[inline(never)]
 pub(super) fn backward(
-    windows: &[(usize, usize)],
+    windows: &Windows,
     kc: &[f64],
     cp: &[f64],
     pf: &[f64],
@@ -435,7 +543,7 @@ pub(super) fn backward(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx,fma")]
 unsafe fn backward_fma(
-    windows: &[(usize, usize)],
+    windows: &Windows,
     kc: &[f64],
     cp: &[f64],
     pf: &[f64],
@@ -445,13 +553,13 @@ unsafe fn backward_fma(
     backward_with(windows, kc, cp, pf, qf, b)
 }
 
-/// [`backward`]'s body: each pair of rows' p and q one fused multiply-add
-/// on their dependency chains (`f64::mul_add`, one rounding everywhere),
-/// and a block's rim sums in four partial sums, so neither sum is a chain
-/// of dependent adds.
+/// [`backward`]'s body: p and q in one substitution where their windows
+/// are the same (a re-solve, or a sweep that made every qf), else each in
+/// its own; a block's rim sums in four partial sums, so neither sum is a
+/// chain of dependent adds.
 #[inline(always)]
 fn backward_with(
-    windows: &[(usize, usize)],
+    windows: &Windows,
     kc: &[f64],
     cp: &[f64],
     pf: &[f64],
@@ -467,21 +575,56 @@ fn backward_with(
         &mut b.p[..n],
         &mut b.q[..n],
     );
+    if windows.p == windows.q {
+        substitute(&windows.p, cp, [pf, qf], [p, q], [b.dirty_p, b.dirty_q]);
+    } else {
+        substitute(&windows.p, cp, [pf], [p], [b.dirty_p]);
+        substitute(&windows.q, cp, [qf], [q], [b.dirty_q]);
+    }
+    for blk in 0..b.kp.len() {
+        let rows = blk * SUM_BLOCK..((blk + 1) * SUM_BLOCK).min(n);
+        let (kc, p, q) = (&kc[rows.clone()], &p[rows.clone()], &q[rows]);
+        match (
+            std::mem::take(&mut b.dirty_p[blk]),
+            std::mem::take(&mut b.dirty_q[blk]),
+        ) {
+            (true, true) => [b.kp[blk], b.kq[blk]] = rim_sums(kc, [p, q], [0.0, 1.0]),
+            (true, false) => [b.kp[blk]] = rim_sums(kc, [p], [0.0]),
+            (false, true) => [b.kq[blk]] = rim_sums(kc, [q], [1.0]),
+            (false, false) => {}
+        }
+    }
+    (b.kp.iter().sum(), b.kq.iter().sum())
+}
+
+/// The substitution of `K` unknowns (p, q or both) over their `windows`,
+/// marking the sum blocks each rewrote in its `dirty`: each pair of rows'
+/// values one fused multiply-add on their dependency chains
+/// (`f64::mul_add`, one rounding everywhere), the same operations for each
+/// unknown whether it goes alone or with the other.
+#[inline(always)]
+fn substitute<const K: usize>(
+    windows: &[(usize, usize)],
+    cp: &[f64],
+    xf: [&[f64]; K],
+    x: [&mut [f64]; K],
+    dirty: [&mut [bool]; K],
+) {
+    let n = cp.len();
+    let mut dirty = dirty;
     // Rows go in pairs from an even row, as the forward sweep's: row
     // 2m + 1 from row 2m + 2 as in order, row 2m from row 2m + 2 too,
     // p_2m = cp_2m cp_(2m+1) p_(2m+2) + (pf_2m - cp_2m pf_(2m+1)), so each
     // chain has one fused multiply-add per two rows. The windows start at
     // even rows and end at even rows or n; with n odd, row n - 1 (whose
     // factor is 0) goes alone.
-    let pair = |j: usize, pn: f64, qn: f64| {
+    let pair = |j: usize, xn: [f64; K]| {
         let (c0, c1) = (cp[j], cp[j + 1]);
         let c = c0 * c1;
-        [
-            c.mul_add(pn, (-c0).mul_add(pf[j + 1], pf[j])),
-            c.mul_add(qn, (-c0).mul_add(qf[j + 1], qf[j])),
-            (-c1).mul_add(pn, pf[j + 1]),
-            (-c1).mul_add(qn, qf[j + 1]),
-        ]
+        let x0: [f64; K] =
+            std::array::from_fn(|k| c.mul_add(xn[k], (-c0).mul_add(xf[k][j + 1], xf[k][j])));
+        let x1: [f64; K] = std::array::from_fn(|k| (-c1).mul_add(xn[k], xf[k][j + 1]));
+        (x0, x1)
     };
     let mut wi = windows.len();
     while wi > 0 {
@@ -489,26 +632,30 @@ fn backward_with(
         let (mut lo, hi) = windows[wi];
         debug_assert!(wi == 0 || windows[wi - 1].1 <= lo, "windows in order");
         debug_assert!(lo % 2 == 0 && (hi % 2 == 0 || hi == n), "windows at pairs");
-        let (mut pn, mut qn) = if hi == n { (0.0, 0.0) } else { (p[hi], q[hi]) };
+        let mut xn: [f64; K] = std::array::from_fn(|k| if hi == n { 0.0 } else { x[k][hi] });
         let mut j = hi;
         if j % 2 == 1 && j > lo {
             // cp[n - 1] is 0: the last row needs no value above it.
             j -= 1;
-            pn = (-cp[j]).mul_add(pn, pf[j]);
-            qn = (-cp[j]).mul_add(qn, qf[j]);
-            p[j] = pn;
-            q[j] = qn;
+            for k in 0..K {
+                xn[k] = (-cp[j]).mul_add(xn[k], xf[k][j]);
+                x[k][j] = xn[k];
+            }
         }
         // Inside the window every row is new (the windows are disjoint and
         // in order, so none below is met here): no compare, no merge.
         while j > lo {
             j -= 2;
-            let [p0, q0, p1, q1] = pair(j, pn, qn);
-            (p[j], q[j], p[j + 1], q[j + 1]) = (p0, q0, p1, q1);
-            (pn, qn) = (p0, q0);
+            let (x0, x1) = pair(j, xn);
+            for k in 0..K {
+                (x[k][j], x[k][j + 1]) = (x0[k], x1[k]);
+            }
+            xn = x0;
         }
         if lo < hi {
-            b.dirty[lo / SUM_BLOCK..=(hi - 1) / SUM_BLOCK].fill(true);
+            for d in &mut dirty {
+                d[lo / SUM_BLOCK..=(hi - 1) / SUM_BLOCK].fill(true);
+            }
         }
         while j > 0 {
             j -= 2;
@@ -517,86 +664,83 @@ fn backward_with(
                 wi -= 1;
                 lo = lo.min(windows[wi].0);
             }
-            let [p0, q0, p1, q1] = pair(j, pn, qn);
-            let same = |x: f64, y: f64| x.to_bits() == y.to_bits();
-            if j < lo
-                && same(p0, p[j])
-                && same(q0, q[j])
-                && same(p1, p[j + 1])
-                && same(q1, q[j + 1])
-            {
+            let (x0, x1) = pair(j, xn);
+            let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
+            if j < lo && (0..K).all(|k| same(x0[k], x[k][j]) && same(x1[k], x[k][j + 1])) {
                 break;
             }
-            (p[j], q[j], p[j + 1], q[j + 1]) = (p0, q0, p1, q1);
-            (pn, qn) = (p0, q0);
-            // A pair never straddles a block (SUM_BLOCK is even).
-            b.dirty[j / SUM_BLOCK] = true;
-        }
-    }
-    for (blk, dirty) in b.dirty.iter_mut().enumerate() {
-        if !*dirty {
-            continue;
-        }
-        *dirty = false;
-        let rows = blk * SUM_BLOCK..((blk + 1) * SUM_BLOCK).min(n);
-        let (kc, p, q) = (&kc[rows.clone()], &p[rows.clone()], &q[rows]);
-        let (mut sp, mut sq) = ([0.0f64; 4], [0.0f64; 4]);
-        let (kc4, kc_rest) = kc.as_chunks::<4>();
-        let (p4, p_rest) = p.as_chunks::<4>();
-        let (q4, q_rest) = q.as_chunks::<4>();
-        // The fours the AVX code summed (all of them), or none.
-        let mut done = 0;
-        #[cfg(target_arch = "x86_64")]
-        if super::passes::simd() {
-            // SAFETY: AVX is present.
-            unsafe { rim_sums_avx(kc4, p4, q4, (&mut sp, &mut sq)) };
-            done = kc4.len();
-        }
-        for ((k, p), q) in kc4[done..].iter().zip(&p4[done..]).zip(&q4[done..]) {
-            for l in 0..4 {
-                sp[l] += k[l] * p[l];
-                sq[l] += k[l] * (q[l] - 1.0);
+            for k in 0..K {
+                (x[k][j], x[k][j + 1]) = (x0[k], x1[k]);
+                // A pair never straddles a block (SUM_BLOCK is even).
+                dirty[k][j / SUM_BLOCK] = true;
             }
+            xn = x0;
         }
-        for (l, ((k, p), q)) in kc_rest.iter().zip(p_rest).zip(q_rest).enumerate() {
-            sp[l] += k * p;
-            sq[l] += k * (q - 1.0);
-        }
-        b.kp[blk] = (sp[0] + sp[1]) + (sp[2] + sp[3]);
-        b.kq[blk] = (sq[0] + sq[1]) + (sq[2] + sq[3]);
     }
-    (b.kp.iter().sum(), b.kq.iter().sum())
 }
 
-/// The rim sums of one block's whole fours of rows (`kc p` and `kc (q -
-/// 1)`, row j in lane j % 4) in AVX registers: each lane the portable
-/// loop's operations in its order (no fused multiply-add), so the same
-/// sums; the compiler made that loop two lanes wide.
+/// One block's rim sums `sum kc (x - shift)` of `K` unknowns (`kc p` with
+/// shift 0, `kc (q - 1)` with shift 1) in one pass over kc, row j in
+/// partial sum j % 4, the lanes added in a fixed order.
+#[inline(always)]
+fn rim_sums<const K: usize>(kc: &[f64], x: [&[f64]; K], shift: [f64; K]) -> [f64; K] {
+    let mut s = [[0.0f64; 4]; K];
+    let (kc4, kc_rest) = kc.as_chunks::<4>();
+    // The fours the AVX code summed (all of them), or none.
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if super::passes::simd() {
+        // SAFETY: AVX is present.
+        unsafe { rim_sums_avx(kc4, x, shift, &mut s) };
+        done = kc4.len();
+    }
+    for (r, k) in kc4.iter().enumerate().skip(done) {
+        for i in 0..K {
+            for l in 0..4 {
+                s[i][l] += k[l] * (x[i][4 * r + l] - shift[i]);
+            }
+        }
+    }
+    let whole = 4 * kc4.len();
+    for (l, k) in kc_rest.iter().enumerate() {
+        for i in 0..K {
+            s[i][l] += k * (x[i][whole + l] - shift[i]);
+        }
+    }
+    std::array::from_fn(|i| (s[i][0] + s[i][1]) + (s[i][2] + s[i][3]))
+}
+
+/// [`rim_sums`]' whole fours of rows in AVX registers: each lane the
+/// portable loop's operations in its order (no fused multiply-add), so the
+/// same sums; the compiler made that loop two lanes wide.
 ///
 /// # Safety
-/// The CPU must have AVX.
+/// The CPU must have AVX; each `x` at least as long as `kc`'s rows.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
-unsafe fn rim_sums_avx(
+unsafe fn rim_sums_avx<const K: usize>(
     kc: &[[f64; 4]],
-    p: &[[f64; 4]],
-    q: &[[f64; 4]],
-    (sp, sq): (&mut [f64; 4], &mut [f64; 4]),
+    x: [&[f64]; K],
+    shift: [f64; K],
+    s: &mut [[f64; 4]; K],
 ) {
     use std::arch::x86_64::*;
-    // SAFETY: AVX is present (the caller's contract); every load is of one
-    // array of four.
+    assert!(x.iter().all(|x| x.len() >= 4 * kc.len()));
+    // SAFETY: AVX is present (the caller's contract); every load is of
+    // four values at 4 r..4 r + 4 <= 4 kc.len() <= x.len() (asserted).
     unsafe {
-        let (mut vp, mut vq) = (_mm256_loadu_pd(sp.as_ptr()), _mm256_loadu_pd(sq.as_ptr()));
-        let one = _mm256_set1_pd(1.0);
-        for ((k, p), q) in kc.iter().zip(p).zip(q) {
+        let mut acc: [__m256d; K] = std::array::from_fn(|i| _mm256_loadu_pd(s[i].as_ptr()));
+        let vs: [__m256d; K] = std::array::from_fn(|i| _mm256_set1_pd(shift[i]));
+        for (r, k) in kc.iter().enumerate() {
             let k = _mm256_loadu_pd(k.as_ptr());
-            vp = _mm256_add_pd(vp, _mm256_mul_pd(k, _mm256_loadu_pd(p.as_ptr())));
-            let qm = _mm256_sub_pd(_mm256_loadu_pd(q.as_ptr()), one);
-            vq = _mm256_add_pd(vq, _mm256_mul_pd(k, qm));
+            for i in 0..K {
+                let d = _mm256_sub_pd(_mm256_loadu_pd(x[i].as_ptr().add(4 * r)), vs[i]);
+                acc[i] = _mm256_add_pd(acc[i], _mm256_mul_pd(k, d));
+            }
         }
-        _mm256_storeu_pd(sp.as_mut_ptr(), vp);
-        _mm256_storeu_pd(sq.as_mut_ptr(), vq);
+        for i in 0..K {
+            _mm256_storeu_pd(s[i].as_mut_ptr(), acc[i]);
+        }
     }
 }
 

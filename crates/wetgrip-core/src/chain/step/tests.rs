@@ -1,6 +1,6 @@
 use super::*;
 use crate::chain::road::Road;
-use crate::chain::tridiag::{backward, forward, Back, Rows, Sweep};
+use crate::chain::tridiag::{backward, forward, Back, Rows, Sweep, Windows};
 use crate::chain::ChainSettings;
 use crate::material::Material;
 use crate::texture::synth::SelfAffine;
@@ -70,7 +70,7 @@ fn local_resolves_equal_a_solve_from_scratch() {
         // contact set are still in the workspace), solved from scratch.
         let mut fresh = chain.clone();
         fresh.ws.dprev.fill(f64::NAN);
-        let mut windows = Vec::new();
+        let mut windows = Windows::default();
         forward(
             None,
             model.c_asp,
@@ -81,6 +81,7 @@ fn local_resolves_equal_a_solve_from_scratch() {
                 rhs: &fresh.ws.rhs,
                 kc: &chain.kc,
                 kl: &chain.kl,
+                stiffness_stands: false,
             },
             Sweep {
                 cp: &mut fresh.ws.cp,
@@ -91,8 +92,12 @@ fn local_resolves_equal_a_solve_from_scratch() {
             },
             &mut windows,
         );
-        assert_eq!(windows, vec![(0, n)]);
-        fresh.ws.dirty_block.fill(true);
+        assert_eq!(
+            (&windows.p[..], &windows.q[..]),
+            (&[(0, n)][..], &[(0, n)][..])
+        );
+        fresh.ws.dirty_p.fill(true);
+        fresh.ws.dirty_q.fill(true);
         let sums = backward(
             &windows,
             &chain.kc,
@@ -104,7 +109,8 @@ fn local_resolves_equal_a_solve_from_scratch() {
                 q: &mut fresh.ws.q,
                 kp: &mut fresh.ws.kp_block,
                 kq: &mut fresh.ws.kq_block,
-                dirty: &mut fresh.ws.dirty_block,
+                dirty_p: &mut fresh.ws.dirty_p,
+                dirty_q: &mut fresh.ws.dirty_q,
             },
         );
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
@@ -114,6 +120,11 @@ fn local_resolves_equal_a_solve_from_scratch() {
             bits(&fresh.ws.kp_block),
             bits(&chain.ws.kp_block),
             "sums at step {k}"
+        );
+        assert_eq!(
+            bits(&fresh.ws.kq_block),
+            bits(&chain.ws.kq_block),
+            "q's sums at step {k}"
         );
         let (kp, kq) = (
             chain.ws.kp_block.iter().sum::<f64>(),

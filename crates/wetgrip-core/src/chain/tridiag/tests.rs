@@ -46,8 +46,9 @@ struct Solver {
     q: Vec<f64>,
     kp: Vec<f64>,
     kq: Vec<f64>,
-    dirty: Vec<bool>,
-    windows: Vec<(usize, usize)>,
+    dirty_p: Vec<bool>,
+    dirty_q: Vec<bool>,
+    windows: Windows,
 }
 
 impl Solver {
@@ -63,12 +64,15 @@ impl Solver {
             q: vec![0.0; n],
             kp: vec![0.0; blocks],
             kq: vec![0.0; blocks],
-            dirty: vec![false; blocks],
-            windows: Vec::new(),
+            dirty_p: vec![false; blocks],
+            dirty_q: vec![false; blocks],
+            windows: Windows::default(),
         }
     }
 
-    fn solve(&mut self, sys: &System, changes: Option<&[usize]>) -> (f64, f64) {
+    /// A solve of `sys` whose kc and kl are those of the last solve
+    /// (`stands`) or not.
+    fn solve_with(&mut self, sys: &System, changes: Option<&[usize]>, stands: bool) -> (f64, f64) {
         forward(
             changes,
             C_ASP,
@@ -79,6 +83,7 @@ impl Solver {
                 rhs: &sys.rhs,
                 kc: &sys.kc,
                 kl: &sys.kl,
+                stiffness_stands: stands,
             },
             Sweep {
                 cp: &mut self.cp,
@@ -100,9 +105,16 @@ impl Solver {
                 q: &mut self.q,
                 kp: &mut self.kp,
                 kq: &mut self.kq,
-                dirty: &mut self.dirty,
+                dirty_p: &mut self.dirty_p,
+                dirty_q: &mut self.dirty_q,
             },
         )
+    }
+
+    /// A solve of `sys` with nothing assumed of its stiffnesses (every
+    /// qf made).
+    fn solve(&mut self, sys: &System, changes: Option<&[usize]>) -> (f64, f64) {
+        self.solve_with(sys, changes, false)
     }
 }
 
@@ -194,7 +206,7 @@ fn windowed_resolves_equal_a_solve_from_scratch() {
             sys.active[j] = !sys.active[j];
         }
         let sums = s.solve(&sys, Some(&changes));
-        let swept: usize = s.windows.iter().map(|(a, b)| b - a).sum();
+        let swept: usize = s.windows.p.iter().map(|(a, b)| b - a).sum();
         assert!(swept < n, "round {round}: the re-solve swept every row");
         let mut fresh = Solver::new(n);
         let fresh_sums = fresh.solve(&sys, None);
@@ -240,6 +252,7 @@ fn windows_at_pairs_and_ends_equal_a_solve_from_scratch() {
             let what = format!("n {n}, changes {changes:?}");
             assert!(
                 s.windows
+                    .p
                     .iter()
                     .all(|&(a, b)| a % 2 == 0 && (b % 2 == 0 || b == n)),
                 "{what}: windows {:?}",
@@ -259,8 +272,11 @@ fn windows_at_pairs_and_ends_equal_a_solve_from_scratch() {
 
 /// A full sweep that reuses the standing pivots (a new right side every
 /// step, a few contacts flipped, most rows' diagonals as the last solve
-/// saw them: the sweep's four-row path) gives bitwise what a solve from
-/// scratch gives.
+/// saw them: the sweep's four-row path) and, while the stiffnesses stand,
+/// the standing part of q, gives bitwise what a solve from scratch gives;
+/// so does one told that a column's stiffness changed (every third round:
+/// kc alone, its row's diagonal as before, so only that word tells the
+/// sweep that q's right side moved).
 #[test]
 fn full_sweeps_reusing_pivots_equal_a_solve_from_scratch() {
     // Chains too short for the four-row path, just long enough (n = 5,
@@ -283,7 +299,12 @@ fn full_sweeps_reusing_pivots_equal_a_solve_from_scratch_at(n: usize) {
         for b in &mut sys.rhs {
             *b += 0.1 * (rng.next_f64() - 0.5);
         }
-        let sums = s.solve(&sys, None);
+        let stands = round % 3 != 2;
+        if !stands {
+            let j = (rng.next_f64() * n as f64) as usize % n;
+            sys.kc[j] *= 1.1;
+        }
+        let sums = s.solve_with(&sys, None, stands);
         let mut fresh = Solver::new(n);
         let fresh_sums = fresh.solve(&sys, None);
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
@@ -294,6 +315,16 @@ fn full_sweeps_reusing_pivots_equal_a_solve_from_scratch_at(n: usize) {
             bits(&fresh.inv),
             "n {n}: pivots, round {round}"
         );
+        assert_eq!(
+            bits(&s.kq),
+            bits(&fresh.kq),
+            "n {n}: q's sums, round {round}"
+        );
+        if stands && n > 100 {
+            // The shortcut is worth something: most of q stood.
+            let made: usize = s.windows.q.iter().map(|(a, b)| b - a).sum();
+            assert!(made < n / 2, "n {n}, round {round}: q made at {made} rows");
+        }
         assert_eq!(
             (sums.0.to_bits(), sums.1.to_bits()),
             (fresh_sums.0.to_bits(), fresh_sums.1.to_bits()),
