@@ -2,8 +2,9 @@
 //! eliminated, the node heights y = p + R q solve A p = b and A q = kc, A
 //! tridiagonal in the nodes (columns, links, contact springs, mass), and the
 //! rim R closes the load. Pure functions over slices; re-solves after a
-//! contact change sweep only windows around the changes, bitwise as a solve
-//! from scratch.
+//! contact change sweep only windows around the changes, and a step's first
+//! sweep keeps q where its pivots stand while the stiffnesses do, bitwise
+//! as a solve from scratch.
 
 /// The rows of the bordered tridiagonal system that do not depend on contact.
 pub(super) struct Rows<'a> {
