@@ -425,36 +425,38 @@ impl Elim<'_> {
         i1: f64,
         (pf, qf): (f64, f64),
     ) -> [f64; 4] {
-        let c0 = self.contact(j);
-        let c1 = self.contact(j + 1);
-        let (b0, b1) = (kl_prev * i0, self.kl[j] * i1);
-        let b = b1 * b0;
-        let (t0, t1) = (
-            (self.rhs[j] + c0 * self.w[j]) * i0,
-            (self.rhs[j + 1] + c1 * self.w[j + 1]) * i1,
-        );
+        let [p0, p1] = self.right_sides_p(j, kl_prev, i0, i1, pf);
+        let (b0, b1, b) = self.multipliers(j, kl_prev, i0, i1);
         let (s0, s1) = (self.kc[j] * i0, self.kc[j + 1] * i1);
         [
-            b0.mul_add(pf, t0),
+            p0,
             b0.mul_add(qf, s0),
-            b.mul_add(pf, b1.mul_add(t0, t1)),
+            p1,
             b.mul_add(qf, b1.mul_add(s0, s1)),
         ]
     }
 
     /// [`Elim::right_sides`]' p half: rows j and j + 1's pf from row j -
-    /// 1's, the same operations.
+    /// 1's.
     #[inline(always)]
     fn right_sides_p(&self, j: usize, kl_prev: f64, i0: f64, i1: f64, pf: f64) -> [f64; 2] {
+        let (b0, b1, b) = self.multipliers(j, kl_prev, i0, i1);
         let c0 = self.contact(j);
         let c1 = self.contact(j + 1);
-        let (b0, b1) = (kl_prev * i0, self.kl[j] * i1);
-        let b = b1 * b0;
         let (t0, t1) = (
             (self.rhs[j] + c0 * self.w[j]) * i0,
             (self.rhs[j + 1] + c1 * self.w[j + 1]) * i1,
         );
         [b0.mul_add(pf, t0), b.mul_add(pf, b1.mul_add(t0, t1))]
+    }
+
+    /// Rows j and j + 1's multipliers of the row above's eliminated sides,
+    /// b_j = kl_(j-1) i_j and b_(j+1) = kl_j i_(j+1), and their product
+    /// (what carries row j - 1's to row j + 1).
+    #[inline(always)]
+    fn multipliers(&self, j: usize, kl_prev: f64, i0: f64, i1: f64) -> (f64, f64, f64) {
+        let (b0, b1) = (kl_prev * i0, self.kl[j] * i1);
+        (b0, b1, b1 * b0)
     }
 
     /// Row j alone (the last row of an odd n): its pivot inverse (reused
