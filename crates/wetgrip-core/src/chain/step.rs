@@ -248,10 +248,11 @@ impl Chain {
         #[cfg(debug_assertions)]
         {
             let (kc_seen, kl_seen) = &mut self.ws.seen;
-            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let same =
+                |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
             if stiffness_stands {
                 assert!(
-                    bits(kc_seen) == bits(&self.kc) && bits(kl_seen) == bits(&self.kl),
+                    same(kc_seen, &self.kc) && same(kl_seen, &self.kl),
                     "kc or kl changed without Chain::stiffness_changed"
                 );
             }

@@ -229,7 +229,7 @@ fn forward_with(
     windows.q.extend_from_slice(&windows.p);
 }
 
-/// [`forward`] over every row, without the windows' bookkeeping: the sweep
+/// [`forward`] over every row (no window of the re-solves' kind): the sweep
 /// every step starts with. `KEEP_Q` (the stiffnesses stand): where the
 /// pivots stand and the row above's qf came out as before, qf is kept
 /// (A q = kc has the same rows and right side there, so the same
