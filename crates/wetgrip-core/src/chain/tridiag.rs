@@ -92,18 +92,19 @@ pub(super) fn forward(
 ) {
     #[cfg(target_arch = "x86_64")]
     if super::passes::simd() {
-        // SAFETY: FMA is present.
+        // SAFETY: AVX and FMA are present.
         return unsafe { forward_fma(changes, c_asp, w, active, r, s, windows) };
     }
-    forward_with(changes, c_asp, w, active, r, s, windows)
+    forward_with::<false>(changes, c_asp, w, active, r, s, windows)
 }
 
-/// [`forward`] compiled for FMA (the same numbers).
+/// [`forward`] compiled for AVX and FMA, where the pivots are new two
+/// pairs to a register ([`Elim::two_pairs_avx`]; the same numbers).
 ///
 /// # Safety
-/// The CPU must have FMA.
+/// The CPU must have AVX and FMA.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "fma")]
+#[target_feature(enable = "avx,fma")]
 unsafe fn forward_fma(
     changes: Option<&[usize]>,
     c_asp: f64,
@@ -113,12 +114,13 @@ unsafe fn forward_fma(
     s: Sweep<'_>,
     windows: &mut Windows,
 ) {
-    forward_with(changes, c_asp, w, active, r, s, windows)
+    forward_with::<true>(changes, c_asp, w, active, r, s, windows)
 }
 
-/// [`forward`]'s body.
+/// [`forward`]'s body; `AVX`: the caller has AVX and FMA (only
+/// [`forward_fma`] passes true).
 #[inline(always)]
-fn forward_with(
+fn forward_with<const AVX: bool>(
     changes: Option<&[usize]>,
     c_asp: f64,
     w: &[f64],
@@ -161,9 +163,9 @@ fn forward_with(
     let Some(starts) = changes else {
         windows.p.push((0, n));
         if stands {
-            full_sweep::<true>(&mut e, pf, qf, &mut windows.q);
+            full_sweep::<true, AVX>(&mut e, pf, qf, &mut windows.q);
         } else {
-            full_sweep::<false>(&mut e, pf, qf, &mut windows.q);
+            full_sweep::<false, AVX>(&mut e, pf, qf, &mut windows.q);
         }
         return;
     };
@@ -237,7 +239,7 @@ fn forward_with(
 /// as windows; without, every row's qf is made and `qwin` is every row.
 /// The same operations on each value made, so the same numbers.
 #[inline(always)]
-fn full_sweep<const KEEP_Q: bool>(
+fn full_sweep<const KEEP_Q: bool, const AVX: bool>(
     e: &mut Elim<'_>,
     pf: &mut [f64],
     qf: &mut [f64],
@@ -289,6 +291,19 @@ fn full_sweep<const KEEP_Q: bool>(
                 }
             }
             i_prev = e.inv[j + 3];
+            j += 4;
+            continue;
+        }
+        // Where the stiffnesses changed, the pivots of most rows are new
+        // (every row's after a Kraus ramp step): two pairs at once in AVX
+        // registers, the pivot chain in scalar ones.
+        #[cfg(target_arch = "x86_64")]
+        if AVX && !KEEP_Q && j > 0 && j + 4 < n {
+            let prev = (&mut i_prev, &mut pf_prev, &mut qf_prev);
+            // SAFETY: AVX and FMA are present (only `forward_fma` passes
+            // AVX); 0 < j and j + 4 < n.
+            unsafe { e.two_pairs_avx(j, prev, &mut carry, pf, qf) };
+            kl_prev = e.kl[j + 3];
             j += 4;
             continue;
         }
@@ -409,6 +424,183 @@ impl Elim<'_> {
         };
         *i_prev = i1;
         self.right_sides(j, kl_prev, i0, i1, (pf, qf))
+    }
+
+    /// Rows j..j + 4 (0 < j, j + 4 < n) as two calls of [`Elim::pair`]
+    /// make them, four rows to an AVX register: the diagonals, the
+    /// factors, the compares with the last solve and the right sides;
+    /// a pair's new pivots (its fused multiply-adds and division from the
+    /// row above's pivot, the dependency chain) in scalar registers. The
+    /// same operations on each value, and a pair's pivots made anew or
+    /// reused where `pair` would (the second's when its diagonals changed
+    /// or the first's pivots or factors did), so the same numbers. Writes
+    /// the rows' pivots, factors, diagonals and eliminated right sides,
+    /// and moves `prev` (the pivot inverse and pf, qf of the row above)
+    /// and `carry` (the second pair's pivots or factors changed) on to
+    /// row j + 3.
+    ///
+    /// # Safety
+    /// The CPU must have AVX and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx,fma")]
+    #[inline]
+    unsafe fn two_pairs_avx(
+        &mut self,
+        j: usize,
+        (i_prev, pf_prev, qf_prev): (&mut f64, &mut f64, &mut f64),
+        carry: &mut bool,
+        pf: &mut [f64],
+        qf: &mut [f64],
+    ) {
+        use std::arch::x86_64::*;
+        let n = self.n;
+        let rows = [
+            self.diag, self.rhs, self.kc, self.w, self.cp, self.inv, self.dprev,
+        ];
+        assert!(
+            j > 0
+                && j + 4 < n
+                && rows.iter().chain([&*pf, &*qf].iter()).all(|a| a.len() == n)
+                && self.active.len() == n
+                && self.kl.len() + 1 == n,
+            "rows j..j + 4 and links j - 1..j + 4 in range"
+        );
+        // SAFETY: AVX and FMA are present (the caller's contract); every
+        // load and store is of four values at j..j + 4 <= n (links at
+        // j - 1..j + 3 and j..j + 4 <= n - 1, four flags at j..j + 4), of
+        // arrays of n (links n - 1) values, asserted above, unaligned; the
+        // assembly reads and writes registers only.
+        unsafe {
+            let ld = |a: &[f64], k: usize| _mm256_loadu_pd(a.as_ptr().add(k));
+            let bits = _mm256_castpd_si256;
+            // Lanes 0 and 1 (the first pair), 2 and 3 (the second).
+            let (first, second) = (
+                _mm256_setr_epi64x(-1, -1, 0, 0),
+                _mm256_setr_epi64x(0, 0, -1, -1),
+            );
+            // The contact springs: c_asp where the flag is set, else +0
+            // (the portable code's `contact`).
+            let flags = (self.active.as_ptr().add(j) as *const i32).read_unaligned();
+            let on = _mm256_cvtepi32_pd(_mm_cvtepu8_epi32(_mm_cvtsi32_si128(flags)));
+            let c = _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_NEQ_UQ>(on, _mm256_setzero_pd()),
+                _mm256_set1_pd(self.c_asp),
+            );
+            let e = _mm256_add_pd(ld(self.diag, j), c);
+            // Which diagonals differ from the last solve's, bit for bit.
+            let moved = bits(_mm256_xor_pd(e, ld(self.dprev, j)));
+            let mut ev = [0.0; 4];
+            _mm256_storeu_pd(ev.as_mut_ptr(), e);
+            // [kl_(j-1), kl_j, kl_(j+1), kl_(j+2)]: the pairs' links above
+            // and inside, as `pair` takes them.
+            let links = ld(self.kl, j - 1);
+            let mut kv = [0.0; 4];
+            _mm256_storeu_pd(kv.as_mut_ptr(), links);
+            // `pair`'s new pivot inverses: d0 = e0 - a i_prev and den, a =
+            // kl_prev^2, as vfnmadd (-(x y) + z, one rounding:
+            // (-x).mul_add(y, z)), then 1 / d0 and d0 / den. The chain's
+            // part in assembly, which the compiler cannot gather into a
+            // vector register (it did so with these operations written in
+            // Rust, putting shuffles and the other lanes' wait on the
+            // chain).
+            let pivots = |i_prev: f64, e0: f64, e1: f64, above: f64, inside: f64| {
+                let a = above * above;
+                let (e1a, c1) = (e1 * a, e1.mul_add(e0, -(inside * inside)));
+                let (d0, i1): (f64, f64);
+                std::arch::asm!(
+                    "vfnmadd213sd {d0}, {ip}, {e0}",
+                    "vfnmadd213sd {dn}, {ip}, {c1}",
+                    "vdivsd {dn}, {d0}, {dn}",
+                    d0 = inout(xmm_reg) a => d0,
+                    dn = inout(xmm_reg) e1a => i1,
+                    ip = in(xmm_reg) i_prev,
+                    e0 = in(xmm_reg) e0,
+                    c1 = in(xmm_reg) c1,
+                    options(pure, nomem, nostack),
+                );
+                (1.0 / d0, i1)
+            };
+            let inv_old = ld(self.inv, j);
+            let new_first = *carry || _mm256_testz_si256(moved, first) == 0;
+            let (i0, i1) = if new_first {
+                pivots(*i_prev, ev[0], ev[1], kv[0], kv[1])
+            } else {
+                (self.inv[j], self.inv[j + 1])
+            };
+            // The first pair's pivots or factors changed (`pair`'s carry),
+            // asked only where the second's diagonals stand.
+            let first_changed = || {
+                let f = [-self.kl[j] * i0, -self.kl[j + 1] * i1];
+                new_first
+                    && (f[0].to_bits() != self.cp[j].to_bits()
+                        || i0.to_bits() != self.inv[j].to_bits()
+                        || f[1].to_bits() != self.cp[j + 1].to_bits()
+                        || i1.to_bits() != self.inv[j + 1].to_bits())
+            };
+            let new_second = _mm256_testz_si256(moved, second) == 0 || first_changed();
+            let (i2, i3) = if new_second {
+                pivots(i1, ev[2], ev[3], kv[2], kv[3])
+            } else {
+                (self.inv[j + 2], self.inv[j + 3])
+            };
+            *i_prev = i3;
+            let inv = _mm256_setr_pd(i0, i1, i2, i3);
+            let f = _mm256_mul_pd(_mm256_xor_pd(ld(self.kl, j), _mm256_set1_pd(-0.0)), inv);
+            let cp_old = ld(self.cp, j);
+            let changed = bits(_mm256_or_pd(
+                _mm256_xor_pd(f, cp_old),
+                _mm256_xor_pd(inv, inv_old),
+            ));
+            *carry = new_second && _mm256_testz_si256(changed, second) == 0;
+            // A reused pair keeps its factors (and its pivots and
+            // diagonals, which `inv` and `e` hold bitwise).
+            let made = |p: bool| if p { -1 } else { 0 };
+            let (m0, m1) = (made(new_first), made(new_second));
+            let keep = _mm256_castsi256_pd(_mm256_setr_epi64x(m0, m0, m1, m1));
+            _mm256_storeu_pd(
+                self.cp.as_mut_ptr().add(j),
+                _mm256_blendv_pd(cp_old, f, keep),
+            );
+            _mm256_storeu_pd(self.inv.as_mut_ptr().add(j), inv);
+            _mm256_storeu_pd(self.dprev.as_mut_ptr().add(j), e);
+            // `right_sides` of both pairs: b = kl_prev i per row, t and s
+            // (p's and q's own terms), then per pair [p0, q0, p1, q1] =
+            // [b0, b0, b1 b0, b1 b0] (pf, qf above) + [t0, s0, b1 t0 + t1,
+            // b1 s0 + s1], one fused multiply-add on the chain.
+            let b = _mm256_mul_pd(links, inv);
+            let t = _mm256_mul_pd(
+                _mm256_add_pd(ld(self.rhs, j), _mm256_mul_pd(c, ld(self.w, j))),
+                inv,
+            );
+            let s = _mm256_mul_pd(ld(self.kc, j), inv);
+            let (own0, own1) = (_mm256_unpacklo_pd(t, s), _mm256_unpackhi_pd(t, s));
+            let (b0, b1) = (
+                _mm256_permute_pd::<0b0000>(b),
+                _mm256_permute_pd::<0b1111>(b),
+            );
+            let carried = _mm256_fmadd_pd(b1, own0, own1);
+            let bb = _mm256_mul_pd(b1, b0);
+            let above = _mm256_setr_pd(*pf_prev, *qf_prev, *pf_prev, *qf_prev);
+            let out0 = _mm256_fmadd_pd(
+                _mm256_permute2f128_pd::<0x20>(b0, bb),
+                above,
+                _mm256_permute2f128_pd::<0x20>(own0, carried),
+            );
+            let out1 = _mm256_fmadd_pd(
+                _mm256_permute2f128_pd::<0x31>(b0, bb),
+                _mm256_permute2f128_pd::<0x11>(out0, out0),
+                _mm256_permute2f128_pd::<0x31>(own0, carried),
+            );
+            let (x, y) = (
+                _mm256_permute2f128_pd::<0x20>(out0, out1),
+                _mm256_permute2f128_pd::<0x31>(out0, out1),
+            );
+            _mm256_storeu_pd(pf.as_mut_ptr().add(j), _mm256_unpacklo_pd(x, y));
+            _mm256_storeu_pd(qf.as_mut_ptr().add(j), _mm256_unpackhi_pd(x, y));
+            let mut last = [0.0; 4];
+            _mm256_storeu_pd(last.as_mut_ptr(), out1);
+            (*pf_prev, *qf_prev) = (last[2], last[3]);
+        }
     }
 
     /// Rows j and j + 1's eliminated right sides from row j - 1's, with

@@ -333,9 +333,13 @@ fn full_sweeps_reusing_pivots_equal_a_solve_from_scratch_at(n: usize) {
     }
 }
 
-/// The sweeps compiled for FMA give bitwise the numbers of their portable
-/// build (`f64::mul_add` rounds once in both), from scratch and in windowed
-/// re-solves, so every machine gives the same numbers.
+/// The sweeps compiled for AVX and FMA give bitwise the numbers of their
+/// portable build (`f64::mul_add` rounds once in both), from scratch, in
+/// windowed re-solves and in full sweeps after the stiffnesses changed at
+/// a few rows (the AVX build's two pairs a register, each pair's pivots
+/// made anew or reused as the portable code decides: a change in the
+/// first pair only, in the second only, or carried in), so every machine
+/// gives the same numbers.
 #[test]
 fn the_fma_build_of_the_sweeps_is_bitwise_the_portable_one() {
     use crate::chain::passes::PORTABLE;
@@ -353,6 +357,22 @@ fn the_fma_build_of_the_sweeps_is_bitwise_the_portable_one() {
             let changes = vec![(rng.next_f64() * n as f64) as usize % n];
             sys.active[changes[0]] = !sys.active[changes[0]];
             out.push(s.solve(&sys, Some(&changes)));
+        }
+        for round in 0..12 {
+            // A few diagonals and stiffnesses move (one row, or two rows
+            // a pair or two apart, at every offset in a four), the rest
+            // stand.
+            for _ in 0..1 + round % 3 {
+                let j = (rng.next_f64() * (n - 8) as f64) as usize + round % 4;
+                for r in [j, j + 2 * (round % 3)] {
+                    sys.diag[r] *= 1.0 + 1e-3 * rng.next_f64();
+                    sys.kc[r] *= 1.0 + 1e-3 * rng.next_f64();
+                }
+            }
+            for b in &mut sys.rhs {
+                *b += 0.1 * (rng.next_f64() - 0.5);
+            }
+            out.push(s.solve(&sys, None));
         }
         PORTABLE.with(|p| p.set(false));
         (out, s)
