@@ -56,9 +56,11 @@ pub(super) struct Sweep<'a> {
 /// the second row's pivot, eliminated right sides and (in [`backward`])
 /// unknowns each computed from the row before the pair in one step
 /// ([`Elim::pair`], [`Elim::right_sides`]), so each dependency chain has
-/// one step per two rows: where the pivots are new the sweep is bound by
-/// the chain of one fused multiply-add and one division per pair.
-/// Compiled for FMA where the CPU has it (`f64::mul_add` is one rounding
+/// one step per two rows: where the pivots are new, the pivots' chain is
+/// one fused multiply-add and one division per pair (in the step the
+/// sweep's other work and its eleven streams weigh more; README, the tenth
+/// round). Compiled for AVX and FMA where the CPU has them, new pivots two
+/// pairs at once ([`Elim::two_pairs_avx`]; `f64::mul_add` is one rounding
 /// everywhere, so the numbers do not depend on it).
 ///
 /// The pivots depend on the diagonal and the links, and a link enters the
