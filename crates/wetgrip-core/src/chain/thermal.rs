@@ -202,6 +202,22 @@ fn rebin_from(
     hot
 }
 
+/// Pushes the bins of a group of four from `j` whose bits are set in
+/// `bits` to `moved`, lowest first. Out of line and cold, so that the
+/// group loop of [`rebin_avx`] keeps its running maximum in a register
+/// (with the push inline, the compiler kept it in memory, a store and a
+/// load on every group's chain).
+#[cfg(target_arch = "x86_64")]
+#[cold]
+#[inline(never)]
+fn push_moved(moved: &mut Vec<(bool, u32)>, link: bool, j: usize, mut bits: u32) {
+    while bits != 0 {
+        let l = bits.trailing_zeros() as usize;
+        moved.push((link, (j + l) as u32));
+        bits &= bits - 1;
+    }
+}
+
 /// [`rebin`] four bins to a register, the same bins in the same order:
 /// `ArmTable::bin_of`'s operations, its saturating cast as a clamp at 0 and a truncation
 /// (bins stay far below 2^31: the temperatures are at most the material's
@@ -250,14 +266,10 @@ unsafe fn rebin_avx(
             // One bit per bin that moved, walked lowest first (the order
             // of the per-bin code), without a branch per bin.
             let same = _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(b, old))) as u32;
-            let mut moved_bits = !same & 0xF;
+            let moved_bits = !same & 0xF;
             if moved_bits != 0 {
                 _mm_storeu_si128(bins.as_mut_ptr().add(j).cast(), b);
-                while moved_bits != 0 {
-                    let l = moved_bits.trailing_zeros() as usize;
-                    moved.push((link, (j + l) as u32));
-                    moved_bits &= moved_bits - 1;
-                }
+                push_moved(moved, link, j, moved_bits);
             }
         }
     }
