@@ -349,13 +349,7 @@ impl Chain {
                         any |= (w[l] - y[l] > 0.0) != a[l];
                     }
                     if any {
-                        for l in 0..y.len() {
-                            let now = w[l] - y[l] > 0.0;
-                            if now != a[l] {
-                                changes.push(j0 + l);
-                                a[l] = now;
-                            }
-                        }
+                        record_flips(j0, y, w, a, changes);
                     }
                 };
             let whole = n - n % 8;
@@ -541,6 +535,23 @@ impl Chain {
             iterations,
             softening,
         })
+    }
+}
+
+/// The rows of a group (from row `j0`) whose contact flips: each pushed to
+/// `changes` in order and its flag set to whether the road `w` is above
+/// its height `y`. Out of line and cold (a group flips rarely), so that
+/// the heights loop keeps its values in registers rather than spilling
+/// them for this path.
+#[cold]
+#[inline(never)]
+fn record_flips(j0: usize, y: &[f64], w: &[f64], a: &mut [bool], changes: &mut Vec<usize>) {
+    for l in 0..y.len() {
+        let now = w[l] - y[l] > 0.0;
+        if now != a[l] {
+            changes.push(j0 + l);
+            a[l] = now;
+        }
     }
 }
 
