@@ -479,6 +479,22 @@ impl FastLump {
     }
 }
 
+/// The precision the stateful arms' forces are kept in between steps
+/// (`Chain::f_col`, `Chain::f_link`): single. They are the step's largest
+/// stream (half a pass's bytes at the defaults), and the step is bound by
+/// the bytes it moves, not by its arithmetic. Every step computes in f64
+/// from the stored values and rounds each new force once (relative error
+/// at most 2^-24, 6e-8); every sum and history term is made from the
+/// rounded forces, so the state stays consistent with itself (README,
+/// Performance, the eleventh round, measures what it moves).
+pub type ArmForce = f32;
+
+/// The relative error of a force kept as [`ArmForce`] (rounded to
+/// nearest): at most half a unit in its last place, 2^-24 (the tests'
+/// bound where they compare kept forces with f64 ones).
+#[cfg(test)]
+pub(crate) const ARM_FORCE_ROUNDING: f64 = ArmForce::EPSILON as f64 / 2.0;
+
 /// Blocks (columns or links) per group of the arm state's layout: arm i of
 /// eight neighbouring blocks side by side (64 bytes, a cache line's worth:
 /// the array is not aligned to lines, so it mostly spans two), so the
@@ -583,10 +599,10 @@ impl ArmPass {
     /// history term of a refresh. Plain multiplies and adds (the code that
     /// calls it is not compiled for FMA, where `f64::mul_add` would be a
     /// call into libm per arm), in two partial sums.
-    pub fn dot_a(&self, f: &[f64], step: usize) -> f64 {
+    pub fn dot_a(&self, f: &[ArmForce], step: usize) -> f64 {
         let mut h = [0.0f64; 2];
         for (i, co) in self.coef.iter().enumerate() {
-            h[i % 2] += co[0] * f[i * step];
+            h[i % 2] += co[0] * f64::from(f[i * step]);
         }
         h[0] + h[1]
     }
@@ -598,7 +614,7 @@ impl ArmPass {
     /// `D = s ds^2 sum c da + ds sum db f + (1/s) sum (dc/c) f^2` with the old
     /// forces.
     #[inline]
-    pub fn update(&self, f: &mut [f64], ds: f64, s: f64, inv_s: f64) -> (f64, f64) {
+    pub fn update(&self, f: &mut [ArmForce], ds: f64, s: f64, inv_s: f64) -> (f64, f64) {
         let (d, h, _) = self.block::<false>(f, 1, ds, s, inv_s, 1.0, &[]);
         (d, h)
     }
@@ -618,7 +634,7 @@ impl ArmPass {
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn block<const RAMP: bool>(
         &self,
-        f: &mut [f64],
+        f: &mut [ArmForce],
         step: usize,
         ds: f64,
         s: f64,
@@ -631,17 +647,17 @@ impl ArmPass {
         let inv_c = if RAMP { &inv_c[..self.coef.len()] } else { &[] };
         for (i, &[a, cg, db, dc]) in self.coef.iter().enumerate() {
             let k = i * step;
+            let stored = f64::from(f[k]);
             let fo = if RAMP {
-                let stored = f[k];
                 s_e = (stored * inv_c[i]).mul_add(stored, s_e);
                 r * stored
             } else {
-                f[k]
+                stored
             };
             s_db = db.mul_add(fo, s_db);
             s_dc = (dc * fo).mul_add(fo, s_dc);
-            let new = a.mul_add(fo, cg * sds);
-            s_h = a.mul_add(new, s_h);
+            let new = a.mul_add(fo, cg * sds) as ArmForce;
+            s_h = a.mul_add(f64::from(new), s_h);
             f[k] = new;
         }
         (
@@ -672,7 +688,7 @@ impl ArmPass {
 #[allow(clippy::too_many_arguments)]
 pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
     passes: [&ArmPass; HALF],
-    f: &mut [f64],
+    f: &mut [ArmForce],
     ds: std::arch::x86_64::__m256d,
     sds: std::arch::x86_64::__m256d,
     inv_s: std::arch::x86_64::__m256d,
@@ -701,19 +717,21 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
                 let i = $i;
                 let [a, cg, db, dc] = $coef;
                 let p = f.as_mut_ptr().add(GROUP * i);
+                let stored = _mm256_cvtps_pd(_mm_loadu_ps(p));
                 let fo = if RAMP {
-                    let stored = _mm256_loadu_pd(p);
                     let ic = _mm256_loadu_pd(inv_c.as_ptr().add(GROUP * i));
                     s_e = _mm256_fmadd_pd(_mm256_mul_pd(stored, ic), stored, s_e);
                     _mm256_mul_pd(r, stored)
                 } else {
-                    _mm256_loadu_pd(p)
+                    stored
                 };
                 s_db = _mm256_fmadd_pd(db, fo, s_db);
                 s_dc = _mm256_fmadd_pd(_mm256_mul_pd(dc, fo), fo, s_dc);
-                let fnew = _mm256_fmadd_pd(a, fo, _mm256_mul_pd(cg, sds));
-                s_h = _mm256_fmadd_pd(a, fnew, s_h);
-                _mm256_storeu_pd(p, fnew);
+                // Rounded to the stored precision as `as` rounds (to
+                // nearest), and the sum made of what is stored.
+                let kept = _mm256_cvtpd_ps(_mm256_fmadd_pd(a, fo, _mm256_mul_pd(cg, sds)));
+                s_h = _mm256_fmadd_pd(a, _mm256_cvtps_pd(kept), s_h);
+                _mm_storeu_ps(p, kept);
             }};
         }
         let ahead = PREFETCH_GROUPS * GROUP * arms;
@@ -805,7 +823,7 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
 pub(crate) unsafe fn group_avx512<const RAMP: bool, const TWO: bool>(
     passes: [&ArmPass; 2],
     second: u8,
-    f: &mut [f64],
+    f: &mut [ArmForce],
     ds: std::arch::x86_64::__m512d,
     sds: std::arch::x86_64::__m512d,
     inv_s: std::arch::x86_64::__m512d,
@@ -847,19 +865,19 @@ pub(crate) unsafe fn group_avx512<const RAMP: bool, const TWO: bool>(
             let (a, cg, db, dc) = (coef!(a, 0), coef!(cg, 1), coef!(db, 2), coef!(dc, 3));
             let p = f.as_mut_ptr().add(GROUP * i);
             _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
+            let stored = _mm512_cvtps_pd(_mm256_loadu_ps(p));
             let fo = if RAMP {
-                let stored = _mm512_loadu_pd(p);
                 let ic = _mm512_loadu_pd(inv_c.as_ptr().add(GROUP * i));
                 s_e = _mm512_fmadd_pd(_mm512_mul_pd(stored, ic), stored, s_e);
                 _mm512_mul_pd(r, stored)
             } else {
-                _mm512_loadu_pd(p)
+                stored
             };
             s_db = _mm512_fmadd_pd(db, fo, s_db);
             s_dc = _mm512_fmadd_pd(_mm512_mul_pd(dc, fo), fo, s_dc);
-            let fnew = _mm512_fmadd_pd(a, fo, _mm512_mul_pd(cg, sds));
-            s_h = _mm512_fmadd_pd(a, fnew, s_h);
-            _mm512_storeu_pd(p, fnew);
+            let kept = _mm512_cvtpd_ps(_mm512_fmadd_pd(a, fo, _mm512_mul_pd(cg, sds)));
+            s_h = _mm512_fmadd_pd(a, _mm512_cvtps_pd(kept), s_h);
+            _mm256_storeu_ps(p, kept);
         }
         let d = _mm512_add_pd(_mm512_mul_pd(ds, s_db), _mm512_mul_pd(inv_s, s_dc));
         [d, s_h, s_e]

@@ -74,7 +74,7 @@ pub(super) struct ColumnPass<'a> {
     pub(super) u: &'a mut [f64],
     pub(super) range: Option<(&'a mut [f64], &'a mut [f64])>,
     /// The columns' arm forces, laid out by [`arm::slot`].
-    pub(super) f: &'a mut [f64],
+    pub(super) f: &'a mut [arm::ArmForce],
     pub(super) w: &'a mut [f64],
     pub(super) diss: &'a mut [f64],
     pub(super) stiffness: &'a [f64],
@@ -422,7 +422,7 @@ pub(super) struct LinkPass<'a> {
     /// Arms in state per link.
     pub(super) stride: usize,
     /// The links' arm forces, laid out by [`arm::slot`].
-    pub(super) f: &'a mut [f64],
+    pub(super) f: &'a mut [arm::ArmForce],
     pub(super) w: &'a mut [f64],
     pub(super) diss: &'a mut [f64],
     pub(super) history: &'a mut [f64],
@@ -690,7 +690,7 @@ impl LinkPass<'_> {
 struct Four<'a, 't> {
     table: &'t ArmTable,
     bins: &'a [u32],
-    f: &'a mut [f64],
+    f: &'a mut [arm::ArmForce],
     stride: usize,
     w: &'a mut [f64],
     /// A pending ramp's ratios and softening weights (`RAMP` only).

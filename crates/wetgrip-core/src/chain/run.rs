@@ -501,12 +501,12 @@ impl Velocity<'_> {
             h.rest();
         }
         #[cfg(test)]
-        let before = STEP_HOOK.with(|h| h.get()).map(|hook| {
-            // The state the step starts from: a pending ramp applied.
-            let mut before = chain.clone();
-            before.settle_ramp();
-            (hook, before)
-        });
+        // The state the step starts from, a pending ramp not applied: its
+        // ratios scale the stored forces in f64 in the step, which a settled
+        // copy would round to the stored precision.
+        let before = STEP_HOOK
+            .with(|h| h.get())
+            .map(|hook| (hook, chain.clone()));
         let timed = held.is_some().then(std::time::Instant::now);
         let out = chain.step(
             &StepParams {
@@ -564,7 +564,8 @@ impl Velocity<'_> {
 }
 
 /// A test's look at every step of a run on its thread: the chain before
-/// and after the step, the model and the step's table.
+/// the step (a pending ramp not applied) and after it, the model and the
+/// step's table.
 #[cfg(test)]
 pub(super) type StepHook = fn(&Chain, &Chain, &ChainModel, &ArmTable);
 

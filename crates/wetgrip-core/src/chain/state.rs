@@ -6,7 +6,7 @@
 // The chain's arrays are index-parallel.
 #![allow(clippy::needless_range_loop)]
 
-use super::arm::{block_at, group_times, slot, state_len, SlowSums, GROUP};
+use super::arm::{block_at, group_times, slot, state_len, ArmForce, SlowSums, GROUP};
 use super::model::ChainModel;
 use super::table::ArmTable;
 use super::tridiag::{Windows, SUM_BLOCK};
@@ -45,10 +45,11 @@ pub struct Chain {
     pub(super) track_range: bool,
     /// Column arm forces f_ij of the stateful arms (between the fast and the
     /// slow ones), N, `stride` per ERE, in groups of eight EREs
-    /// ([`super::arm::slot`]).
-    pub(super) f_col: Vec<f64>,
+    /// ([`super::arm::slot`]), kept in single precision ([`ArmForce`]:
+    /// the step computes in f64 and rounds each new force once).
+    pub(super) f_col: Vec<ArmForce>,
     /// Link arm forces g_ij likewise, N, by link (n - 1 links).
-    pub(super) f_link: Vec<f64>,
+    pub(super) f_link: Vec<ArmForce>,
     /// The fast column arms' common factor W (force c_i tau_ref_i W), m/s.
     pub(super) w_col: Vec<f64>,
     /// The fast link arms' common factor, m/s.
@@ -322,7 +323,7 @@ impl Chain {
         } else if i >= self.na - self.slow {
             self.scale[j] * model.c_arm[i] * (self.u[j] - self.g_col[j] / model.tau_ref_s[i])
         } else {
-            self.f_col[slot(self.stride, j, i - self.fast)]
+            f64::from(self.f_col[slot(self.stride, j, i - self.fast)])
         }
     }
 
@@ -334,7 +335,7 @@ impl Chain {
             let tau = model.tau_ref_s[i];
             self.link_s[j] * model.ck_arm[i] * (self.stretch(j) - self.g_link[j] / tau)
         } else {
-            self.f_link[slot(self.stride, j, i - self.fast)]
+            f64::from(self.f_link[slot(self.stride, j, i - self.fast)])
         }
     }
 
@@ -389,12 +390,12 @@ impl Chain {
         self.f_link = vec![0.0; state_len(nl, stride)];
         for j in 0..self.n {
             for i in 0..stride {
-                self.f_col[slot(stride, j, i)] = col[j * na + fast + i];
+                self.f_col[slot(stride, j, i)] = col[j * na + fast + i] as ArmForce;
             }
         }
         for j in 0..nl {
             for i in 0..stride {
-                self.f_link[slot(stride, j, i)] = link[j * na + fast + i];
+                self.f_link[slot(stride, j, i)] = link[j * na + fast + i] as ArmForce;
             }
         }
         if slow == 0 || at_rest {
@@ -627,8 +628,9 @@ impl Chain {
         let inv_c = &self.inv_c[..self.stride];
         let mut arms = 0.0;
         for (f, ic) in block_mut(&mut self.f_col, lanes, j).zip(inv_c) {
-            arms += *f * *f * ic;
-            *f *= r;
+            let stored = f64::from(*f);
+            arms += stored * stored * ic;
+            *f = (stored * r) as ArmForce;
         }
         let w = self.w_col[j];
         let e = 0.5 * old * model.c0 * self.u[j] * self.u[j]
@@ -654,8 +656,9 @@ impl Chain {
         let inv_c = &self.inv_c[..self.stride];
         let mut arms = 0.0;
         for (g, ic) in block_mut(&mut self.f_link, lanes, l).zip(inv_c) {
-            arms += *g * *g * ic;
-            *g *= r;
+            let stored = f64::from(*g);
+            arms += stored * stored * ic;
+            *g = (stored * r) as ArmForce;
         }
         let soft = if model.has_links() {
             let (d, w) = (self.stretch(l), self.w_link[l]);
@@ -1029,8 +1032,9 @@ impl Chain {
             let (r, k) = (self.ramp.r_col[j], self.ramp.k_col[j]);
             let mut e = 0.0;
             for (f, ic) in block_mut(&mut self.f_col, lanes, j).zip(inv_c) {
-                e += *f * *f * ic;
-                *f *= r;
+                let stored = f64::from(*f);
+                e += stored * stored * ic;
+                *f = (stored * r) as ArmForce;
             }
             soft += k * e;
         }
@@ -1038,8 +1042,9 @@ impl Chain {
             let (r, k) = (self.ramp.r_link[l], self.ramp.k_link[l]);
             let mut e = 0.0;
             for (g, ic) in block_mut(&mut self.f_link, lanes, l).zip(inv_c) {
-                e += *g * *g * ic;
-                *g *= r;
+                let stored = f64::from(*g);
+                e += stored * stored * ic;
+                *g = (stored * r) as ArmForce;
             }
             soft += k * e;
         }
@@ -1074,13 +1079,17 @@ fn ratio(new: f64, old: f64, inv_old: f64) -> f64 {
 /// Block j's `stride` arm forces in an arm-state array laid out by
 /// [`slot`], in arm order.
 #[inline]
-fn block(f: &[f64], stride: usize, j: usize) -> impl Iterator<Item = &f64> {
-    f[block_at(stride, j)..].iter().step_by(GROUP).take(stride)
+fn block(f: &[ArmForce], stride: usize, j: usize) -> impl Iterator<Item = f64> + '_ {
+    f[block_at(stride, j)..]
+        .iter()
+        .step_by(GROUP)
+        .take(stride)
+        .map(|&f| f64::from(f))
 }
 
 /// [`block`], to change them.
 #[inline]
-fn block_mut(f: &mut [f64], stride: usize, j: usize) -> impl Iterator<Item = &mut f64> {
+fn block_mut(f: &mut [ArmForce], stride: usize, j: usize) -> impl Iterator<Item = &mut ArmForce> {
     f[block_at(stride, j)..]
         .iter_mut()
         .step_by(GROUP)

@@ -212,6 +212,25 @@ fn assert_close(name: &str, a: &[f64], b: &[f64], rel: f64) {
     }
 }
 
+/// [`assert_close`] for arm forces the chain keeps in single precision
+/// ([`super::arm::ArmForce`]): each may differ from the f64 update by its
+/// rounding, at most [`super::arm::ARM_FORCE_ROUNDING`] of itself, besides
+/// `rel` of the largest magnitude.
+fn assert_close_kept(name: &str, kept: &[f64], exact: &[f64], rel: f64) {
+    assert_eq!(kept.len(), exact.len(), "{name}: lengths");
+    let scale = kept
+        .iter()
+        .chain(exact)
+        .fold(0.0f64, |m, v| m.max(v.abs()))
+        .max(1e-300);
+    for (i, (x, y)) in kept.iter().zip(exact).enumerate() {
+        assert!(
+            (x - y).abs() <= super::arm::ARM_FORCE_ROUNDING * y.abs() + rel * scale,
+            "{name}[{i}]: {x} vs {y} (scale {scale})"
+        );
+    }
+}
+
 fn structured_matches_full(inertia: bool) {
     let m = material_with_terms(
         3e6,
@@ -301,8 +320,8 @@ fn structured_matches_full(inertia: bool) {
         assert_eq!(active, chain.active, "the contact sets at step {k}");
         contacts += active.iter().filter(|&&a| a).count();
         assert_close("y", &chain.y, &sol.y, 1e-9);
-        assert_close("f_col", &chain.column_arm_forces(&model), &sol.f_col, 1e-9);
-        assert_close("f_link", &chain.link_arm_forces(&model), &sol.f_link, 1e-9);
+        assert_close_kept("f_col", &chain.column_arm_forces(&model), &sol.f_col, 1e-9);
+        assert_close_kept("f_link", &chain.link_arm_forces(&model), &sol.f_link, 1e-9);
         assert!(
             (chain.rim - sol.rim).abs() <= 1e-9 * chain.rim.abs(),
             "rim {} vs {}",
@@ -331,6 +350,23 @@ fn structured_step_equals_full_sparse_system_with_inertia() {
 thread_local! {
     /// The most slow arms a chain lumped at a step [`every_arm_dissipates`] saw.
     static SLOW_SEEN: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+/// Column (or link) `j`'s arm `i` force as the step starts from it, N: a
+/// pending ramp's ratio applied to a stateful arm's stored force as the
+/// step's pass applies it, in f64 (the lumped arms' are scaled already).
+fn start_force(chain: &Chain, model: &ChainModel, j: usize, i: usize, link: bool) -> f64 {
+    let stateful = (chain.fast..chain.na - chain.slow).contains(&i);
+    let (f, r) = if link {
+        (chain.link_arm_force(model, j, i), chain.ramp.r_link[j])
+    } else {
+        (chain.column_arm_force(model, j, i), chain.ramp.r_col[j])
+    };
+    if chain.ramp.pending && stateful {
+        r * f
+    } else {
+        f
+    }
 }
 
 /// Checks one step of a run arm by arm: each column and link arm's exact
@@ -364,7 +400,7 @@ fn every_arm_dissipates(before: &Chain, after: &Chain, model: &ChainModel, table
                     before.g_col[j],
                 )
             } else {
-                row.arms[i].dissipation(c, before.column_arm_force(model, j, i), du)
+                row.arms[i].dissipation(c, start_force(before, model, j, i, false), du)
             };
             assert!(d >= 0.0, "column {j} arm {i}: D = {d:e} J");
             sum += d;
@@ -390,7 +426,7 @@ fn every_arm_dissipates(before: &Chain, after: &Chain, model: &ChainModel, table
                     before.g_link[l],
                 )
             } else {
-                row.arms[i].dissipation(c, before.link_arm_force(model, l, i), dd)
+                row.arms[i].dissipation(c, start_force(before, model, l, i, true), dd)
             };
             assert!(d >= 0.0, "link {l} arm {i}: D = {d:e} J");
             sum += d;

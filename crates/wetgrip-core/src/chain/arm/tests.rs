@@ -56,18 +56,25 @@ fn pass_kernel_equals_the_arm_by_arm_update() {
     let pass = &row.column;
     for (c, k) in [(&model.c_arm, 1.0), (&model.ck_arm, model.link_ratio)] {
         for _ in 0..200 {
-            let f: Vec<f64> = (0..pass.arms())
-                .map(|_| (rng.next_f64() - 0.5) * 100.0)
+            let f: Vec<ArmForce> = (0..pass.arms())
+                .map(|_| ((rng.next_f64() - 0.5) * 100.0) as ArmForce)
                 .collect();
             let (ds, s) = ((rng.next_f64() - 0.5) * 1e-6, 0.5 + rng.next_f64());
             let mut g = f.clone();
             let (d, h) = pass.update(&mut g, ds, s * k, 1.0 / (s * k));
             let (mut d_ref, mut h_ref) = (0.0, 0.0);
             for (i, st) in row.arms.iter().enumerate() {
-                d_ref += st.dissipation(s * c[i], f[i], ds);
-                let f_new = st.a * f[i] + s * c[i] * st.g * ds;
-                assert!((g[i] - f_new).abs() <= 1e-12 * f_new.abs().max(1e-9));
-                h_ref += st.a * f_new;
+                let (fo, kept) = (f64::from(f[i]), f64::from(g[i]));
+                d_ref += st.dissipation(s * c[i], fo, ds);
+                let f_new = st.a * fo + s * c[i] * st.g * ds;
+                // Kept in single precision: rounded to nearest, at most
+                // 2^-24 relative (and the two f64 sums' last bits).
+                assert!(
+                    (kept - f_new).abs() <= (ARM_FORCE_ROUNDING + 1e-12) * f_new.abs().max(1e-9),
+                    "{kept} vs {f_new}"
+                );
+                // The history sum is made of what is kept.
+                h_ref += st.a * kept;
             }
             assert!((d / d_ref - 1.0).abs() < 1e-10, "{d} vs {d_ref}");
             assert!(
@@ -111,9 +118,9 @@ fn kernel_inputs<const N: usize>(
     rng: &mut crate::texture::synth::SplitMix64,
     arms: usize,
     link: f64,
-) -> (Vec<f64>, [f64; N], [f64; N], [f64; N]) {
-    let f: Vec<f64> = (0..GROUP * arms)
-        .map(|_| (rng.next_f64() - 0.5) * 10f64.powf(4.0 * rng.next_f64()))
+) -> (Vec<ArmForce>, [f64; N], [f64; N], [f64; N]) {
+    let f: Vec<ArmForce> = (0..GROUP * arms)
+        .map(|_| ((rng.next_f64() - 0.5) * 10f64.powf(4.0 * rng.next_f64())) as ArmForce)
         .collect();
     let mut lane = || [0; N].map(|_| rng.next_f64());
     let ds = lane().map(|x| (x - 0.5) * 1e-6);
@@ -128,12 +135,12 @@ fn kernel_inputs<const N: usize>(
 /// the vector kernels' tests compare with.
 fn portable_blocks<'p, const N: usize>(
     pass_of: &dyn Fn(usize) -> &'p ArmPass,
-    f: &[f64],
+    f: &[ArmForce],
     first: usize,
     (ds, s): ([f64; N], [f64; N]),
     r: Option<[f64; N]>,
     inv_c: &[f64],
-) -> (Vec<f64>, [[f64; N]; 3]) {
+) -> (Vec<ArmForce>, [[f64; N]; 3]) {
     let mut forces = f.to_vec();
     let mut sums = [[0.0f64; N]; 3];
     for c in 0..N {
@@ -164,13 +171,13 @@ fn portable_blocks<'p, const N: usize>(
 /// s ds^2 ca term to its caller, which adds it as the portable block does.
 fn assert_kernel_is_portable<'p, const N: usize>(
     what: &str,
-    before: &[f64],
-    got: (&[f64], [[f64; N]; 3]),
-    want: (&[f64], [[f64; N]; 3]),
+    before: &[ArmForce],
+    got: (&[ArmForce], [[f64; N]; 3]),
+    want: (&[ArmForce], [[f64; N]; 3]),
     pass_of: &dyn Fn(usize) -> &'p ArmPass,
     (ds, s): ([f64; N], [f64; N]),
 ) {
-    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let bits = |v: &[ArmForce]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     assert_eq!(bits(got.0), bits(want.0), "forces, {what}");
     if !before.is_empty() {
         assert_ne!(bits(got.0), bits(before), "the forces moved, {what}");
@@ -359,15 +366,17 @@ fn avx512_kernel_is_bitwise_the_portable_kernel() {
 }
 
 /// The ramp kernel on stored forces f with ratio r is the plain kernel on
-/// r f bitwise (r f is what the ramp's own pass stored before), and its
-/// energy sum is sum f^2 / c of the stored forces.
+/// r f bitwise (r f is what the ramp's own pass stored before; the inputs
+/// are chosen so that r f is exact in the stored precision: forces of 12
+/// significant bits, ratios of 9), and its energy sum is sum f^2 / c of
+/// the stored forces.
 #[test]
 fn the_ramp_kernel_is_the_kernel_on_the_scaled_forces() {
     let material = crate::material::Material::builtin();
     let model =
         crate::chain::model::ChainModel::new(&material, &crate::chain::ChainSettings::default());
     let mut rng = crate::texture::synth::SplitMix64::new(11);
-    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let bits = |v: &[ArmForce]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     for (dt, t_k, fast) in [(1.65e-6, 293.15, 0), (5.5e-8, 310.0, 3), (5e-4, 280.0, 5)] {
         let row = model.arm_row(t_k, dt, fast, 0);
         let pass = &row.column;
@@ -375,22 +384,27 @@ fn the_ramp_kernel_is_the_kernel_on_the_scaled_forces() {
         for _ in 0..300 {
             // One block in a group's layout: arm i at 4 i, the other
             // blocks' values between, which it must leave alone.
-            let f: Vec<f64> = (0..GROUP * pass.arms())
-                .map(|_| (rng.next_f64() - 0.5) * 10f64.powf(4.0 * rng.next_f64()))
+            let f: Vec<ArmForce> = (0..GROUP * pass.arms())
+                .map(|_| {
+                    let m = (rng.next_f64() * 8192.0).floor() - 4096.0;
+                    (m * 2f64.powi((rng.next_f64() * 14.0) as i32 - 12)) as ArmForce
+                })
                 .collect();
             let ds = (rng.next_f64() - 0.5) * 1e-6;
             let s = 0.5 + rng.next_f64();
-            let r = 0.7 + 0.6 * rng.next_f64();
+            let r = (179.0 + (rng.next_f64() * 154.0).floor()) / 256.0;
             let mut scaled = f.clone();
             for x in scaled.iter_mut().step_by(GROUP) {
-                *x *= r;
+                let exact = f64::from(*x) * r;
+                *x = exact as ArmForce;
+                assert_eq!(f64::from(*x), exact, "r f is exact in the stored precision");
             }
             let mut plain = scaled.clone();
             let (d0, h0, _) = pass.block::<false>(&mut plain, GROUP, ds, s, 1.0 / s, 1.0, &[]);
             let mut ramped = f.clone();
             let (d1, h1, e1) = pass.block::<true>(&mut ramped, GROUP, ds, s, 1.0 / s, r, inv_c);
-            let own = |v: &[f64]| bits(&v.iter().step_by(GROUP).copied().collect::<Vec<_>>());
-            let others = |v: &[f64]| {
+            let own = |v: &[ArmForce]| bits(&v.iter().step_by(GROUP).copied().collect::<Vec<_>>());
+            let others = |v: &[ArmForce]| {
                 bits(
                     &v.iter()
                         .enumerate()
@@ -406,7 +420,7 @@ fn the_ramp_kernel_is_the_kernel_on_the_scaled_forces() {
                 .iter()
                 .step_by(GROUP)
                 .zip(inv_c)
-                .map(|(f, ic)| f * f * ic)
+                .map(|(&f, ic)| f64::from(f) * f64::from(f) * ic)
                 .sum();
             assert!((e1 - e).abs() <= 1e-13 * e, "{e1} vs {e}");
         }

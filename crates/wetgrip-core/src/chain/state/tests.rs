@@ -7,7 +7,10 @@ use crate::texture::synth::SplitMix64;
 /// code leaves a tail) at the default settings, its `slow` slowest arms
 /// lumped, with arbitrary forces, heights, compressions, lumped factors,
 /// slow integrals and temperature bins (the table has every bin it uses),
-/// and the generator that drew them, from `seed`.
+/// and the generator that drew them, from `seed`. The forces have 12
+/// significant bits, the scales are 1: a ramp of [`ramp_scales`] scales
+/// them exactly in the stored precision, so its paths can be compared
+/// bitwise.
 fn random_chain(seed: u64, slow: usize) -> (ChainModel, ArmTable, Chain, SplitMix64) {
     random_chain_of(302, seed, slow)
 }
@@ -27,7 +30,7 @@ fn random_chain_of(n: usize, seed: u64, slow: usize) -> (ChainModel, ArmTable, C
     assert_eq!(chain.slow(), slow);
     let mut rng = SplitMix64::new(seed);
     for f in chain.f_col.iter_mut().chain(chain.f_link.iter_mut()) {
-        *f = (rng.next_f64() - 0.5) * 10.0;
+        *f = (((rng.next_f64() - 0.5) * 4096.0).round() / 512.0) as ArmForce;
     }
     for j in 0..n {
         chain.y[j] = (rng.next_f64() - 0.5) * 1e-4;
@@ -51,14 +54,15 @@ fn random_chain_of(n: usize, seed: u64, slow: usize) -> (ChainModel, ArmTable, C
 }
 
 /// Kraus scales for a ramp step on `n` EREs: every `stay_every`-th keeps
-/// scale 1, the others are drawn from 0.6-1.4.
+/// scale 1, the others are drawn from 0.6-1.4 in steps of 1/256 (so their
+/// ratios to 1, and their pairs' means, scale a 12-bit force exactly).
 fn ramp_scales(rng: &mut SplitMix64, n: usize, stay_every: usize) -> Vec<f64> {
     (0..n)
         .map(|j| {
             if j % stay_every == 0 {
                 1.0
             } else {
-                0.6 + 0.8 * rng.next_f64()
+                (154.0 + (205.0 * rng.next_f64()).floor()) / 256.0
             }
         })
         .collect()
@@ -120,23 +124,25 @@ fn fused_rescale_and_refresh_equals_the_two_passes_with(slow: usize) {
         for j in 0..n {
             for i in 0..lanes {
                 let k = crate::chain::arm::slot(lanes, j, i);
-                let want = f_col[k] * col_ratio[j];
-                let a = chain.f_col[k];
-                assert!(
-                    (a - want).abs() <= 1e-14 * want.abs(),
-                    "column {j} force {i}"
-                );
+                // Kept in single precision: the nearest value (and the
+                // ratio's last bits).
+                let tol = crate::chain::arm::ARM_FORCE_ROUNDING + 1e-14;
+                let want = f64::from(f_col[k]) * col_ratio[j];
+                let a = f64::from(chain.f_col[k]);
+                assert!((a - want).abs() <= tol * want.abs(), "column {j} force {i}");
                 if j + 1 < n {
-                    let want = f_link[k] * link_ratio[j];
-                    let a = chain.f_link[k];
-                    assert!((a - want).abs() <= 1e-14 * want.abs(), "link {j} force {i}");
+                    let want = f64::from(f_link[k]) * link_ratio[j];
+                    let a = f64::from(chain.f_link[k]);
+                    assert!((a - want).abs() <= tol * want.abs(), "link {j} force {i}");
                 }
             }
         }
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let bits32 = |v: &[ArmForce]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for (a, b) in [(&chain.f_col, &two.f_col), (&chain.f_link, &two.f_link)] {
+            assert_eq!(bits32(a), bits32(b), "round {round}");
+        }
         for (a, b) in [
-            (&chain.f_col, &two.f_col),
-            (&chain.f_link, &two.f_link),
             (&chain.w_col, &two.w_col),
             (&chain.w_link, &two.w_link),
             (&chain.scale, &two.scale),
@@ -155,9 +161,13 @@ fn fused_rescale_and_refresh_equals_the_two_passes_with(slow: usize) {
 
 /// The ramp's rescale, settled ([`Chain::settle_ramp`], what the next
 /// step's passes do), gives the forces and scales of [`Chain::rescale`]
-/// bitwise, its softening work to 1e-12, and history terms, stiffnesses
-/// and the rim force of a refresh from scratch ([`Chain::refresh_history`])
-/// to 1e-12; with slow arms lumped and without.
+/// bitwise, its softening work to 1e-12, stiffnesses to 1e-12, and the
+/// history terms and rim force of a refresh from scratch
+/// ([`Chain::refresh_history`]) to 1e-12 and the rounding of the stored
+/// forces they sum: the ramp scales the history terms by r in f64, the
+/// refresh sums the scaled forces as stored, each within
+/// [`ARM_FORCE_ROUNDING`] of r f (every a_i is at most 1); with slow arms
+/// lumped and without.
 #[test]
 fn ramp_rescale_equals_rescale_and_refresh() {
     for slow in [0, 6] {
@@ -170,13 +180,31 @@ fn ramp_rescale_equals_rescale_and_refresh_with(slow: usize) {
     assert!(chain.fast() > 0, "lumped arms are scaled too");
     let n = model.n;
     chain.refresh_history(&model, &table);
-    let close = |a: &[f64], b: &[f64], what: &str| {
+    let within = |a: &[f64], b: &[f64], bound: &[f64], what: &str| {
         for (i, (x, y)) in a.iter().zip(b).enumerate() {
             assert!(
-                (x - y).abs() <= 1e-12 * y.abs() + 1e-300,
+                (x - y).abs() <= bound[i] + 1e-12 * y.abs() + 1e-300,
                 "{what} {i}: {x} vs {y}"
             );
         }
+    };
+    let close = |a: &[f64], b: &[f64], what: &str| within(a, b, &vec![0.0; a.len()], what);
+    // The stateful arms' stored forces' rounding, summed by block.
+    let rounding = |c: &Chain, link: bool| -> Vec<f64> {
+        let blocks = if link { c.n - 1 } else { c.n };
+        (0..blocks)
+            .map(|j| {
+                let arms = c.fast()..c.na - c.slow();
+                let f = |i| {
+                    if link {
+                        c.link_arm_force(&model, j, i)
+                    } else {
+                        c.column_arm_force(&model, j, i)
+                    }
+                };
+                crate::chain::arm::ARM_FORCE_ROUNDING * arms.map(|i| f(i).abs()).sum::<f64>()
+            })
+            .collect()
     };
     for round in 0..3 {
         let scales: Vec<f64> = (0..n)
@@ -196,9 +224,11 @@ fn ramp_rescale_equals_rescale_and_refresh_with(slow: usize) {
         let soft = soft + chain.settle_ramp();
         close(&[soft], &[soft_two], "softening");
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let bits32 = |v: &[ArmForce]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for (a, b) in [(&chain.f_col, &two.f_col), (&chain.f_link, &two.f_link)] {
+            assert_eq!(bits32(a), bits32(b), "round {round}");
+        }
         for (a, b) in [
-            (&chain.f_col, &two.f_col),
-            (&chain.f_link, &two.f_link),
             (&chain.w_col, &two.w_col),
             (&chain.w_link, &two.w_link),
             (&chain.scale, &two.scale),
@@ -207,11 +237,13 @@ fn ramp_rescale_equals_rescale_and_refresh_with(slow: usize) {
             assert_eq!(bits(a), bits(b), "round {round}");
         }
         assert!(soft != 0.0);
-        close(&chain.hc, &two.hc, "hc");
+        let (col, link) = (rounding(&two, false), rounding(&two, true));
+        within(&chain.hc, &two.hc, &col, "hc");
         close(&chain.kc, &two.kc, "kc");
-        close(&chain.hl, &two.hl, "hl");
+        within(&chain.hl, &two.hl, &link, "hl");
         close(&chain.kl, &two.kl, "kl");
-        close(&[chain.rim_force], &[two.rim_force], "rim force");
+        let all = [col.iter().sum::<f64>()];
+        within(&[chain.rim_force], &[two.rim_force], &all, "rim force");
     }
 }
 
@@ -265,9 +297,10 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow: usize) {
         "dissipation",
     );
     close(&[lazy.rim_force], &[settled.rim_force], 1e-11, "rim force");
+    let wide = |v: &[ArmForce]| v.iter().map(|&f| f64::from(f)).collect::<Vec<_>>();
     for (a, b, what) in [
-        (&lazy.f_col, &settled.f_col, "column forces"),
-        (&lazy.f_link, &settled.f_link, "link forces"),
+        (&wide(&lazy.f_col), &wide(&settled.f_col), "column forces"),
+        (&wide(&lazy.f_link), &wide(&settled.f_link), "link forces"),
         (&lazy.y, &settled.y, "heights"),
         (&lazy.hc, &settled.hc, "hc"),
         (&lazy.hl, &settled.hl, "hl"),
@@ -275,7 +308,7 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow: usize) {
     ] {
         close(a, b, 1e-11, what);
     }
-    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let bits = |v: &[ArmForce]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     assert_eq!(bits(&lazy2.f_col), bits(&lazy.f_col));
     assert_eq!(bits(&lazy2.f_link), bits(&lazy.f_link));
     assert_eq!(soft_l2.to_bits(), soft_l.to_bits());
@@ -415,9 +448,14 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(n: usize, slow: usize
         }
         let (b, soft_b, out_b) = run(ramp, true, false);
         let label = format!("ramp {ramp}, AVX alone {narrow}");
+        let bits32 = |v: &[ArmForce]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for (x, y, what) in [
             (&a.f_col, &b.f_col, "column forces"),
             (&a.f_link, &b.f_link, "link forces"),
+        ] {
+            assert_eq!(bits32(x), bits32(y), "{what}, {label}");
+        }
+        for (x, y, what) in [
             (&a.w_col, &b.w_col, "column lumps"),
             (&a.w_link, &b.w_link, "link lumps"),
             (&a.u, &b.u, "compressions"),
@@ -467,10 +505,15 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(n: usize, slow: usize
 }
 
 /// Giving slow arms their state back (`Chain::relayout` to a table that
-/// lumps fewer) keeps every arm force bitwise, and each column's force,
-/// the stored energy and the history terms (refreshed) to 1e-12.
+/// lumps fewer) keeps every stateful arm force bitwise and each given-back
+/// one to its rounding into the stored precision ([`ARM_FORCE_ROUNDING`]
+/// relative); each column's force and the history terms (refreshed) to
+/// that rounding of the forces they sum (plus 1e-12), and the stored
+/// energy to twice it (the given-back arms' energies, all >= 0, are part
+/// of it).
 #[test]
 fn giving_slow_arms_back_keeps_forces_and_energy() {
+    use crate::chain::arm::ARM_FORCE_ROUNDING as EPS;
     let (model, table, mut chain, _) = random_chain(31, 6);
     chain.refresh_history(&model, &table);
     let before = chain.clone();
@@ -481,36 +524,56 @@ fn giving_slow_arms_back_keeps_forces_and_energy() {
     chain.relayout(&model, &fewer);
     chain.refresh_history(&model, &fewer);
     assert_eq!((chain.slow(), chain.stride), (2, before.stride + 4));
-    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-    assert_eq!(
-        bits(&chain.column_arm_forces(&model)),
-        bits(&before.column_arm_forces(&model))
-    );
-    assert_eq!(
-        bits(&chain.link_arm_forces(&model)),
-        bits(&before.link_arm_forces(&model))
-    );
-    let close = |x: f64, y: f64, what: &str| {
-        assert!((x - y).abs() <= 1e-12 * y.abs(), "{what}: {x} vs {y}");
+    let na = model.arms();
+    // Arms fast..na - 6 were in state; na - 6..na - 2 are given back.
+    let (kept, back) = (na - 6, na - 2);
+    for (got, want) in [
+        (
+            chain.column_arm_forces(&model),
+            before.column_arm_forces(&model),
+        ),
+        (
+            chain.link_arm_forces(&model),
+            before.link_arm_forces(&model),
+        ),
+    ] {
+        let mut moved = 0;
+        for (k, (x, y)) in got.iter().zip(&want).enumerate() {
+            if (kept..back).contains(&(k % na)) {
+                assert!((x - y).abs() <= EPS * y.abs(), "arm {k}: {x} vs {y}");
+                moved += usize::from(x != y);
+            } else {
+                assert_eq!(x.to_bits(), y.to_bits(), "arm {k}");
+            }
+        }
+        assert!(moved > 0, "the given-back forces were rounded");
+    }
+    let close = |x: f64, y: f64, bound: f64, what: &str| {
+        assert!(
+            (x - y).abs() <= bound + 1e-12 * y.abs(),
+            "{what}: {x} vs {y} (bound {bound:e})"
+        );
     };
-    close(
-        chain.stored_energy(&model),
-        before.stored_energy(&model),
-        "energy",
-    );
+    let e = before.stored_energy(&model);
+    close(chain.stored_energy(&model), e, 2.0 * EPS * e, "energy");
+    let sum_abs =
+        |forces: &dyn Fn(usize) -> f64| (kept..back).map(|i| forces(i).abs()).sum::<f64>();
     for j in 0..model.n {
+        let bound = EPS * sum_abs(&|i| before.column_arm_force(&model, j, i));
         close(
             chain.column_force(&model, j),
             before.column_force(&model, j),
+            bound,
             "column force",
         );
         // The history refers to the state, not to how it is kept: the next
-        // step sees the same system.
-        close(chain.hc[j], before.hc[j], "column history");
-        close(chain.kc[j], before.kc[j], "column stiffness");
+        // step sees the same system (every a_i is at most 1).
+        close(chain.hc[j], before.hc[j], bound, "column history");
+        close(chain.kc[j], before.kc[j], 0.0, "column stiffness");
     }
     for l in 0..model.n - 1 {
-        close(chain.hl[l] + 1.0, before.hl[l] + 1.0, "link history");
+        let bound = EPS * sum_abs(&|i| before.link_arm_force(&model, l, i));
+        close(chain.hl[l] + 1.0, before.hl[l] + 1.0, bound, "link history");
     }
 }
 
