@@ -496,8 +496,8 @@ pub type ArmForce = f32;
 pub(crate) const ARM_FORCE_ROUNDING: f64 = ArmForce::EPSILON as f64 / 2.0;
 
 /// Blocks (columns or links) per group of the arm state's layout: arm i of
-/// eight neighbouring blocks side by side (64 bytes, a cache line's worth:
-/// the array is not aligned to lines, so it mostly spans two), so the
+/// eight neighbouring blocks side by side (32 bytes of [`ArmForce`], half
+/// a cache line: the array is not aligned to lines), so the
 /// passes update the eight blocks' arm i in one AVX-512 register, or each
 /// half of them in an AVX one (no sums across lanes, no per-block setup).
 pub const GROUP: usize = 8;
@@ -527,7 +527,8 @@ pub fn block_at(stride: usize, j: usize) -> usize {
 }
 
 /// How many groups ahead the kernels ask for the arm state: at the
-/// paper's N = 30,000 the state (about 2 MB per pass) streams from the
+/// paper's N = 30,000 the state (about 1 MB per pass, kept in single
+/// precision; 2 MB when this was measured in f64) streams from the
 /// shared cache every step, and the hardware prefetcher, tracking a dozen
 /// other per-ERE streams of the pass, leaves the loads of the forces
 /// waiting (perf put a fifth of the column pass on them); 4, 8 and 16
@@ -738,8 +739,8 @@ pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
         if SAME {
             // The coefficients stored four times over, so each is an operand
             // read from memory (no broadcast of its own); two arms a round
-            // (each arm's forces 64 bytes of their own, with the other
-            // half's).
+            // (their forces 64 bytes, with the other half's: a prefetch
+            // for each 32, as the span may cross a line).
             // (A macro, not a closure: a closure would not inherit the
             // caller's target features.)
             let wide = &passes[0].wide[..arms];
