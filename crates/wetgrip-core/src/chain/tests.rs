@@ -198,6 +198,19 @@ fn flat_road_fast_loading_settles_on_the_glassy_modulus() {
 
 /// Compares two vectors to a relative tolerance of their largest magnitude.
 fn assert_close(name: &str, a: &[f64], b: &[f64], rel: f64) {
+    assert_close_each(name, a, b, rel, 0.0);
+}
+
+/// [`assert_close`] for arm forces the chain keeps in single precision
+/// ([`super::arm::ArmForce`]): each may differ from the f64 update by its
+/// rounding, at most [`super::arm::ARM_FORCE_ROUNDING`] of itself, besides
+/// `rel` of the largest magnitude.
+fn assert_close_kept(name: &str, kept: &[f64], exact: &[f64], rel: f64) {
+    assert_close_each(name, kept, exact, rel, super::arm::ARM_FORCE_ROUNDING);
+}
+
+/// `|a_i - b_i| <= each |b_i| + rel max(|a|, |b|)` for every i.
+fn assert_close_each(name: &str, a: &[f64], b: &[f64], rel: f64, each: f64) {
     assert_eq!(a.len(), b.len(), "{name}: lengths");
     let scale = a
         .iter()
@@ -206,26 +219,7 @@ fn assert_close(name: &str, a: &[f64], b: &[f64], rel: f64) {
         .max(1e-300);
     for (i, (x, y)) in a.iter().zip(b).enumerate() {
         assert!(
-            (x - y).abs() <= rel * scale,
-            "{name}[{i}]: {x} vs {y} (scale {scale})"
-        );
-    }
-}
-
-/// [`assert_close`] for arm forces the chain keeps in single precision
-/// ([`super::arm::ArmForce`]): each may differ from the f64 update by its
-/// rounding, at most [`super::arm::ARM_FORCE_ROUNDING`] of itself, besides
-/// `rel` of the largest magnitude.
-fn assert_close_kept(name: &str, kept: &[f64], exact: &[f64], rel: f64) {
-    assert_eq!(kept.len(), exact.len(), "{name}: lengths");
-    let scale = kept
-        .iter()
-        .chain(exact)
-        .fold(0.0f64, |m, v| m.max(v.abs()))
-        .max(1e-300);
-    for (i, (x, y)) in kept.iter().zip(exact).enumerate() {
-        assert!(
-            (x - y).abs() <= super::arm::ARM_FORCE_ROUNDING * y.abs() + rel * scale,
+            (x - y).abs() <= each * y.abs() + rel * scale,
             "{name}[{i}]: {x} vs {y} (scale {scale})"
         );
     }
