@@ -363,7 +363,8 @@ fn the_fma_build_of_the_sweeps_is_bitwise_the_portable_one() {
             // a pair or two apart, at every offset in a four), the rest
             // stand.
             for _ in 0..1 + round % 3 {
-                let j = (rng.next_f64() * (n - 8) as f64) as usize + round % 4;
+                // A row at offset round % 4 of its four (a random four).
+                let j = 4 * ((rng.next_f64() * (n - 8) as f64) as usize / 4) + round % 4;
                 for r in [j, j + 2 * (round % 3)] {
                     sys.diag[r] *= 1.0 + 1e-3 * rng.next_f64();
                     sys.kc[r] *= 1.0 + 1e-3 * rng.next_f64();
