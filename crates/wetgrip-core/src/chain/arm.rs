@@ -480,8 +480,9 @@ impl FastLump {
 }
 
 /// The precision the stateful arms' forces are kept in between steps
-/// (`Chain::f_col`, `Chain::f_link`): single. They are the step's largest
-/// stream (half a pass's bytes at the defaults), and the step is bound by
+/// (`Chain::f_col`, `Chain::f_link`): single. They were the step's largest
+/// stream in f64 (128 of a column pass's about 276 bytes per column at the
+/// defaults, as much of a link pass's), and the step is bound by
 /// the bytes it moves, not by its arithmetic. Every step computes in f64
 /// from the stored values and rounds each new force once (relative error
 /// at most 2^-24, 6e-8); every sum and history term is made from the

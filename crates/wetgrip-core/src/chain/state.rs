@@ -1018,9 +1018,12 @@ impl Chain {
     }
 
     /// Applies a pending ramp's scaling to the arm forces now, as the next
-    /// step's arm passes would; returns the arm springs' softening work, J
-    /// (the part [`Chain::ramp_rescale`] left to the step). 0 and no change
-    /// without a pending ramp.
+    /// step's arm passes would, but stored: each r f rounded to the kept
+    /// precision ([`ArmForce`]), where the passes use r f in f64 (the
+    /// history terms, which the ramp scaled by r, then differ from a
+    /// refresh by at most that rounding of the forces they sum). Returns
+    /// the arm springs' softening work, J (the part [`Chain::ramp_rescale`]
+    /// left to the step). 0 and no change without a pending ramp.
     pub fn settle_ramp(&mut self) -> f64 {
         if !self.ramp.pending {
             return 0.0;
