@@ -2,7 +2,7 @@
 //! starts touching the highest peak and the load ramps from 0 to F_N.
 
 use super::run::{fail, strain_scales, Velocity};
-use super::state::Chain;
+use super::state::{Chain, RampScales};
 use super::step::RimDrive;
 use super::table::ArmTable;
 use super::{Balance, ChainError, ChainSettings, PenetrationResult, Stage};
@@ -56,15 +56,19 @@ pub(super) fn run(
         }
         v.keep_slow_lump(&mut chain, &mut table);
         if v.strain {
-            // s' follows the strain before every load step's solve.
+            // s' follows the strain before every load step's solve, in the
+            // friction ramp's O(1) rescale: the step's arm passes scale the
+            // forces as they load them and book their springs' share of
+            // the softening in the step's outcome.
             strain_scales(model, &chain, &mut scales);
-            softening += chain.rescale_and_refresh(model, &table, &scales);
+            softening += chain.ramp_rescale(model, RampScales::fixed(&scales));
         }
         let force = v.f_n * k as f64 / pen_steps as f64;
         let out = v
             .step(&mut chain, &table, w, RimDrive::Load(force), dt_p)
             .map_err(|e| fail(c.velocity_m_s, Stage::Penetration, k as f64 * dt_p, e))?;
         max_it_p = max_it_p.max(out.iterations);
+        softening += out.softening;
         dissipation += out.dissipation;
         load_work += out.load_work;
         road_work += out.road_work;

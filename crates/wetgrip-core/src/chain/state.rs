@@ -187,8 +187,8 @@ pub struct RampScales<'a> {
 
 impl RampScales<'_> {
     /// The same scales everywhere along the ramp: `scales` itself (the
+    /// penetration's rescale to the scales of its strain so far, and the
     /// tests' way to ramp to given scales).
-    #[cfg(test)]
     pub(crate) fn fixed(scales: &[f64]) -> RampScales<'_> {
         RampScales {
             from: scales,
@@ -556,66 +556,6 @@ impl Chain {
             e += self.slow_sums[1].energy(s, d, self.g_link[j]);
         }
         e
-    }
-
-    /// [`Chain::rescale`], then [`Chain::refresh_history`] for `table`, in
-    /// one pass over the arm blocks (each scaled, summed and refreshed while
-    /// in cache): what every penetration step and every ramped friction step
-    /// does. The numbers are those of the two calls, bit for bit. Returns
-    /// the softening work, J (see [`Chain::rescale`]).
-    pub fn rescale_and_refresh(
-        &mut self,
-        model: &ChainModel,
-        table: &ArmTable,
-        new_scale: &[f64],
-    ) -> f64 {
-        self.rescale_pass(model, new_scale, Some(table))
-    }
-
-    /// The one pass of [`Chain::rescale`] and [`Chain::rescale_and_refresh`]:
-    /// ERE j's forces scale with its springs, then link j - 1's (both its
-    /// EREs have their new scales by then), each refreshed for `refresh`
-    /// when given; the rim force and the softening work are summed in the
-    /// same order.
-    fn rescale_pass(
-        &mut self,
-        model: &ChainModel,
-        new_scale: &[f64],
-        refresh: Option<&ArmTable>,
-    ) -> f64 {
-        debug_assert!(!self.ramp.pending, "a ramp is settled by a step first");
-        if refresh.is_some() {
-            self.stiffness_changed = true;
-        }
-        let mut rf = 0.0;
-        let mut soft = 0.0;
-        for j in 0..self.n {
-            let old = self.scale[j];
-            let r = ratio(new_scale[j], old, 1.0 / old);
-            if r != 1.0 {
-                soft += self.scale_column(model, j, old, r);
-            }
-            self.scale[j] = new_scale[j];
-            if j > 0 {
-                let l = j - 1;
-                soft += self.scale_link(model, l);
-                if let Some(table) = refresh {
-                    self.link_terms(model, table, l);
-                }
-            }
-            let total = self.column_force(model, j);
-            self.col_total[j] = total;
-            rf += total;
-            if let Some(table) = refresh {
-                self.column_terms(model, table, j);
-            }
-        }
-        self.rim_force = rf;
-        self.col_total_valid = true;
-        if model.mass_kg > 0.0 {
-            self.update_internal_forces(model);
-        }
-        soft
     }
 
     /// Scales column j's arm forces and lumped factor by `r` at fixed
@@ -1061,8 +1001,34 @@ impl Chain {
     /// Returns the softening work W = sum (1 - r) E_s, J: r the new over the
     /// old scale, E_s the energy of the springs it scales just before (the
     /// stored energy falls by W). History terms must be refreshed afterwards.
+    /// One pass: ERE j's forces, then link j - 1's (both its EREs have
+    /// their new scales by then). The general method, arm by arm, that
+    /// the runs' O(1) rescale ([`Chain::ramp_rescale`]) is tested against.
     pub fn rescale(&mut self, model: &ChainModel, new_scale: &[f64]) -> f64 {
-        self.rescale_pass(model, new_scale, None)
+        debug_assert!(!self.ramp.pending, "a ramp is settled by a step first");
+        let mut rf = 0.0;
+        let mut soft = 0.0;
+        for j in 0..self.n {
+            let old = self.scale[j];
+            let r = ratio(new_scale[j], old, 1.0 / old);
+            if r != 1.0 {
+                soft += self.scale_column(model, j, old, r);
+            }
+            self.scale[j] = new_scale[j];
+            if j > 0 {
+                let l = j - 1;
+                soft += self.scale_link(model, l);
+            }
+            let total = self.column_force(model, j);
+            self.col_total[j] = total;
+            rf += total;
+        }
+        self.rim_force = rf;
+        self.col_total_valid = true;
+        if model.mass_kg > 0.0 {
+            self.update_internal_forces(model);
+        }
+        soft
     }
 }
 

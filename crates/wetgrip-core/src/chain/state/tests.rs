@@ -84,21 +84,22 @@ fn step_params<'a>(
     }
 }
 
-/// The penetration module's fused rescale and refresh gives bitwise
-/// what [`Chain::rescale`] (without booking) and then
-/// [`Chain::refresh_history`] give, on a chain with arbitrary forces,
-/// heights, bins and scales; and the forces are those scaled from
-/// scratch: each column's by s'_new / s'_old, each link's by the ratio
-/// of its two EREs' mean scales.
+/// [`Chain::rescale`], the general method the ramp's O(1) rescale is
+/// checked against, scales the forces from scratch on a chain with
+/// arbitrary forces, heights, bins and scales: each column's by s'_new /
+/// s'_old, each link's by the ratio of its two EREs' mean scales (to the
+/// single-precision rounding of the stored forces), the lumped factors
+/// by the same ratios, and sets the rim force to the sum of the columns'
+/// new forces.
 #[test]
-fn fused_rescale_and_refresh_equals_the_two_passes() {
+fn rescale_scales_every_force_by_its_springs_ratio() {
     for slow in [0, 6] {
-        fused_rescale_and_refresh_equals_the_two_passes_with(slow);
+        rescale_scales_every_force_by_its_springs_ratio_with(slow);
     }
 }
 
-fn fused_rescale_and_refresh_equals_the_two_passes_with(slow: usize) {
-    let (model, table, mut chain, mut rng) = random_chain(21, slow);
+fn rescale_scales_every_force_by_its_springs_ratio_with(slow: usize) {
+    let (model, _table, mut chain, mut rng) = random_chain(21, slow);
     let n = model.n;
     for round in 0..3 {
         // Some scales unchanged (r = 1 skips the scaling), most not.
@@ -111,22 +112,22 @@ fn fused_rescale_and_refresh_equals_the_two_passes_with(slow: usize) {
                 }
             })
             .collect();
-        let mut two = chain.clone();
         let lanes = chain.stride;
         let col_ratio: Vec<f64> = (0..n).map(|j| scales[j] / chain.scale[j]).collect();
         let link_ratio: Vec<f64> = (0..n - 1)
             .map(|j| (scales[j] + scales[j + 1]) / (chain.scale[j] + chain.scale[j + 1]))
             .collect();
         let (f_col, f_link) = (chain.f_col.clone(), chain.f_link.clone());
-        two.rescale(&model, &scales);
-        two.refresh_history(&model, &table);
-        let _ = chain.rescale_and_refresh(&model, &table, &scales);
+        let (w_col, w_link) = (chain.w_col.clone(), chain.w_link.clone());
+        let soft = chain.rescale(&model, &scales);
+        assert!(soft != 0.0);
+        // The ratio's last bits: r is new x (1 / old) in the code.
+        let tol = 1e-14;
         for j in 0..n {
             for i in 0..lanes {
                 let k = crate::chain::arm::slot(lanes, j, i);
-                // Kept in single precision: the nearest value (and the
-                // ratio's last bits).
-                let tol = crate::chain::arm::ARM_FORCE_ROUNDING + 1e-14;
+                // Kept in single precision: the nearest value.
+                let tol = crate::chain::arm::ARM_FORCE_ROUNDING + tol;
                 let want = f64::from(f_col[k]) * col_ratio[j];
                 let a = f64::from(chain.f_col[k]);
                 assert!((a - want).abs() <= tol * want.abs(), "column {j} force {i}");
@@ -136,26 +137,31 @@ fn fused_rescale_and_refresh_equals_the_two_passes_with(slow: usize) {
                     assert!((a - want).abs() <= tol * want.abs(), "link {j} force {i}");
                 }
             }
+            let want = w_col[j] * col_ratio[j];
+            assert!(
+                (chain.w_col[j] - want).abs() <= tol * want.abs(),
+                "column {j} W"
+            );
+            assert_eq!(chain.scale[j].to_bits(), scales[j].to_bits());
+            if j + 1 < n {
+                let want = w_link[j] * link_ratio[j];
+                assert!(
+                    (chain.w_link[j] - want).abs() <= tol * want.abs(),
+                    "link {j} W"
+                );
+                let mean = 0.5 * (scales[j] + scales[j + 1]);
+                assert_eq!(chain.link_s[j].to_bits(), mean.to_bits(), "link {j} scale");
+            }
         }
-        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        let bits32 = |v: &[ArmForce]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        for (a, b) in [(&chain.f_col, &two.f_col), (&chain.f_link, &two.f_link)] {
-            assert_eq!(bits32(a), bits32(b), "round {round}");
-        }
-        for (a, b) in [
-            (&chain.w_col, &two.w_col),
-            (&chain.w_link, &two.w_link),
-            (&chain.scale, &two.scale),
-            (&chain.link_s, &two.link_s),
-            (&chain.hc, &two.hc),
-            (&chain.kc, &two.kc),
-            (&chain.hl, &two.hl),
-            (&chain.kl, &two.kl),
-        ] {
-            assert_eq!(bits(a), bits(b), "round {round}");
-        }
-        assert_eq!(chain.rim_force.to_bits(), two.rim_force.to_bits());
-        assert!(chain.rim_force != 0.0 && chain.hc.iter().any(|&h| h != 0.0));
+        let forces: Vec<f64> = (0..n).map(|j| chain.column_force(&model, j)).collect();
+        let sum: f64 = forces.iter().sum();
+        let size: f64 = forces.iter().map(|f| f.abs()).sum();
+        assert!(
+            (chain.rim_force - sum).abs() <= 1e-12 * size,
+            "rim force {} vs {sum}",
+            chain.rim_force
+        );
+        assert!(chain.rim_force != 0.0);
     }
 }
 
