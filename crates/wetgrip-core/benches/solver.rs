@@ -2,7 +2,9 @@
 //! step, the faer full-system step at the same size and the ratio, and the
 //! wall times of a small job, the same with 8 patches, and the paper-default
 //! single-patch job with its peak RSS; the structured step also with its
-//! link passes on a second core (a lent core's helper). Pass `--quick` to
+//! link passes on a second core (a lent core's helper). Each figure is the
+//! best of a few runs (the step's with its median; the job's with every
+//! run): the host is shared, and its load only adds. Pass `--quick` to
 //! skip the paper-default job.
 
 use std::time::Instant;
@@ -39,6 +41,12 @@ fn peak_rss() -> String {
                 .map(|l| l["VmHWM:".len()..].trim().to_string())
         })
         .unwrap_or_else(|| "unknown".into())
+}
+
+/// The least and the median of `times` (sorted in place).
+fn best_and_median(times: &mut [f64]) -> (f64, f64) {
+    times.sort_by(f64::total_cmp);
+    (times[0], times[times.len() / 2])
 }
 
 fn main() {
@@ -120,26 +128,37 @@ fn main() {
         max_iterations: 100,
         helper: None,
     };
-    let steps = 400;
+    let (steps, runs) = (400, 5);
     let mut iterations = 0;
     let before_full = chain.clone();
     // The first steps' dissipation, for the run on two cores below.
     let (check_steps, mut check_one) = (20, 0.0);
-    let t = Instant::now();
-    for k in 1..=steps {
-        road.fill(k, &mut w);
-        let out = chain.step(&friction, &w, RimDrive::Load(f_n)).unwrap();
-        iterations += out.iterations;
-        if k <= check_steps {
-            check_one += out.dissipation;
+    // The same steps from the same state, five times: the best is the
+    // step's cost with the least of the shared host's noise (which only
+    // adds), the median the typical one.
+    let mut times = Vec::with_capacity(runs);
+    for run in 0..runs {
+        let mut c = before_full.clone();
+        let t = Instant::now();
+        for k in 1..=steps {
+            road.fill(k, &mut w);
+            let out = c.step(&friction, &w, RimDrive::Load(f_n)).unwrap();
+            if run == 0 {
+                iterations += out.iterations;
+                if k <= check_steps {
+                    check_one += out.dissipation;
+                }
+            }
         }
+        times.push(t.elapsed().as_secs_f64() / steps as f64);
     }
-    let per_step = t.elapsed().as_secs_f64() / steps as f64;
+    let (per_step, median) = best_and_median(&mut times);
     println!(
-        "structured step, N = {n}, {arms} arms ({} lumped as pure dampers, {} as slow): {:.3} ms per step, {:.2} ns per ERE per arm per step (columns and links), {:.2} active-set solves per step",
+        "structured step, N = {n}, {arms} arms ({} lumped as pure dampers, {} as slow): {:.3} ms per step (best of {runs} runs of {steps} steps; median {:.3}), {:.2} ns per ERE per arm per step (columns and links), {:.2} active-set solves per step",
         chain.fast(),
         chain.slow(),
         per_step * 1e3,
+        median * 1e3,
         per_step / (n * arms) as f64 * 1e9,
         iterations as f64 / steps as f64
     );
@@ -153,25 +172,32 @@ fn main() {
             helper: Some(&helper),
             ..friction
         };
-        let mut lent = before_full.clone();
-        let mut check_two = 0.0;
-        let t = Instant::now();
-        for k in 1..=steps {
-            road.fill(k, &mut w);
-            let out = lent.step(&two, &w, RimDrive::Load(f_n)).unwrap();
-            if k <= check_steps {
-                check_two += out.dissipation;
+        let mut times = Vec::with_capacity(runs);
+        for run in 0..runs {
+            let mut lent = before_full.clone();
+            let mut check_two = 0.0;
+            let t = Instant::now();
+            for k in 1..=steps {
+                road.fill(k, &mut w);
+                let out = lent.step(&two, &w, RimDrive::Load(f_n)).unwrap();
+                if k <= check_steps {
+                    check_two += out.dissipation;
+                }
+            }
+            times.push(t.elapsed().as_secs_f64() / steps as f64);
+            if run == 0 {
+                assert_eq!(
+                    check_one.to_bits(),
+                    check_two.to_bits(),
+                    "the helper changes no number"
+                );
             }
         }
-        let per_step_two = t.elapsed().as_secs_f64() / steps as f64;
-        assert_eq!(
-            check_one.to_bits(),
-            check_two.to_bits(),
-            "the helper changes no number"
-        );
+        let (per_step_two, median_two) = best_and_median(&mut times);
         println!(
-            "the same step with its link passes on a second core (the helper a lone velocity borrows): {:.3} ms per step ({:.2} of one core's)",
+            "the same step with its link passes on a second core (the helper a lone velocity borrows): {:.3} ms per step (best of {runs}; median {:.3}), {:.2} of one core's",
             per_step_two * 1e3,
+            median_two * 1e3,
             per_step_two / per_step
         );
     }
@@ -218,17 +244,32 @@ fn main() {
             patches: Some(1),
             ..JobInputs::default()
         };
-        let t = Instant::now();
-        let doc = run_job(&profile, &material, &inputs, threads, &Control::default()).unwrap();
+        // Three runs, as the small jobs' best of a few: the job takes
+        // long enough for the host's load to change within one.
+        let mut walls = Vec::with_capacity(3);
+        let mut doc = None;
+        for _ in 0..3 {
+            let t = Instant::now();
+            doc =
+                Some(run_job(&profile, &material, &inputs, threads, &Control::default()).unwrap());
+            walls.push(t.elapsed().as_secs_f64());
+        }
+        let doc = doc.expect("three runs");
+        let each = walls
+            .iter()
+            .map(|w| format!("{w:.1}"))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let (best, _) = best_and_median(&mut walls);
         println!(
-            "paper-default job (N = {}, dx = {} um, {} arms, {} mm sliding, {} velocities, thermal and strain on, 1 patch) on {}: {:.1} s wall on {threads} threads; peak RSS so far {}",
+            "paper-default job (N = {}, dx = {} um, {} arms, {} mm sliding, {} velocities, thermal and strain on, 1 patch) on {}: {:.1} s wall on {threads} threads (best of 3: {each} s); peak RSS so far {}",
             inputs.elements,
             inputs.spacing_um,
             arms,
             inputs.slide_mm,
             inputs.velocities_m_s.len(),
             example::NAME,
-            t.elapsed().as_secs_f64(),
+            best,
             peak_rss()
         );
         for r in &doc.results {
