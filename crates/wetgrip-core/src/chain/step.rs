@@ -224,6 +224,14 @@ impl Chain {
         // extrapolated from the last two steps (at the first step, the old
         // heights and the old contacts). The converged set does not depend on
         // the start; a start near it saves solves (about 3 instead of 6.5).
+        // A node in contact takes the mean of two extrapolations of its
+        // overlap d = w - y: of its height, as a free node's (d' = w' - (2 y
+        // - y_before)), and of the overlap itself, as rubber that follows
+        // the road (2 d - d_before). The first misses where the road's
+        // motion bends (past a peak it lifts nodes that stay pressed), the
+        // second where the rubber cannot follow the road; flash-heated
+        // rubber follows more, and at 30 m/s the mean takes 16 % fewer
+        // solves (README, the twelfth round).
         let (y, y_before, active, w_new) = (
             &self.y[..n],
             &self.ws.y_new[..n],
@@ -231,10 +239,17 @@ impl Chain {
             &w_new[..n],
         );
         if self.ws.has_previous {
+            // After the last step's swap, y_new holds the heights before it,
+            // w_prev the road before it.
+            let (w, w_before) = (&self.w[..n], &self.ws.w_prev[..n]);
             for j in 0..n {
-                // After the last step's swap, y_new holds the heights before it.
-                let predicted = 2.0 * y[j] - y_before[j];
-                active[j] = w_new[j] >= predicted;
+                let free = w_new[j] - (2.0 * y[j] - y_before[j]);
+                let follows = 2.0 * (w[j] - y[j]) - (w_before[j] - y_before[j]);
+                active[j] = if active[j] {
+                    0.5 * (free + follows) > 0.0
+                } else {
+                    free >= 0.0
+                };
             }
         } else {
             for j in 0..n {

@@ -6,12 +6,10 @@ use crate::material::Material;
 use crate::texture::synth::SelfAffine;
 use crate::texture::{PreparedProfile, Profile};
 
-/// The local re-solves (forward sweep ending where its outputs repeat,
-/// back substitution ending where they repeat, rim sums per block) give
-/// bitwise the solution of a sweep from scratch, on a chain long enough
-/// for many sum blocks and many contact changes per step.
-#[test]
-fn local_resolves_equal_a_solve_from_scratch() {
+/// A chain of 6,000 EREs on a synthetic self-affine road, loaded from rest
+/// (as the penetration module does), with the road, its heights now and
+/// the full load, N: many sum blocks and many contact changes per step.
+fn sliding_chain() -> (ChainModel, ArmTable, Chain, Road, Vec<f64>, f64) {
     let material = Material::builtin();
     let s = ChainSettings {
         elements: 6000,
@@ -43,28 +41,44 @@ fn local_resolves_equal_a_solve_from_scratch() {
     chain.relayout(&model, &table);
     table.ensure(0, &model);
     chain.refresh_history(&model, &table);
-    let ga = GenAlpha::new(0.8);
     let f_n = 0.2e6 * s.contact_length_m();
+    (model, table, chain, road, w, f_n)
+}
+
+/// The step `k` of the sliding runs below: loading to the full load over
+/// 40 steps, then sliding.
+fn slide_step(k: usize, road: &Road, w: &mut [f64], f_n: f64) -> RimDrive {
+    if k > 40 {
+        road.fill(k - 40, w);
+    }
+    RimDrive::Load(f_n * (k.min(40) as f64 / 40.0))
+}
+
+/// The sliding runs' step: 1 us, quasi-static, one thread.
+fn params<'a>(model: &'a ChainModel, table: &'a ArmTable, ga: &GenAlpha) -> StepParams<'a> {
+    StepParams {
+        model,
+        table,
+        dt_s: 1e-6,
+        integrator: *ga,
+        max_iterations: 100,
+        helper: None,
+    }
+}
+
+/// The local re-solves (forward sweep ending where its outputs repeat,
+/// back substitution ending where they repeat, rim sums per block) give
+/// bitwise the solution of a sweep from scratch, on a chain long enough
+/// for many sum blocks and many contact changes per step.
+#[test]
+fn local_resolves_equal_a_solve_from_scratch() {
+    let (model, table, mut chain, road, mut w, f_n) = sliding_chain();
+    let n = model.n;
+    let ga = GenAlpha::new(0.8);
     let mut resolves = 0;
     for k in 1..=80 {
-        if k > 40 {
-            road.fill(k - 40, &mut w);
-        }
-        let force = f_n * (k.min(40) as f64 / 40.0);
-        let out = chain
-            .step(
-                &StepParams {
-                    model: &model,
-                    table: &table,
-                    dt_s: 1e-6,
-                    integrator: ga,
-                    max_iterations: 100,
-                    helper: None,
-                },
-                &w,
-                RimDrive::Load(force),
-            )
-            .unwrap();
+        let drive = slide_step(k, &road, &mut w, f_n);
+        let out = chain.step(&params(&model, &table, &ga), &w, drive).unwrap();
         resolves += out.iterations - 1;
         // The step's last system (its diagonal, right side and final
         // contact set are still in the workspace), solved from scratch.
@@ -143,4 +157,60 @@ fn local_resolves_equal_a_solve_from_scratch() {
     }
     // The test is only worth something if steps did re-solve.
     assert!(resolves > 40, "only {resolves} re-solves in 80 steps");
+}
+
+/// The contact set a step converges to, and so every number of the step,
+/// does not depend on the set its iteration starts from: the same steps
+/// started from the prediction (the production path: extrapolated heights,
+/// and for nodes in contact the mean of those and of their extrapolated
+/// overlap) and from the nodes the road reaches at their old heights (the
+/// first step's start, forced at every step) give bitwise the same
+/// heights, rim, contacts, forces and energies over a run that loads, then
+/// slides; the prediction needs fewer solves.
+#[test]
+fn the_converged_contact_set_does_not_depend_on_the_start() {
+    let (model, table, chain, road, mut w, f_n) = sliding_chain();
+    let ga = GenAlpha::new(0.8);
+    let (mut predicted, mut old_heights) = (chain.clone(), chain);
+    let (mut solves_p, mut solves_o) = (0, 0);
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for k in 1..=80 {
+        let drive = slide_step(k, &road, &mut w, f_n);
+        let p = predicted
+            .step(&params(&model, &table, &ga), &w, drive)
+            .unwrap();
+        old_heights.ws.has_previous = false;
+        old_heights.active.fill(false);
+        let o = old_heights
+            .step(&params(&model, &table, &ga), &w, drive)
+            .unwrap();
+        (solves_p, solves_o) = (solves_p + p.iterations, solves_o + o.iterations);
+        assert_eq!(
+            bits(&predicted.y),
+            bits(&old_heights.y),
+            "heights at step {k}"
+        );
+        assert_eq!(predicted.active, old_heights.active, "contacts at step {k}");
+        assert_eq!(
+            bits(&predicted.fc),
+            bits(&old_heights.fc),
+            "forces at step {k}"
+        );
+        assert_eq!(
+            predicted.rim.to_bits(),
+            old_heights.rim.to_bits(),
+            "rim at step {k}"
+        );
+        for (a, b, what) in [
+            (p.dissipation, o.dissipation, "dissipation"),
+            (p.road_work, o.road_work, "road work"),
+            (p.load_work, o.load_work, "load work"),
+        ] {
+            assert_eq!(a.to_bits(), b.to_bits(), "{what} at step {k}");
+        }
+    }
+    assert!(
+        solves_p < solves_o,
+        "the prediction took {solves_p} solves, the old heights {solves_o}"
+    );
 }
