@@ -224,21 +224,23 @@ impl Chain {
         // extrapolated from the last two steps (at the first step, the old
         // heights and the old contacts). The converged set does not depend on
         // the start; a start near it saves solves (about 3 instead of 6.5).
-        // A node in contact takes the mean of two extrapolations of its
-        // overlap d = w - y: of its height, as a free node's (d' = w' - (2 y
-        // - y_before)), and of the overlap itself, as rubber that follows
-        // the road (2 d - d_before). The first misses where the road's
-        // motion bends (past a peak it lifts nodes that stay pressed), the
-        // second where the rubber cannot follow the road; flash-heated
-        // rubber follows more, and at 30 m/s the mean takes 16 % fewer
-        // solves (README, the twelfth round).
+        // Where the stiffnesses moved since the last solve (heating, Kraus
+        // ramps), a node in contact takes the mean of two extrapolations of
+        // its overlap d = w - y: of its height, as a free node's (d' = w' -
+        // (2 y - y_before)), and of the overlap itself, as rubber that
+        // follows the road (2 d - d_before). The first misses where the
+        // road's motion bends (past a peak it lifts nodes that stay
+        // pressed), the second where the rubber cannot follow the road;
+        // flash-heated rubber follows more, and at 30 m/s the mean takes
+        // 16 % fewer solves. Without heating and ramps it saves 1 %, less
+        // than its two more streams cost (README, the twelfth round).
         let (y, y_before, active, w_new) = (
             &self.y[..n],
             &self.ws.y_new[..n],
             &mut self.active[..n],
             &w_new[..n],
         );
-        if self.ws.has_previous {
+        if self.ws.has_previous && self.stiffness_changed {
             // After the last step's swap, y_new holds the heights before it,
             // w_prev the road before it.
             let (w, w_before) = (&self.w[..n], &self.ws.w_prev[..n]);
@@ -250,6 +252,11 @@ impl Chain {
                 } else {
                     free >= 0.0
                 };
+            }
+        } else if self.ws.has_previous {
+            for j in 0..n {
+                let predicted = 2.0 * y[j] - y_before[j];
+                active[j] = w_new[j] >= predicted;
             }
         } else {
             for j in 0..n {

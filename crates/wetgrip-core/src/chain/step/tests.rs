@@ -161,14 +161,25 @@ fn local_resolves_equal_a_solve_from_scratch() {
 
 /// The contact set a step converges to, and so every number of the step,
 /// does not depend on the set its iteration starts from: the same steps
-/// started from the prediction (the production path: extrapolated heights,
-/// and for nodes in contact the mean of those and of their extrapolated
-/// overlap) and from the nodes the road reaches at their old heights (the
-/// first step's start, forced at every step) give bitwise the same
-/// heights, rim, contacts, forces and energies over a run that loads, then
-/// slides; the prediction needs fewer solves.
+/// started from either prediction (extrapolated heights; and where the
+/// stiffnesses moved, for nodes in contact the mean of those and of their
+/// extrapolated overlap) and from the nodes the road reaches at their old
+/// heights (the first step's start, forced at every step) give bitwise the
+/// same heights, rim, contacts, forces and energies over a run that loads,
+/// then slides. The mean needs fewer solves than the old heights (on this
+/// road the heights' extrapolation alone needs a few more).
 #[test]
 fn the_converged_contact_set_does_not_depend_on_the_start() {
+    for moved in [false, true] {
+        the_converged_set_from_either_start(moved);
+    }
+}
+
+/// [`the_converged_contact_set_does_not_depend_on_the_start`] with the
+/// stiffnesses marked moved before every predicted step (`moved`: the
+/// guess of heated and ramped runs; the chain's own stiffnesses stand, so
+/// the mark only has every pivot made anew) or not.
+fn the_converged_set_from_either_start(moved: bool) {
     let (model, table, chain, road, mut w, f_n) = sliding_chain();
     let ga = GenAlpha::new(0.8);
     let (mut predicted, mut old_heights) = (chain.clone(), chain);
@@ -176,6 +187,7 @@ fn the_converged_contact_set_does_not_depend_on_the_start() {
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     for k in 1..=80 {
         let drive = slide_step(k, &road, &mut w, f_n);
+        predicted.stiffness_changed |= moved;
         let p = predicted
             .step(&params(&model, &table, &ga), &w, drive)
             .unwrap();
@@ -210,7 +222,7 @@ fn the_converged_contact_set_does_not_depend_on_the_start() {
         }
     }
     assert!(
-        solves_p < solves_o,
-        "the prediction took {solves_p} solves, the old heights {solves_o}"
+        !moved || solves_p < solves_o,
+        "the mean took {solves_p} solves, the old heights {solves_o}"
     );
 }
