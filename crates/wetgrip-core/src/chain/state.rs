@@ -102,7 +102,9 @@ pub struct Chain {
     pub(super) kl: Vec<f64>,
     /// Whether `kc` or `kl` was written since the last step's first
     /// (full) sweep: every writer sets it, so that sweep makes q anew
-    /// (see [`super::tridiag::Rows::stiffness_stands`]).
+    /// (see [`super::tridiag::Rows::stiffness_stands`]), and the step's
+    /// contact guess then takes the overlap's extrapolation too (a guess:
+    /// the numbers do not depend on it).
     pub(super) stiffness_changed: bool,
     /// The step's scratch and what it keeps between steps.
     pub(super) ws: Workspace,
