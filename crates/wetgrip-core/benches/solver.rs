@@ -13,22 +13,38 @@ use wetgrip_core::internals::ArmTable;
 use wetgrip_core::internals::ChainModel;
 use wetgrip_core::internals::FullSystem;
 use wetgrip_core::internals::Road;
+use wetgrip_core::internals::{simd_available, wide_available};
 use wetgrip_core::internals::{Chain, GenAlpha, RimDrive, StepParams};
 use wetgrip_core::Material;
 use wetgrip_core::{run_job, JobInputs, JobProfile};
 use wetgrip_core::{ChainSettings, Control};
 
+/// The CPU (its name, and family and model, which tell its generation),
+/// the cores, and the code the arm passes run on it: their figures differ
+/// by about two between a CPU with AVX-512 and one with AVX2 alone
+/// (README, the thirteenth round).
 fn machine() -> String {
-    let cpu = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown CPU".into());
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let field = |name: &str| {
+        info.lines()
+            .find(|l| l.split(':').next().is_some_and(|k| k.trim() == name))
+            .and_then(|l| l.split(':').nth(1))
+            .map(|v| v.trim().to_string())
+    };
+    let cpu = field("model name").unwrap_or_else(|| "unknown CPU".into());
+    let generation = match (field("cpu family"), field("model")) {
+        (Some(f), Some(m)) => format!(" (family {f}, model {m})"),
+        _ => String::new(),
+    };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    format!("{cpu}, {cores} cores")
+    let kernels = if wide_available() {
+        "AVX-512F, eight EREs to a register"
+    } else if simd_available() {
+        "AVX2 and FMA, four EREs to a register (no AVX-512)"
+    } else {
+        "portable code (no AVX and FMA)"
+    };
+    format!("{cpu}{generation}, {cores} cores; arm passes: {kernels}")
 }
 
 /// The process's peak resident set (VmHWM), as Linux reports it.
