@@ -21,7 +21,7 @@ use wetgrip_core::{ChainSettings, Control};
 
 /// The CPU (its name, and family and model, which tell its generation),
 /// the cores, and the code the arm passes run on it: their figures differ
-/// by about two between a CPU with AVX-512 and one with AVX2 alone
+/// by about two between a CPU with AVX-512 and one with AVX and FMA alone
 /// (README, the thirteenth round).
 fn machine() -> String {
     let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
@@ -40,7 +40,7 @@ fn machine() -> String {
     let kernels = if wide_available() {
         "AVX-512F, eight EREs to a register"
     } else if simd_available() {
-        "AVX2 and FMA, four EREs to a register (no AVX-512)"
+        "AVX and FMA, four EREs to a register (no AVX-512)"
     } else {
         "portable code (no AVX and FMA)"
     };
