@@ -234,13 +234,14 @@ fn main() {
         ..JobInputs::default()
     };
     let best = |inputs: &JobInputs, runs: usize| {
-        (0..runs)
+        let mut walls: Vec<f64> = (0..runs)
             .map(|_| {
                 let t = Instant::now();
                 run_job(&profile, &material, inputs, threads, &Control::default()).unwrap();
                 t.elapsed().as_secs_f64()
             })
-            .fold(f64::INFINITY, f64::min)
+            .collect();
+        best_and_median(&mut walls).0
     };
     println!(
         "small job (N = 1,000, dx = 10 um, 3 mm sliding, 8 substeps, 3 velocities, quasi-static, thermal and strain off, 1 patch): {:.3} s wall on {threads} threads (best of 5)",
