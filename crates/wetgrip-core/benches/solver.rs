@@ -9,20 +9,20 @@
 
 use std::time::Instant;
 use wetgrip_core::example;
+use wetgrip_core::internals::simd_available;
 use wetgrip_core::internals::ArmTable;
 use wetgrip_core::internals::ChainModel;
 use wetgrip_core::internals::FullSystem;
 use wetgrip_core::internals::Road;
-use wetgrip_core::internals::{simd_available, wide_available};
 use wetgrip_core::internals::{Chain, GenAlpha, RimDrive, StepParams};
 use wetgrip_core::Material;
 use wetgrip_core::{run_job, JobInputs, JobProfile};
 use wetgrip_core::{ChainSettings, Control};
 
 /// The CPU (its name, and family and model, which tell its generation),
-/// the cores, and the code the arm passes run on it: their figures differ
-/// by about two between a CPU with AVX-512 and one with AVX and FMA alone
-/// (README, the thirteenth round).
+/// the cores, whether it has AVX-512 (the figures of the same code differed
+/// by about two between such a CPU and one with AVX and FMA alone: README,
+/// the thirteenth round) and the code the arm passes run on it.
 fn machine() -> String {
     let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
     let field = |name: &str| {
@@ -37,12 +37,14 @@ fn machine() -> String {
         _ => String::new(),
     };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let kernels = if wide_available() {
-        "AVX-512F, eight EREs to a register"
-    } else if simd_available() {
-        "AVX and FMA, four EREs to a register (no AVX-512)"
-    } else {
-        "portable code (no AVX and FMA)"
+    #[cfg(target_arch = "x86_64")]
+    let avx512 = std::arch::is_x86_feature_detected!("avx512f");
+    #[cfg(not(target_arch = "x86_64"))]
+    let avx512 = false;
+    let kernels = match (simd_available(), avx512) {
+        (true, true) => "AVX and FMA, eight EREs to a register (AVX-512 present, not used)",
+        (true, false) => "AVX and FMA, eight EREs to a register (no AVX-512)",
+        (false, _) => "portable code (no AVX and FMA)",
     };
     format!("{cpu}{generation}, {cores} cores; arm passes: {kernels}")
 }

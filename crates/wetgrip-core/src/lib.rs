@@ -92,7 +92,7 @@ pub mod plots {
 /// only: not an API, and free to change with any commit.
 #[doc(hidden)]
 pub mod internals {
-    pub use crate::chain::arm::{simd_available, wide_available};
+    pub use crate::chain::arm::simd_available;
     pub use crate::chain::full::FullSystem;
     pub use crate::chain::helper::Helper;
     pub use crate::chain::integrator::GenAlpha;

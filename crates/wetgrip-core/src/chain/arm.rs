@@ -283,36 +283,6 @@ impl SlowSums {
         }
     }
 
-    /// [`SlowSums::step_avx`] in eight lanes (each lane's row coefficients
-    /// in `k`, broadcast or two rows blended), bitwise its numbers.
-    ///
-    /// # Safety
-    /// The CPU must have AVX-512F, and `pg` must point at eight values.
-    #[cfg(target_arch = "x86_64")]
-    #[inline(always)]
-    pub(crate) unsafe fn step_avx512(
-        &self,
-        (s, half_h): (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d),
-        k: [std::arch::x86_64::__m512d; 6],
-        (u0, u1): (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d),
-        pg: *mut f64,
-        (d, hist): (
-            &mut std::arch::x86_64::__m512d,
-            &mut std::arch::x86_64::__m512d,
-        ),
-    ) {
-        use std::arch::x86_64::*;
-        // SAFETY: passed on from the caller.
-        unsafe {
-            let g0 = _mm512_loadu_pd(pg);
-            *d = _mm512_add_pd(*d, SlowStep::dissipation_avx512(k, s, u0, u1, g0));
-            let g1 = _mm512_add_pd(g0, _mm512_mul_pd(half_h, _mm512_add_pd(u0, u1)));
-            _mm512_storeu_pd(pg, g1);
-            let sb1 = _mm512_mul_pd(s, _mm512_set1_pd(self.b[1]));
-            *hist = _mm512_sub_pd(*hist, _mm512_mul_pd(sb1, g1));
-        }
-    }
-
     /// [`SlowSums::advance`] in four lanes, bitwise its numbers.
     ///
     /// # Safety
@@ -424,36 +394,6 @@ impl SlowStep {
             _mm256_max_pd(_mm256_setzero_pd(), _mm256_mul_pd(s, r))
         }
     }
-
-    /// [`SlowStep::dissipation_avx`] in eight lanes, bitwise its numbers.
-    ///
-    /// # Safety
-    /// The CPU must have AVX-512F.
-    #[cfg(target_arch = "x86_64")]
-    #[inline(always)]
-    pub(crate) unsafe fn dissipation_avx512(
-        k: [std::arch::x86_64::__m512d; 6],
-        s: std::arch::x86_64::__m512d,
-        u0: std::arch::x86_64::__m512d,
-        u1: std::arch::x86_64::__m512d,
-        g0: std::arch::x86_64::__m512d,
-    ) -> std::arch::x86_64::__m512d {
-        use std::arch::x86_64::*;
-        let [k0, k1, k2, k3, k4, k5] = k;
-        // SAFETY: AVX-512F is present (the caller's contract).
-        unsafe {
-            let (a, b, p) = (u0, _mm512_sub_pd(u1, u0), g0);
-            let x = _mm512_fmadd_pd(k3, p, _mm512_fmadd_pd(k1, b, _mm512_mul_pd(k0, a)));
-            let y = _mm512_fmadd_pd(k4, p, _mm512_mul_pd(k2, b));
-            let r = _mm512_fmadd_pd(
-                p,
-                _mm512_mul_pd(k5, p),
-                _mm512_fmadd_pd(b, y, _mm512_mul_pd(a, x)),
-            );
-            // As vmaxpd in AVX: the second operand on NaN and on zeros.
-            _mm512_max_pd(_mm512_setzero_pd(), _mm512_mul_pd(s, r))
-        }
-    }
 }
 
 /// The sums over the fast arms (forces c_i tau_ref_i W) that the step, the
@@ -482,12 +422,11 @@ impl FastLump {
 /// The precision the stateful arms' forces are kept in between steps
 /// (`Chain::f_col`, `Chain::f_link`): single. They were the step's largest
 /// stream in f64 (128 of a column pass's about 276 bytes per column at the
-/// defaults, as much of a link pass's), and the step is bound by
-/// the bytes it moves, not by its arithmetic. Every step computes in f64
-/// from the stored values and rounds each new force once (relative error
-/// at most 2^-24, 6e-8); every sum and history term is made from the
-/// rounded forces, so the state stays consistent with itself (README,
-/// Performance, the eleventh round, measures what it moves).
+/// defaults, as much of a link pass's) when the step was bound by the
+/// bytes it moved (README, Performance, the eleventh round). Since the
+/// fourteenth round the arms are updated in this precision too
+/// ([`ArmCoef`]); every sum and history term is made from the kept
+/// forces, so the state stays consistent with itself.
 pub type ArmForce = f32;
 
 /// The relative error of a force kept as [`ArmForce`] (rounded to
@@ -496,15 +435,37 @@ pub type ArmForce = f32;
 #[cfg(test)]
 pub(crate) const ARM_FORCE_ROUNDING: f64 = ArmForce::EPSILON as f64 / 2.0;
 
+/// What one update in [`ArmCoef`] precision may move an arm's new force f'
+/// from the exact update's, as multiples of |f'| and of the force it
+/// started from, |f|: the update's 4 u |c g s ds| + 3 u |f| (u = 2^-24,
+/// `the_single_precision_update_is_within_its_bound`) with |c g s ds| <=
+/// |f'| + |f| (the tests' bound where they compare a step's forces with
+/// f64 ones).
+#[cfg(test)]
+pub(crate) const ARM_UPDATE_ROUNDING: [f64; 2] =
+    [4.0 * ARM_FORCE_ROUNDING, 7.0 * ARM_FORCE_ROUNDING];
+
+/// gamma_k = k u / (1 - k u) (u = 2^-24): how far a sum of k - 2 terms in
+/// [`ArmCoef`] precision may lie from the exact one, relative to the sum of
+/// the terms' magnitudes, when each term is a product of rounded values
+/// fused into the sum (the tests' bound on the passes' sums).
+#[cfg(test)]
+pub(crate) fn single_sum_bound(k: usize) -> f64 {
+    let ku = k as f64 * ARM_FORCE_ROUNDING;
+    ku / (1.0 - ku)
+}
+
 /// Blocks (columns or links) per group of the arm state's layout: arm i of
 /// eight neighbouring blocks side by side (32 bytes of [`ArmForce`], half
 /// a cache line: the array is not aligned to lines), so the
-/// passes update the eight blocks' arm i in one AVX-512 register, or each
-/// half of them in an AVX one (no sums across lanes, no per-block setup).
+/// passes update the eight blocks' arm i in one AVX register ([`group8`]),
+/// or each half of them in an SSE one ([`group4`]), with no sums across
+/// lanes and no per-block setup.
 pub const GROUP: usize = 8;
 
-/// Blocks per AVX register (four doubles): the passes' partial sums, one
-/// per lane, and the blocks [`group_avx`] updates at once, half a group.
+/// Blocks per AVX register of doubles: the passes' partial sums, one per
+/// lane, their per-block work besides the arms, and the blocks [`group4`]
+/// updates at once, half a group.
 pub const HALF: usize = 4;
 
 /// Where arm `i` of block `j` lies in an arm-state array of `stride` arms
@@ -556,40 +517,71 @@ pub fn state_len(blocks: usize, stride: usize) -> usize {
 }
 
 /// The coefficients of one pass (columns or links) over the stateful arms,
-/// for springs `c_i` at unit strain scale: per arm `[a, c g, db, dc / c]`,
-/// one 32-byte run that a pass transposes into lanes where four blocks
-/// are in different temperature bins (and [`ArmPass::wide`], the same four
-/// times over, which it reads where they share one).
+/// for springs `c_i` at unit strain scale, in the precision the arms are
+/// updated in ([`ArmCoef`]): per arm `[1 - a, a, c g, db, dc / c]`, once
+/// (padded to 32 bytes, which a pass transposes into lanes where four
+/// blocks are in different temperature bins) and eight times over (which
+/// it reads where they share one).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ArmPass {
-    /// Per arm: exp(-dt/tau), c g (N/m), (1 - a)^2 / x, (1 - a^2) / (2 c) (m/N).
-    pub coef: Vec<[f64; 4]>,
-    /// `coef` with each value four times over (a, a, a, a, c g, ...): the
-    /// AVX kernel's operands where four blocks share the row, read from
-    /// memory by the instructions that use them.
-    pub wide: Vec<[f64; 16]>,
+    /// Per arm: 1 - exp(-dt/tau), exp(-dt/tau), c g (N/m), (1 - a)^2 / x,
+    /// (1 - a^2) / (2 c) (m/N), then three zeros.
+    pub coef: Vec<[ArmCoef; 8]>,
+    /// `coef`'s five values each eight times over (1 - a eight times, then
+    /// a, ...): the vector kernels' operands, read from memory by the
+    /// instructions that use them.
+    pub wide: Vec<[ArmCoef; 40]>,
+    /// Per arm exp(-dt/tau) in f64: the history term of a refresh
+    /// ([`ArmPass::dot_a`]).
+    pub a: Vec<f64>,
     /// sum_i c_i phi(x_i) / x_i^2 over the pass's arms and the pure
     /// dampers (not the slow arms: their lump has its own), N/m.
     pub ca_sum: f64,
 }
 
+/// The precision the stateful arms are updated in: single, as they are
+/// kept ([`ArmForce`]). A vector register then holds the arm of eight
+/// blocks, where in f64 it held four: the update's instruction count, which
+/// bounds the passes on a CPU without AVX-512 (README, Performance, the
+/// fourteenth round), falls by a third. Each block's sums (dissipation,
+/// history, a ramp's energy) run over its arms in this precision too, and
+/// the block adds them in f64. The update keeps 1 - a, not a: an arm with
+/// tau >> dt relaxes by 1 - a per step, which a in single precision would
+/// hold to a few bits (`the_single_precision_update_is_within_its_bound`
+/// bounds what it moves).
+pub type ArmCoef = f32;
+
 impl ArmPass {
     /// Folds the step coefficients with springs `c` (N/m, all > 0);
     /// `ca_sum` is sum c da over the arms and the block's pure dampers.
     pub fn new(arms: &[ArmStep], c: &[f64], ca_sum: f64) -> ArmPass {
-        let coef = arms
+        let five = |st: &ArmStep, c: f64| {
+            let dc = if c > 0.0 { st.dc / c } else { 0.0 };
+            // 1 - a from a to f64 rounding: -expm1(ln a) (a = e^-x, so ln a
+            // is -x to the last bit of a, and 1 - a keeps every digit that
+            // single precision holds).
+            let one_minus_a = -st.a.ln().exp_m1();
+            [one_minus_a, st.a, c * st.g, st.db, dc].map(|v| v as ArmCoef)
+        };
+        let coef: Vec<[ArmCoef; 8]> = arms
             .iter()
             .zip(c)
-            .map(|(st, c)| {
-                let dc = if *c > 0.0 { st.dc / c } else { 0.0 };
-                [st.a, c * st.g, st.db, dc]
+            .map(|(st, &c)| {
+                let v = five(st, c);
+                std::array::from_fn(|k| if k < 5 { v[k] } else { 0.0 })
             })
-            .collect::<Vec<_>>();
+            .collect();
         let wide = coef
             .iter()
-            .map(|c| std::array::from_fn(|k| c[k / 4]))
+            .map(|c| std::array::from_fn(|k| c[k / GROUP]))
             .collect();
-        ArmPass { coef, wide, ca_sum }
+        let a = arms.iter().map(|st| st.a).collect();
+        ArmPass {
+            coef,
+            wide,
+            a,
+            ca_sum,
+        }
     }
 
     /// Arms in a block.
@@ -603,8 +595,8 @@ impl ArmPass {
     /// call into libm per arm), in two partial sums.
     pub fn dot_a(&self, f: &[ArmForce], step: usize) -> f64 {
         let mut h = [0.0f64; 2];
-        for (i, co) in self.coef.iter().enumerate() {
-            h[i % 2] += co[0] * f64::from(f[i * step]);
+        for (i, a) in self.a.iter().enumerate() {
+            h[i % 2] += a * f64::from(f[i * step]);
         }
         h[0] + h[1]
     }
@@ -629,9 +621,13 @@ impl ArmPass {
     /// the stored forces (N^2 m/N = J x 2: the energy of the springs the
     /// ramp scaled, for its softening work). `inv_c` is 1 / c_i per arm.
     /// Without `RAMP`, `r` and `inv_c` are not read and the third value is
-    /// 0. Every sum runs arm by arm with `f64::mul_add` (one rounding, as
-    /// the FMA instruction), the order [`group_avx`] keeps in each lane,
-    /// so every machine gives the same numbers.
+    /// 0.
+    ///
+    /// The arms run in [`ArmCoef`] precision: s ds and r rounded to it
+    /// once, then per arm f' = (f + c g (s ds)) - (1 - a) f and the sums,
+    /// each with one rounding per `mul_add` (the FMA instruction), arm by
+    /// arm, the order [`group4`] and [`group8`] keep in each lane, so every
+    /// machine gives the same numbers; the sums are then combined in f64.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn block<const RAMP: bool>(
@@ -642,272 +638,202 @@ impl ArmPass {
         s: f64,
         inv_s: f64,
         r: f64,
-        inv_c: &[f64],
+        inv_c: &[ArmCoef],
     ) -> (f64, f64, f64) {
         let sds = s * ds;
-        let (mut s_db, mut s_dc, mut s_h, mut s_e) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        let (sds1, r1) = (sds as ArmCoef, r as ArmCoef);
+        let zero: ArmCoef = 0.0;
+        let (mut s_db, mut s_dc, mut s_h, mut s_e) = (zero, zero, zero, zero);
         let inv_c = if RAMP { &inv_c[..self.coef.len()] } else { &[] };
-        for (i, &[a, cg, db, dc]) in self.coef.iter().enumerate() {
+        for (i, co) in self.coef.iter().enumerate() {
+            let [oma, a, cg, db, dc, ..] = *co;
             let k = i * step;
-            let stored = f64::from(f[k]);
+            let stored = f[k];
             let fo = if RAMP {
                 s_e = (stored * inv_c[i]).mul_add(stored, s_e);
-                r * stored
+                r1 * stored
             } else {
                 stored
             };
             s_db = db.mul_add(fo, s_db);
             s_dc = (dc * fo).mul_add(fo, s_dc);
-            let new = a.mul_add(fo, cg * sds) as ArmForce;
-            s_h = a.mul_add(f64::from(new), s_h);
+            let new = (-oma).mul_add(fo, cg.mul_add(sds1, fo));
+            s_h = a.mul_add(new, s_h);
             f[k] = new;
         }
         (
-            sds * ds * self.ca_sum + (ds * s_db + inv_s * s_dc),
-            s_h,
-            s_e,
+            sds * ds * self.ca_sum + (ds * f64::from(s_db) + inv_s * f64::from(s_dc)),
+            f64::from(s_h),
+            f64::from(s_e),
         )
     }
 }
 
 /// [`ArmPass::block`] for the four blocks of one half group (`f` from the
 /// first one's first arm, [`half_len`] long, laid out as [`slot`] says:
-/// arm i at `GROUP i`) in the four lanes of AVX registers:
-/// `passes[c]` is block c's row (`SAME`: all four are `passes[0]`, whose
-/// coefficients are then read four times over from `wide`; otherwise each
-/// arm's four runs are transposed into lanes), `ds`, `sds` (s ds),
-/// `inv_s` and `r` per lane, and `inv_c` the portable block's 1 / c_i,
-/// each eight times over ([`group_times`]; `RAMP` only: an operand per arm,
-/// not a broadcast). Returns, per lane, (`ds sum db f + inv_s sum (dc/c)
-/// f^2`, `sum a f'`, `RAMP`: `sum f^2 inv_c`), each lane bitwise the
-/// portable block's sums (the same operations in the same order: the
-/// caller adds `s ds^2 ca`).
+/// arm i at `GROUP i`) in the four lanes of SSE registers: `passes[c]` is
+/// block c's row (`SAME`: all four are `passes[0]`, whose coefficients are
+/// then read from `wide`; otherwise each arm's four runs are transposed
+/// into lanes), `sds` (s ds) and `r` per lane in [`ArmCoef`] precision, and
+/// `inv_c` the portable block's 1 / c_i, each eight times over
+/// ([`group_times`]; `RAMP` only). Returns, per lane, the sums (`sum db
+/// f`, `sum (dc/c) f^2`, `sum a f'`, `RAMP`: `sum f^2 inv_c`) in
+/// [`ArmCoef`] precision, each lane bitwise the portable block's (the same
+/// operations in the same order: the caller combines them in f64 as it
+/// does).
 ///
 /// # Safety
 /// The CPU must have AVX and FMA.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-pub(crate) unsafe fn group_avx<const RAMP: bool, const SAME: bool>(
+pub(crate) unsafe fn group4<const RAMP: bool, const SAME: bool>(
     passes: [&ArmPass; HALF],
     f: &mut [ArmForce],
-    ds: std::arch::x86_64::__m256d,
-    sds: std::arch::x86_64::__m256d,
-    inv_s: std::arch::x86_64::__m256d,
-    r: std::arch::x86_64::__m256d,
-    inv_c: &[f64],
-) -> [std::arch::x86_64::__m256d; 3] {
+    sds: std::arch::x86_64::__m128,
+    r: std::arch::x86_64::__m128,
+    inv_c: &[ArmCoef],
+) -> [std::arch::x86_64::__m128; 4] {
     use std::arch::x86_64::*;
     let arms = passes[0].coef.len();
     // Every row of a table has as many arms in state; the slices are cut
     // to them once, so no index is checked in the loop.
     let f = &mut f[..half_len(arms)];
     let inv_c = if RAMP { &inv_c[..GROUP * arms] } else { &[] };
+    let ahead = PREFETCH_GROUPS * GROUP * arms;
     // SAFETY: AVX and FMA are present (the caller's contract); every load
     // and store is of four values inside the slices above, unaligned.
     unsafe {
         let (mut s_db, mut s_dc, mut s_h, mut s_e) = (
-            _mm256_setzero_pd(),
-            _mm256_setzero_pd(),
-            _mm256_setzero_pd(),
-            _mm256_setzero_pd(),
+            _mm_setzero_ps(),
+            _mm_setzero_ps(),
+            _mm_setzero_ps(),
+            _mm_setzero_ps(),
         );
-        // One arm of the four blocks: its coefficients in lanes, its forces
-        // loaded (and, with a ramp, rescaled), the sums and the new forces.
-        macro_rules! arm {
-            ($i:expr, $coef:expr) => {{
-                let i = $i;
-                let [a, cg, db, dc] = $coef;
-                let p = f.as_mut_ptr().add(GROUP * i);
-                let stored = _mm256_cvtps_pd(_mm_loadu_ps(p));
-                let fo = if RAMP {
-                    let ic = _mm256_loadu_pd(inv_c.as_ptr().add(GROUP * i));
-                    s_e = _mm256_fmadd_pd(_mm256_mul_pd(stored, ic), stored, s_e);
-                    _mm256_mul_pd(r, stored)
-                } else {
-                    stored
-                };
-                s_db = _mm256_fmadd_pd(db, fo, s_db);
-                s_dc = _mm256_fmadd_pd(_mm256_mul_pd(dc, fo), fo, s_dc);
-                // Rounded to the stored precision as `as` rounds (to
-                // nearest), and the sum made of what is stored.
-                let kept = _mm256_cvtpd_ps(_mm256_fmadd_pd(a, fo, _mm256_mul_pd(cg, sds)));
-                s_h = _mm256_fmadd_pd(a, _mm256_cvtps_pd(kept), s_h);
-                _mm_storeu_ps(p, kept);
-            }};
-        }
-        let ahead = PREFETCH_GROUPS * GROUP * arms;
-        if SAME {
-            // The coefficients stored four times over, so each is an operand
-            // read from memory (no broadcast of its own); two arms a round
-            // (their forces 64 bytes, with the other half's: a prefetch
-            // for each 32, as the span may cross a line).
-            // (A macro, not a closure: a closure would not inherit the
-            // caller's target features.)
-            let wide = &passes[0].wide[..arms];
-            macro_rules! coef {
-                ($i:expr) => {{
-                    let w = wide.as_ptr().add($i) as *const f64;
-                    [
-                        _mm256_loadu_pd(w),
-                        _mm256_loadu_pd(w.add(4)),
-                        _mm256_loadu_pd(w.add(8)),
-                        _mm256_loadu_pd(w.add(12)),
-                    ]
-                }};
-            }
-            // Counted in pairs (one induction variable: a loop test of
-            // i + 2 <= arms cost three instructions more per pair).
-            for k in 0..arms / 2 {
-                let i = 2 * k;
-                let p = f.as_ptr().add(GROUP * i);
-                _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
-                _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead + GROUP) as *const i8);
-                arm!(i, coef!(i));
-                arm!(i + 1, coef!(i + 1));
-            }
-            if arms % 2 == 1 {
-                let i = arms - 1;
-                let p = f.as_ptr().add(GROUP * i);
-                _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
-                arm!(i, coef!(i));
-            }
-        } else {
-            let co = passes.map(|p| &p.coef[..arms]);
-            for i in 0..arms {
-                let ld = |c: usize| co[c].as_ptr().add(i) as *const f64;
+        let wide = &passes[0].wide[..if SAME { arms } else { 0 }];
+        let co = passes.map(|p| &p.coef[..if SAME { 0 } else { arms }]);
+        for i in 0..arms {
+            // (No closures over intrinsics: a closure would not inherit the
+            // caller's target features, and each would be a call.)
+            let [oma, a, cg, db, dc] = if SAME {
+                let w = wide.as_ptr().add(i) as *const ArmCoef;
+                [
+                    _mm_loadu_ps(w),
+                    _mm_loadu_ps(w.add(GROUP)),
+                    _mm_loadu_ps(w.add(2 * GROUP)),
+                    _mm_loadu_ps(w.add(3 * GROUP)),
+                    _mm_loadu_ps(w.add(4 * GROUP)),
+                ]
+            } else {
+                // Rows c: [1 - a, a, cg, db] transposed into lanes, dc
+                // gathered.
+                let ld = |c: usize| co[c].as_ptr().add(i) as *const ArmCoef;
                 let q = [
-                    _mm256_loadu_pd(ld(0)),
-                    _mm256_loadu_pd(ld(1)),
-                    _mm256_loadu_pd(ld(2)),
-                    _mm256_loadu_pd(ld(3)),
+                    _mm_loadu_ps(ld(0)),
+                    _mm_loadu_ps(ld(1)),
+                    _mm_loadu_ps(ld(2)),
+                    _mm_loadu_ps(ld(3)),
                 ];
-                // [a0 a1 db0 db1], [cg0 cg1 dc0 dc1], and the same of 2, 3.
-                let (t0, t1) = (
-                    _mm256_unpacklo_pd(q[0], q[1]),
-                    _mm256_unpackhi_pd(q[0], q[1]),
-                );
-                let (t2, t3) = (
-                    _mm256_unpacklo_pd(q[2], q[3]),
-                    _mm256_unpackhi_pd(q[2], q[3]),
-                );
-                let p = f.as_ptr().add(GROUP * i);
-                _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
-                arm!(
-                    i,
-                    [
-                        _mm256_permute2f128_pd::<0x20>(t0, t2),
-                        _mm256_permute2f128_pd::<0x20>(t1, t3),
-                        _mm256_permute2f128_pd::<0x31>(t0, t2),
-                        _mm256_permute2f128_pd::<0x31>(t1, t3),
-                    ]
-                );
-            }
-        }
-        let d = _mm256_add_pd(_mm256_mul_pd(ds, s_db), _mm256_mul_pd(inv_s, s_dc));
-        [d, s_h, s_e]
-    }
-}
-
-/// [`group_avx`] for the eight blocks of one whole group (`f`, `GROUP
-/// arms` long from its first arm) in the eight lanes of AVX-512 registers,
-/// their rows `passes[0]` and, with `TWO`, `passes[1]` in the lanes whose
-/// bit of `second` is set: each coefficient broadcast from its row (and
-/// with `TWO` the two blended), `inv_c` eight times over as there. Returns
-/// what `group_avx` returns, per lane, each lane bitwise the portable
-/// block's sums.
-///
-/// # Safety
-/// The CPU must have AVX-512F.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-pub(crate) unsafe fn group_avx512<const RAMP: bool, const TWO: bool>(
-    passes: [&ArmPass; 2],
-    second: u8,
-    f: &mut [ArmForce],
-    ds: std::arch::x86_64::__m512d,
-    sds: std::arch::x86_64::__m512d,
-    inv_s: std::arch::x86_64::__m512d,
-    r: std::arch::x86_64::__m512d,
-    inv_c: &[f64],
-) -> [std::arch::x86_64::__m512d; 3] {
-    use std::arch::x86_64::*;
-    let arms = passes[0].coef.len();
-    let f = &mut f[..GROUP * arms];
-    let inv_c = if RAMP { &inv_c[..GROUP * arms] } else { &[] };
-    // Every row of a table has as many arms in state.
-    let other = &passes[1].coef[..if TWO { arms } else { 0 }];
-    let ahead = PREFETCH_GROUPS * GROUP * arms;
-    // SAFETY: AVX-512F is present (the caller's contract); every load and
-    // store is of eight values inside the slices above, unaligned.
-    unsafe {
-        let (mut s_db, mut s_dc, mut s_h, mut s_e) = (
-            _mm512_setzero_pd(),
-            _mm512_setzero_pd(),
-            _mm512_setzero_pd(),
-            _mm512_setzero_pd(),
-        );
-        for (i, &[a, cg, db, dc]) in passes[0].coef.iter().enumerate() {
-            // Broadcasts the compiler folds into the instructions' operands
-            // (one row), or the second row's in its lanes.
-            macro_rules! coef {
-                ($x:expr, $k:expr) => {
-                    if TWO {
-                        _mm512_mask_blend_pd(
-                            second,
-                            _mm512_set1_pd($x),
-                            _mm512_set1_pd(other.get_unchecked(i)[$k]),
-                        )
-                    } else {
-                        _mm512_set1_pd($x)
-                    }
-                };
-            }
-            let (a, cg, db, dc) = (coef!(a, 0), coef!(cg, 1), coef!(db, 2), coef!(dc, 3));
+                let (t0, t1) = (_mm_unpacklo_ps(q[0], q[1]), _mm_unpacklo_ps(q[2], q[3]));
+                let (t2, t3) = (_mm_unpackhi_ps(q[0], q[1]), _mm_unpackhi_ps(q[2], q[3]));
+                let dc = _mm_set_ps(co[3][i][4], co[2][i][4], co[1][i][4], co[0][i][4]);
+                [
+                    _mm_movelh_ps(t0, t1),
+                    _mm_movehl_ps(t1, t0),
+                    _mm_movelh_ps(t2, t3),
+                    _mm_movehl_ps(t3, t2),
+                    dc,
+                ]
+            };
             let p = f.as_mut_ptr().add(GROUP * i);
             _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
-            let stored = _mm512_cvtps_pd(_mm256_loadu_ps(p));
+            let stored = _mm_loadu_ps(p);
             let fo = if RAMP {
-                let ic = _mm512_loadu_pd(inv_c.as_ptr().add(GROUP * i));
-                s_e = _mm512_fmadd_pd(_mm512_mul_pd(stored, ic), stored, s_e);
-                _mm512_mul_pd(r, stored)
+                let ic = _mm_loadu_ps(inv_c.as_ptr().add(GROUP * i));
+                s_e = _mm_fmadd_ps(_mm_mul_ps(stored, ic), stored, s_e);
+                _mm_mul_ps(r, stored)
             } else {
                 stored
             };
-            s_db = _mm512_fmadd_pd(db, fo, s_db);
-            s_dc = _mm512_fmadd_pd(_mm512_mul_pd(dc, fo), fo, s_dc);
-            let kept = _mm512_cvtpd_ps(_mm512_fmadd_pd(a, fo, _mm512_mul_pd(cg, sds)));
-            s_h = _mm512_fmadd_pd(a, _mm512_cvtps_pd(kept), s_h);
-            _mm256_storeu_ps(p, kept);
+            s_db = _mm_fmadd_ps(db, fo, s_db);
+            s_dc = _mm_fmadd_ps(_mm_mul_ps(dc, fo), fo, s_dc);
+            let new = _mm_fnmadd_ps(oma, fo, _mm_fmadd_ps(cg, sds, fo));
+            s_h = _mm_fmadd_ps(a, new, s_h);
+            _mm_storeu_ps(p, new);
         }
-        let d = _mm512_add_pd(_mm512_mul_pd(ds, s_db), _mm512_mul_pd(inv_s, s_dc));
-        [d, s_h, s_e]
+        [s_db, s_dc, s_h, s_e]
     }
 }
 
-/// Each value of `x` [`GROUP`] times over, in order: a per-arm array as the
-/// vector kernels read it, one value per lane of a group ([`group_avx`]
-/// reads the first four of each).
-pub(crate) fn group_times(x: &[f64]) -> Vec<f64> {
-    x.iter().flat_map(|&v| [v; GROUP]).collect()
+/// [`group4`] for the eight blocks of one whole group (`f`, `GROUP arms`
+/// long from its first arm), all in the row `pass`, in the eight lanes of
+/// AVX registers: the same arguments and sums, eight lanes wide, each lane
+/// bitwise the portable block's.
+///
+/// # Safety
+/// The CPU must have AVX and FMA.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub(crate) unsafe fn group8<const RAMP: bool>(
+    pass: &ArmPass,
+    f: &mut [ArmForce],
+    sds: std::arch::x86_64::__m256,
+    r: std::arch::x86_64::__m256,
+    inv_c: &[ArmCoef],
+) -> [std::arch::x86_64::__m256; 4] {
+    use std::arch::x86_64::*;
+    let arms = pass.coef.len();
+    let f = &mut f[..GROUP * arms];
+    let inv_c = if RAMP { &inv_c[..GROUP * arms] } else { &[] };
+    let wide = &pass.wide[..arms];
+    let ahead = PREFETCH_GROUPS * GROUP * arms;
+    // SAFETY: AVX and FMA are present (the caller's contract); every load
+    // and store is of eight values inside the slices above, unaligned.
+    unsafe {
+        let (mut s_db, mut s_dc, mut s_h, mut s_e) = (
+            _mm256_setzero_ps(),
+            _mm256_setzero_ps(),
+            _mm256_setzero_ps(),
+            _mm256_setzero_ps(),
+        );
+        for i in 0..arms {
+            let w = wide.as_ptr().add(i) as *const ArmCoef;
+            let [oma, a, cg, db, dc] = [
+                _mm256_loadu_ps(w),
+                _mm256_loadu_ps(w.add(GROUP)),
+                _mm256_loadu_ps(w.add(2 * GROUP)),
+                _mm256_loadu_ps(w.add(3 * GROUP)),
+                _mm256_loadu_ps(w.add(4 * GROUP)),
+            ];
+            let p = f.as_mut_ptr().add(GROUP * i);
+            _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(ahead) as *const i8);
+            let stored = _mm256_loadu_ps(p);
+            let fo = if RAMP {
+                let ic = _mm256_loadu_ps(inv_c.as_ptr().add(GROUP * i));
+                s_e = _mm256_fmadd_ps(_mm256_mul_ps(stored, ic), stored, s_e);
+                _mm256_mul_ps(r, stored)
+            } else {
+                stored
+            };
+            s_db = _mm256_fmadd_ps(db, fo, s_db);
+            s_dc = _mm256_fmadd_ps(_mm256_mul_ps(dc, fo), fo, s_dc);
+            let new = _mm256_fnmadd_ps(oma, fo, _mm256_fmadd_ps(cg, sds, fo));
+            s_h = _mm256_fmadd_ps(a, new, s_h);
+            _mm256_storeu_ps(p, new);
+        }
+        [s_db, s_dc, s_h, s_e]
+    }
 }
 
-/// Whether this CPU runs the AVX-512 kernels too ([`group_avx512`]): AVX-512F
-/// and AVX2 besides AVX and FMA (checked once, then cached by std).
-#[inline]
-pub fn wide_available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        // The AVX-512 code uses AVX2 too (a VM may hide either bit).
-        simd_available()
-            && std::arch::is_x86_feature_detected!("avx2")
-            && std::arch::is_x86_feature_detected!("avx512f")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+/// `x` in [`ArmCoef`] precision (each value rounded to nearest).
+pub(crate) fn single(x: &[f64]) -> Vec<ArmCoef> {
+    x.iter().map(|&v| v as ArmCoef).collect()
+}
+
+/// Each value of `x` [`GROUP`] times over, in order and in [`ArmCoef`]
+/// precision: a per-arm array as the vector kernels read it, one value per
+/// lane of a group ([`group4`] reads the first four of each).
+pub(crate) fn group_times(x: &[f64]) -> Vec<ArmCoef> {
+    x.iter().flat_map(|&v| [v as ArmCoef; GROUP]).collect()
 }
 
 /// Whether this CPU runs the AVX kernel, which needs AVX and FMA (checked

@@ -30,28 +30,13 @@ pub(super) fn simd() -> bool {
     arm::simd_available()
 }
 
-/// Whether the arm passes run their AVX-512 code too, eight blocks to a
-/// register where the eight of a group lie in one or two rows (the tests
-/// can ask for the AVX code alone, to compare the two).
-#[inline]
-pub(super) fn wide() -> bool {
-    #[cfg(test)]
-    if PORTABLE.with(|p| p.get()) || NARROW.with(|p| p.get()) {
-        return false;
-    }
-    arm::wide_available()
-}
-
 #[cfg(test)]
 thread_local! {
     /// Run the step's portable code on this thread (tests only).
     pub(super) static PORTABLE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
-    /// Run the passes' AVX code without their AVX-512 code on this thread
-    /// (tests only).
-    pub(super) static NARROW: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
-    /// The groups of eight the passes' AVX-512 code ran on this thread, in
-    /// one row and in two (tests only: that the code the tests compare ran).
-    pub(super) static EIGHT: std::cell::Cell<[usize; 2]> = const { std::cell::Cell::new([0, 0]) };
+    /// The groups of eight the passes' AVX code ran in one kernel call on
+    /// this thread (tests only: that the code the tests compare ran).
+    pub(super) static EIGHT: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
 }
 
 /// The passes' partial sums added up, in a fixed order.
@@ -84,9 +69,9 @@ pub(super) struct ColumnPass<'a> {
     /// A pending ramp's ratios and softening weights per column.
     pub(super) ramp: Option<(&'a [f64], &'a [f64])>,
     /// 1 / c_i per arm in state (the ramp's energy weights).
-    pub(super) inv_c: &'a [f64],
+    pub(super) inv_c: &'a [arm::ArmCoef],
     /// The same, each eight times over (the AVX code's).
-    pub(super) inv_c_wide: &'a [f64],
+    pub(super) inv_c_wide: &'a [arm::ArmCoef],
     /// Each column's slow-arm integral G, m s.
     pub(super) g: &'a mut [f64],
     /// The slow arms' sums, when the chain lumps any.
@@ -126,11 +111,6 @@ macro_rules! column_variant {
 impl ColumnPass<'_> {
     pub(super) fn run(self) -> ColumnSums {
         #[cfg(target_arch = "x86_64")]
-        if wide() {
-            // SAFETY: AVX-512F, AVX2 and FMA are present.
-            return unsafe { self.run_avx512() };
-        }
-        #[cfg(target_arch = "x86_64")]
         if simd() {
             // SAFETY: AVX and FMA are present.
             return unsafe { self.run_avx() };
@@ -146,21 +126,12 @@ impl ColumnPass<'_> {
         unsafe { column_variant!(self, 1) }
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn run_avx512(self) -> ColumnSums {
-        // SAFETY: this function's features are the kernel's requirement.
-        unsafe { column_variant!(self, 2) }
-    }
-
     /// The kernel of [`column_variant`]'s copy: `SIMD` 0 is the portable
-    /// code, 1 the AVX code, 2 the AVX code with whole groups of one or two
-    /// rows in AVX-512; `RANGE` and `SLOW` say whether `range` and `slow` are set
-    /// (a range set otherwise panics).
+    /// code, 1 the AVX code; `RANGE` and `SLOW` say whether `range` and
+    /// `slow` are set (a range set otherwise panics).
     ///
     /// # Safety
-    /// With `SIMD` 1 the CPU must have AVX and FMA, with 2 AVX-512F, AVX2
-    /// and FMA.
+    /// With `SIMD` 1 the CPU must have AVX and FMA.
     #[inline(always)]
     unsafe fn run_with<const SIMD: u8, const RAMP: bool, const RANGE: bool, const SLOW: bool>(
         mut self,
@@ -216,16 +187,15 @@ impl ColumnPass<'_> {
         #[cfg(target_arch = "x86_64")]
         if SIMD > 0 {
             use std::arch::x86_64::*;
-            // A group of four columns at a time, one column per lane: its
-            // arms (arm i of the four in one register) and the rest of the
-            // update, each lane the operations of the per-column code below
-            // in its order, its partial sums too (bitwise its numbers).
-            // SAFETY: AVX and FMA are present (the caller's contract; with
-            // SIMD 2 AVX-512F and AVX2 too); every load and store is of four
-            // values inside the sliced arrays (j + 4 <= n), or of eight in
-            // the eight-lane step (j + 8 <= n), unaligned.
-            // four_blocks and eight_blocks take each group's forces without
-            // a check.
+            // Columns four at a time, one per lane, their arms eight at a
+            // time where a whole group lies in one bin ([`arm::group8`]),
+            // four otherwise ([`arm::group4`]), and the rest of the update,
+            // each lane the operations of the per-column code below in its
+            // order, its partial sums too (bitwise its numbers).
+            // SAFETY: AVX and FMA are present (the caller's contract); every
+            // load and store is of four values inside the sliced arrays
+            // (j + 4 <= n), unaligned. The arm kernels take each group's
+            // forces without a check.
             assert!(
                 f.len() >= arm::state_len(whole, stride),
                 "the arm state holds every group"
@@ -233,118 +203,91 @@ impl ColumnPass<'_> {
             unsafe {
                 let (vrim, vl0) = (_mm256_set1_pd(rim), _mm256_set1_pd(l0));
                 let (mut vdiss, mut vforce) = (_mm256_setzero_pd(), _mm256_setzero_pd());
-                while start + 4 <= n {
-                    let j = start;
-                    // A whole group in one or two bins: its eight columns in
-                    // the eight lanes of AVX-512 registers, the operations of
-                    // the four-lane code below, and its partial sums' order
-                    // (the group's first four columns, then the others).
-                    let two = if SIMD == 2 && j % GROUP == 0 && j + GROUP <= n {
-                        two_bins(bins, j)
-                    } else {
-                        None
-                    };
-                    if let Some((b0, b1, second)) = two {
-                        let rows = eight_rows(self.table, (&mut bin, &mut row), b0, b1);
-                        #[cfg(test)]
-                        count_eight(second);
-                        let ld = |a: &[f64]| a.as_ptr().add(j);
-                        let u_new = _mm512_add_pd(
-                            _mm512_sub_pd(_mm512_loadu_pd(ld(y_new)), _mm512_set1_pd(rim)),
-                            _mm512_set1_pd(l0),
+                // Columns j..j + 4 before their arms: [u', u' - u, s, 1/s, s du].
+                // (Macros, not closures: a closure would not inherit the
+                // pass's target features.)
+                macro_rules! before {
+                    ($j:expr) => {{
+                        let j = $j;
+                        let u_new = _mm256_add_pd(
+                            _mm256_sub_pd(_mm256_loadu_pd(y_new.as_ptr().add(j)), vrim),
+                            vl0,
                         );
-                        let u_old = _mm512_loadu_pd(ld(u));
-                        let du = _mm512_sub_pd(u_new, u_old);
-                        let s = _mm512_loadu_pd(ld(scale));
-                        let inv_s = _mm512_div_pd(_mm512_set1_pd(1.0), s);
-                        let sds = _mm512_mul_pd(s, du);
-                        let (d, h, [memory, hh], k) = eight_blocks::<RAMP, false>(
-                            Four {
-                                table: self.table,
-                                bins,
-                                f,
-                                stride,
-                                w,
-                                ramp: (ratios, weights),
-                                inv_c_wide: self.inv_c_wide,
-                            },
-                            (rows, second),
+                        let du = _mm256_sub_pd(u_new, _mm256_loadu_pd(u.as_ptr().add(j)));
+                        let s = _mm256_loadu_pd(scale.as_ptr().add(j));
+                        let inv_s = _mm256_div_pd(_mm256_set1_pd(1.0), s);
+                        [u_new, du, s, inv_s, _mm256_mul_pd(s, du)]
+                    }};
+                }
+                // Columns j..j + 4 after their arms (rows, whether all four
+                // share the first, and the arms' sums in f64).
+                macro_rules! after {
+                    ($j:expr, $x:expr, $rows:expr, $same:expr, $sums:expr) => {{
+                        let j = $j;
+                        let [u_new, du, s, inv_s, sds] = $x;
+                        let (d, h, [memory, hh], k) = four_after::<RAMP, false>(
+                            ($rows, $same),
                             j,
                             [du, sds, inv_s, inv_s, sds],
+                            $sums,
+                            (&mut *w, weights),
                             &mut soft,
                         );
                         let mut hist_new =
-                            _mm512_sub_pd(h, _mm512_mul_pd(_mm512_mul_pd(s, memory), u_new));
+                            _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, memory), u_new));
                         let mut d = d;
                         if SLOW {
+                            let u0 = _mm256_loadu_pd(u.as_ptr().add(j));
                             let pg = g.as_mut_ptr().add(j);
-                            sl.step_avx512((s, hh), k, (u_old, u_new), pg, (&mut d, &mut hist_new));
+                            sl.step_avx((s, hh), k, (u0, u_new), pg, (&mut d, &mut hist_new));
                         }
-                        _mm512_storeu_pd(diss_out.as_mut_ptr().add(j), d);
-                        vdiss = add_halves(vdiss, d);
-                        _mm512_storeu_pd(u.as_mut_ptr().add(j), u_new);
+                        _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
+                        vdiss = _mm256_add_pd(vdiss, d);
+                        _mm256_storeu_pd(u.as_mut_ptr().add(j), u_new);
                         if RANGE {
                             let (pl, ph) = (lo.as_mut_ptr().add(j), hi.as_mut_ptr().add(j));
-                            _mm512_storeu_pd(pl, _mm512_min_pd(u_new, _mm512_loadu_pd(pl)));
-                            _mm512_storeu_pd(ph, _mm512_max_pd(u_new, _mm512_loadu_pd(ph)));
+                            _mm256_storeu_pd(pl, _mm256_min_pd(u_new, _mm256_loadu_pd(pl)));
+                            _mm256_storeu_pd(ph, _mm256_max_pd(u_new, _mm256_loadu_pd(ph)));
                         }
                         let hist = history.as_mut_ptr().add(j);
-                        let total = _mm512_add_pd(
-                            _mm512_mul_pd(_mm512_loadu_pd(ld(stiffness)), u_new),
-                            _mm512_loadu_pd(hist),
+                        let total = _mm256_add_pd(
+                            _mm256_mul_pd(_mm256_loadu_pd(stiffness.as_ptr().add(j)), u_new),
+                            _mm256_loadu_pd(hist),
                         );
-                        _mm512_storeu_pd(totals.as_mut_ptr().add(j), total);
-                        vforce = add_halves(vforce, total);
-                        _mm512_storeu_pd(hist, hist_new);
+                        _mm256_storeu_pd(totals.as_mut_ptr().add(j), total);
+                        vforce = _mm256_add_pd(vforce, total);
+                        _mm256_storeu_pd(hist, hist_new);
+                    }};
+                }
+                while start + 4 <= n {
+                    let j = start;
+                    if j % GROUP == 0
+                        && j + GROUP <= n
+                        && one_bin(self.table, bins, j, (&mut bin, &mut row))
+                    {
+                        let (x0, x1) = (before!(j), before!(j + HALF));
+                        let sums = eight_arms::<RAMP>(
+                            &row.column,
+                            (&mut *f, stride, j),
+                            (x0[4], x1[4]),
+                            ratios,
+                            self.inv_c_wide,
+                        );
+                        after!(j, x0, [row; 4], true, sums[0]);
+                        after!(j + HALF, x1, [row; 4], true, sums[1]);
                         start += GROUP;
                         continue;
                     }
-                    let u_new = _mm256_add_pd(
-                        _mm256_sub_pd(_mm256_loadu_pd(y_new.as_ptr().add(j)), vrim),
-                        vl0,
+                    let x = before!(j);
+                    let (rows, same) = four_rows(self.table, bins, (&mut bin, &mut row), j);
+                    let sums = four_arms::<RAMP>(
+                        (rows, same),
+                        (&mut *f, stride, j),
+                        x[4],
+                        ratios,
+                        self.inv_c_wide,
                     );
-                    let du = _mm256_sub_pd(u_new, _mm256_loadu_pd(u.as_ptr().add(j)));
-                    let s = _mm256_loadu_pd(scale.as_ptr().add(j));
-                    let inv_s = _mm256_div_pd(_mm256_set1_pd(1.0), s);
-                    let sds = _mm256_mul_pd(s, du);
-                    let (d, h, [memory, hh], k) = four_blocks::<RAMP, false>(
-                        Four {
-                            table: self.table,
-                            bins,
-                            f,
-                            stride,
-                            w,
-                            ramp: (ratios, weights),
-                            inv_c_wide: self.inv_c_wide,
-                        },
-                        (&mut bin, &mut row),
-                        j,
-                        [du, sds, inv_s, inv_s, sds],
-                        &mut soft,
-                    );
-                    let mut hist_new =
-                        _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, memory), u_new));
-                    let mut d = d;
-                    if SLOW {
-                        let (u0, pg) = (_mm256_loadu_pd(u.as_ptr().add(j)), g.as_mut_ptr().add(j));
-                        sl.step_avx((s, hh), k, (u0, u_new), pg, (&mut d, &mut hist_new));
-                    }
-                    _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
-                    vdiss = _mm256_add_pd(vdiss, d);
-                    _mm256_storeu_pd(u.as_mut_ptr().add(j), u_new);
-                    if RANGE {
-                        let (pl, ph) = (lo.as_mut_ptr().add(j), hi.as_mut_ptr().add(j));
-                        _mm256_storeu_pd(pl, _mm256_min_pd(u_new, _mm256_loadu_pd(pl)));
-                        _mm256_storeu_pd(ph, _mm256_max_pd(u_new, _mm256_loadu_pd(ph)));
-                    }
-                    let hist = history.as_mut_ptr().add(j);
-                    let total = _mm256_add_pd(
-                        _mm256_mul_pd(_mm256_loadu_pd(stiffness.as_ptr().add(j)), u_new),
-                        _mm256_loadu_pd(hist),
-                    );
-                    _mm256_storeu_pd(totals.as_mut_ptr().add(j), total);
-                    vforce = _mm256_add_pd(vforce, total);
-                    _mm256_storeu_pd(hist, hist_new);
+                    after!(j, x, rows, same, sums);
                     start += 4;
                 }
                 (diss, force) = (lanes_of!(vdiss), lanes_of!(vforce));
@@ -429,9 +372,9 @@ pub(super) struct LinkPass<'a> {
     /// A pending ramp's ratios and softening weights per link.
     pub(super) ramp: Option<(&'a [f64], &'a [f64])>,
     /// 1 / c_i per arm in state of the column springs (the ramp's energy weights).
-    pub(super) inv_c: &'a [f64],
+    pub(super) inv_c: &'a [arm::ArmCoef],
     /// The same, each eight times over (the AVX code's).
-    pub(super) inv_c_wide: &'a [f64],
+    pub(super) inv_c_wide: &'a [arm::ArmCoef],
     /// Each link's slow-arm integral G, m s.
     pub(super) g: &'a mut [f64],
     /// The slow arms' sums of the link springs, when the chain lumps any.
@@ -460,11 +403,6 @@ impl LinkPass<'_> {
             return (0.0, 0.0);
         }
         #[cfg(target_arch = "x86_64")]
-        if wide() {
-            // SAFETY: AVX-512F, AVX2 and FMA are present.
-            return unsafe { self.run_avx512() };
-        }
-        #[cfg(target_arch = "x86_64")]
         if simd() {
             // SAFETY: AVX and FMA are present.
             return unsafe { self.run_avx() };
@@ -478,13 +416,6 @@ impl LinkPass<'_> {
     unsafe fn run_avx(self) -> (f64, f64) {
         // SAFETY: this function's features are the kernel's requirement.
         unsafe { link_variant!(self, 1) }
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn run_avx512(self) -> (f64, f64) {
-        // SAFETY: this function's features are the kernel's requirement.
-        unsafe { link_variant!(self, 2) }
     }
 
     /// The kernel of [`link_variant`]'s copy: `SIMD` as the column pass's,
@@ -529,14 +460,11 @@ impl LinkPass<'_> {
         #[cfg(target_arch = "x86_64")]
         if SIMD > 0 {
             use std::arch::x86_64::*;
-            // Four links at a time, as the column pass does (and eight).
-            // SAFETY: AVX and FMA are present (the caller's contract; with
-            // SIMD 2 AVX-512F and AVX2 too); every load and store is of four
-            // values inside the sliced arrays (j + 4 <= nl, and y, y_new
-            // have nl + 1), or of eight (j + 8 <= nl, y and y_new read up
-            // to j + 9 <= nl + 1), unaligned.
-            // four_blocks and eight_blocks take each group's forces without
-            // a check.
+            // Links as the column pass takes its columns.
+            // SAFETY: AVX and FMA are present (the caller's contract); every
+            // load and store is of four values inside the sliced arrays
+            // (j + 4 <= nl, and y, y_new have nl + 1), unaligned. The arm
+            // kernels take each group's forces without a check.
             assert!(
                 f.len() >= arm::state_len(whole, stride),
                 "the arm state holds every group"
@@ -544,97 +472,86 @@ impl LinkPass<'_> {
             unsafe {
                 let (vratio, vinv_ratio) = (_mm256_set1_pd(ratio), _mm256_set1_pd(inv_ratio));
                 let mut vdiss = _mm256_setzero_pd();
-                while start + 4 <= nl {
-                    let j = start;
-                    let at = |a: &[f64], k: usize| a.as_ptr().add(k);
-                    let two = if SIMD == 2 && j % GROUP == 0 && j + GROUP <= nl {
-                        two_bins(bins, j)
-                    } else {
-                        None
-                    };
-                    if let Some((b0, b1, second)) = two {
-                        let rows = eight_rows(self.table, (&mut bin, &mut row), b0, b1);
-                        #[cfg(test)]
-                        count_eight(second);
-                        // (A macro, not a closure: a closure would not
-                        // inherit the pass's target features.)
-                        macro_rules! ld {
-                            ($a:expr, $k:expr) => {
-                                _mm512_loadu_pd(at($a, $k))
-                            };
-                        }
-                        let d_old = _mm512_sub_pd(ld!(y, j + 1), ld!(y, j));
-                        let d_new = _mm512_sub_pd(ld!(y_new, j + 1), ld!(y_new, j));
-                        let s = ld!(scale, j);
-                        let inv_s = _mm512_div_pd(_mm512_set1_pd(1.0), s);
-                        let dd = _mm512_sub_pd(d_new, d_old);
-                        let sds = _mm512_mul_pd(_mm512_mul_pd(s, _mm512_set1_pd(ratio)), dd);
-                        let inv_k = _mm512_mul_pd(inv_s, _mm512_set1_pd(inv_ratio));
-                        let (d, h, [memory, hh], k) = eight_blocks::<RAMP, true>(
-                            Four {
-                                table: self.table,
-                                bins,
-                                f,
-                                stride,
-                                w,
-                                ramp: (ratios, weights),
-                                inv_c_wide: self.inv_c_wide,
-                            },
-                            (rows, second),
+                let at = |a: &[f64], k: usize| a.as_ptr().add(k);
+                // Links j..j + 4 before their arms: [d_old, d_new, s, 1/s,
+                // the kernel's s ds: s ratio (d_new - d_old)].
+                macro_rules! before {
+                    ($j:expr) => {{
+                        let j = $j;
+                        let d_old =
+                            _mm256_sub_pd(_mm256_loadu_pd(at(y, j + 1)), _mm256_loadu_pd(at(y, j)));
+                        let d_new = _mm256_sub_pd(
+                            _mm256_loadu_pd(at(y_new, j + 1)),
+                            _mm256_loadu_pd(at(y_new, j)),
+                        );
+                        let s = _mm256_loadu_pd(at(scale, j));
+                        let inv_s = _mm256_div_pd(_mm256_set1_pd(1.0), s);
+                        let dd = _mm256_sub_pd(d_new, d_old);
+                        [
+                            d_old,
+                            d_new,
+                            s,
+                            inv_s,
+                            _mm256_mul_pd(_mm256_mul_pd(s, vratio), dd),
+                        ]
+                    }};
+                }
+                macro_rules! after {
+                    ($j:expr, $x:expr, $rows:expr, $same:expr, $sums:expr) => {{
+                        let j = $j;
+                        let [d_old, d_new, s, inv_s, sds] = $x;
+                        let dd = _mm256_sub_pd(d_new, d_old);
+                        // The kernel's inverse scale is inv_s / ratio.
+                        let inv_k = _mm256_mul_pd(inv_s, vinv_ratio);
+                        let (d, h, [memory, hh], k) = four_after::<RAMP, true>(
+                            ($rows, $same),
                             j,
-                            [dd, sds, inv_k, inv_s, _mm512_mul_pd(s, dd)],
+                            [dd, sds, inv_k, inv_s, _mm256_mul_pd(s, dd)],
+                            $sums,
+                            (&mut *w, weights),
                             &mut soft,
                         );
                         let mut hist_new =
-                            _mm512_sub_pd(h, _mm512_mul_pd(_mm512_mul_pd(s, memory), d_new));
+                            _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, memory), d_new));
                         let mut d = d;
                         if SLOW {
                             let pg = g.as_mut_ptr().add(j);
-                            sl.step_avx512((s, hh), k, (d_old, d_new), pg, (&mut d, &mut hist_new));
+                            sl.step_avx((s, hh), k, (d_old, d_new), pg, (&mut d, &mut hist_new));
                         }
-                        _mm512_storeu_pd(diss_out.as_mut_ptr().add(j), d);
-                        vdiss = add_halves(vdiss, d);
-                        _mm512_storeu_pd(history.as_mut_ptr().add(j), hist_new);
+                        _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
+                        vdiss = _mm256_add_pd(vdiss, d);
+                        _mm256_storeu_pd(history.as_mut_ptr().add(j), hist_new);
+                    }};
+                }
+                while start + 4 <= nl {
+                    let j = start;
+                    if j % GROUP == 0
+                        && j + GROUP <= nl
+                        && one_bin(self.table, bins, j, (&mut bin, &mut row))
+                    {
+                        let (x0, x1) = (before!(j), before!(j + HALF));
+                        let sums = eight_arms::<RAMP>(
+                            &row.column,
+                            (&mut *f, stride, j),
+                            (x0[4], x1[4]),
+                            ratios,
+                            self.inv_c_wide,
+                        );
+                        after!(j, x0, [row; 4], true, sums[0]);
+                        after!(j + HALF, x1, [row; 4], true, sums[1]);
                         start += GROUP;
                         continue;
                     }
-                    let d_old =
-                        _mm256_sub_pd(_mm256_loadu_pd(at(y, j + 1)), _mm256_loadu_pd(at(y, j)));
-                    let d_new = _mm256_sub_pd(
-                        _mm256_loadu_pd(at(y_new, j + 1)),
-                        _mm256_loadu_pd(at(y_new, j)),
+                    let x = before!(j);
+                    let (rows, same) = four_rows(self.table, bins, (&mut bin, &mut row), j);
+                    let sums = four_arms::<RAMP>(
+                        (rows, same),
+                        (&mut *f, stride, j),
+                        x[4],
+                        ratios,
+                        self.inv_c_wide,
                     );
-                    let s = _mm256_loadu_pd(at(scale, j));
-                    let inv_s = _mm256_div_pd(_mm256_set1_pd(1.0), s);
-                    let dd = _mm256_sub_pd(d_new, d_old);
-                    // The kernel's scale is s ratio, its inverse inv_s / ratio.
-                    let sds = _mm256_mul_pd(_mm256_mul_pd(s, vratio), dd);
-                    let inv_k = _mm256_mul_pd(inv_s, vinv_ratio);
-                    let (d, h, [memory, hh], k) = four_blocks::<RAMP, true>(
-                        Four {
-                            table: self.table,
-                            bins,
-                            f,
-                            stride,
-                            w,
-                            ramp: (ratios, weights),
-                            inv_c_wide: self.inv_c_wide,
-                        },
-                        (&mut bin, &mut row),
-                        j,
-                        [dd, sds, inv_k, inv_s, _mm256_mul_pd(s, dd)],
-                        &mut soft,
-                    );
-                    let mut hist_new =
-                        _mm256_sub_pd(h, _mm256_mul_pd(_mm256_mul_pd(s, memory), d_new));
-                    let mut d = d;
-                    if SLOW {
-                        let pg = g.as_mut_ptr().add(j);
-                        sl.step_avx((s, hh), k, (d_old, d_new), pg, (&mut d, &mut hist_new));
-                    }
-                    _mm256_storeu_pd(diss_out.as_mut_ptr().add(j), d);
-                    vdiss = _mm256_add_pd(vdiss, d);
-                    _mm256_storeu_pd(history.as_mut_ptr().add(j), hist_new);
+                    after!(j, x, rows, same, sums);
                     start += 4;
                 }
                 diss = lanes_of!(vdiss);
@@ -684,45 +601,212 @@ impl LinkPass<'_> {
     }
 }
 
-/// What [`four_blocks`] and [`eight_blocks`] read and write besides the
-/// blocks' lanes.
-#[cfg(target_arch = "x86_64")]
-struct Four<'a, 't> {
-    table: &'t ArmTable,
-    bins: &'a [u32],
-    f: &'a mut [arm::ArmForce],
-    stride: usize,
-    w: &'a mut [f64],
-    /// A pending ramp's ratios and softening weights (`RAMP` only).
-    ramp: (&'a [f64], &'a [f64]),
-    /// 1 / c_i per arm in state, each eight times over.
-    inv_c_wide: &'a [f64],
-}
-
-/// The group of blocks j..j + 4 (j a multiple of four) of the column pass
-/// (`LINK` false) or the link pass, in four lanes: the four blocks' arms
-/// ([`arm::group_avx`], their coefficients read four times over where the
-/// four share a row, as they mostly do, transposed where they do not), then the
-/// lumped fast arms, each lane the per-block code's operations in its
-/// order. `x` is [ds, the kernel's s ds, its 1/s, the block's 1/s, the
-/// block's s ds] per lane (a link's kernel runs at its scale times
-/// `link_ratio`). The row cache `(bin, row)` is the pass's. Returns
-/// (dissipation J, history sum a f' N, [the rows' history coefficients of
-/// the new stretch N/m, their half reduced steps s], their slow arms'
-/// [`SlowStep`](super::arm::SlowStep) coefficients) per lane; adds the
-/// ramp's softening to `soft` block by block, and stores the new fast
-/// factors.
+/// Whether blocks j..j + 8 (a whole group) all lie in one temperature bin,
+/// from two compares of the eight in registers; if so the row cache
+/// `(bin, row)` is left at it.
 ///
 /// # Safety
-/// The CPU must have AVX and FMA, and blocks j..j + 4 must be in the
-/// arrays (their forces in `f`, which is not checked here).
+/// The CPU must have AVX, and `bins` must hold j + 8 values.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
-    b: Four<'_, 't>,
+unsafe fn one_bin<'t>(
+    table: &'t ArmTable,
+    bins: &[u32],
+    j: usize,
+    (bin, row): (&mut u32, &mut &'t super::arm::ArmRow),
+) -> bool {
+    use std::arch::x86_64::*;
+    debug_assert!(j + GROUP <= bins.len());
+    // SAFETY: passed on from the caller.
+    unsafe {
+        let b0 = *bins.get_unchecked(j);
+        let first = _mm_set1_epi32(b0 as i32);
+        let p = bins.as_ptr().add(j) as *const __m128i;
+        let eq = _mm_and_si128(
+            _mm_cmpeq_epi32(_mm_loadu_si128(p), first),
+            _mm_cmpeq_epi32(_mm_loadu_si128(p.add(1)), first),
+        );
+        if _mm_movemask_epi8(eq) != 0xFFFF {
+            return false;
+        }
+        if b0 != *bin {
+            *bin = b0;
+            *row = table.row(b0);
+        }
+        true
+    }
+}
+
+/// The rows of blocks j..j + 4 (j a multiple of four) and whether all
+/// four share the first, through the pass's row cache `(bin, row)`.
+///
+/// # Safety
+/// The CPU must have AVX, and `bins` must hold j + 4 values.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn four_rows<'t>(
+    table: &'t ArmTable,
+    bins: &[u32],
     (bin, row): (&mut u32, &mut &'t super::arm::ArmRow),
     j: usize,
+) -> ([&'t super::arm::ArmRow; 4], bool) {
+    use std::arch::x86_64::*;
+    // SAFETY: passed on from the caller.
+    unsafe {
+        // Most groups lie in the last group's bin: one compare of the four
+        // in a register.
+        let in_bin = _mm_movemask_epi8(_mm_cmpeq_epi32(
+            _mm_loadu_si128(bins.as_ptr().add(j) as *const __m128i),
+            _mm_set1_epi32(*bin as i32),
+        )) == 0xFFFF;
+        if in_bin {
+            return ([*row; 4], true);
+        }
+        let mut rows = [*row; 4];
+        for (c, r) in rows.iter_mut().enumerate() {
+            let b = *bins.get_unchecked(j + c);
+            if b != *bin {
+                *bin = b;
+                *row = table.row(b);
+            }
+            *r = *row;
+        }
+        let same = std::ptr::eq(rows[0], rows[1])
+            && std::ptr::eq(rows[0], rows[2])
+            && std::ptr::eq(rows[0], rows[3]);
+        (rows, same)
+    }
+}
+
+/// The arms of blocks j..j + 4 ([`arm::group4`], in `rows`, `same` if all
+/// four are the first), the kernel's s ds `sds` per lane and the ramp's
+/// `ratios` (`RAMP` only): the kernel's sums per lane in f64.
+///
+/// # Safety
+/// The CPU must have AVX and FMA, and blocks j..j + 4 must be in the arrays
+/// (their forces in `f`, which is not checked here).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn four_arms<const RAMP: bool>(
+    (rows, same): ([&super::arm::ArmRow; 4], bool),
+    (f, stride, j): (&mut [arm::ArmForce], usize, usize),
+    sds: std::arch::x86_64::__m256d,
+    ratios: &[f64],
+    inv_c_wide: &[arm::ArmCoef],
+) -> [std::arch::x86_64::__m256d; 4] {
+    use std::arch::x86_64::*;
+    // SAFETY: passed on from the caller.
+    unsafe {
+        let r = if RAMP {
+            _mm256_cvtpd_ps(_mm256_loadu_pd(ratios.as_ptr().add(j)))
+        } else {
+            _mm_set1_ps(1.0)
+        };
+        let group = std::slice::from_raw_parts_mut(
+            f.as_mut_ptr().add(arm::block_at(stride, j)),
+            arm::half_len(stride),
+        );
+        let passes = rows.map(|r| &r.column);
+        let sds = _mm256_cvtpd_ps(sds);
+        let sums = if same {
+            arm::group4::<RAMP, true>(passes, group, sds, r, inv_c_wide)
+        } else {
+            arm::group4::<RAMP, false>(passes, group, sds, r, inv_c_wide)
+        };
+        // (Not `map`: a closure would not inherit the target features.)
+        let [a, b, c, d] = sums;
+        [
+            _mm256_cvtps_pd(a),
+            _mm256_cvtps_pd(b),
+            _mm256_cvtps_pd(c),
+            _mm256_cvtps_pd(d),
+        ]
+    }
+}
+
+/// The arms of the whole group of blocks j..j + 8 in one row `pass`
+/// ([`arm::group8`]), the kernel's s ds of its two halves `sds` and the
+/// ramp's `ratios` (`RAMP` only): the kernel's sums per lane in f64, of the
+/// first half and of the second.
+///
+/// # Safety
+/// The CPU must have AVX and FMA, and blocks j..j + 8 must be in the arrays
+/// (their forces in `f`, which is not checked here).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn eight_arms<const RAMP: bool>(
+    pass: &arm::ArmPass,
+    (f, stride, j): (&mut [arm::ArmForce], usize, usize),
+    sds: (std::arch::x86_64::__m256d, std::arch::x86_64::__m256d),
+    ratios: &[f64],
+    inv_c_wide: &[arm::ArmCoef],
+) -> [[std::arch::x86_64::__m256d; 4]; 2] {
+    use std::arch::x86_64::*;
+    // SAFETY: passed on from the caller.
+    unsafe {
+        #[cfg(test)]
+        EIGHT.with(|e| e.set(e.get() + 1));
+        // (Macros, not closures: a closure would not inherit the target
+        // features.)
+        macro_rules! narrow {
+            ($lo:expr, $hi:expr) => {
+                _mm256_set_m128(_mm256_cvtpd_ps($hi), _mm256_cvtpd_ps($lo))
+            };
+        }
+        macro_rules! halves {
+            ($x:expr) => {{
+                let x = $x;
+                (
+                    _mm256_cvtps_pd(_mm256_castps256_ps128(x)),
+                    _mm256_cvtps_pd(_mm256_extractf128_ps::<1>(x)),
+                )
+            }};
+        }
+        let r = if RAMP {
+            let p = ratios.as_ptr().add(j);
+            narrow!(_mm256_loadu_pd(p), _mm256_loadu_pd(p.add(HALF)))
+        } else {
+            _mm256_set1_ps(1.0)
+        };
+        let group = std::slice::from_raw_parts_mut(
+            f.as_mut_ptr().add(arm::block_at(stride, j)),
+            GROUP * stride,
+        );
+        let sums = arm::group8::<RAMP>(pass, group, narrow!(sds.0, sds.1), r, inv_c_wide);
+        let (db, dc, h, e) = (
+            halves!(sums[0]),
+            halves!(sums[1]),
+            halves!(sums[2]),
+            halves!(sums[3]),
+        );
+        [[db.0, dc.0, h.0, e.0], [db.1, dc.1, h.1, e.1]]
+    }
+}
+
+/// Blocks j..j + 4 of the column pass (`LINK` false) or the link pass
+/// after their arms: the arms' `sums` per lane (sum db f, sum (dc/c) f^2,
+/// sum a f', a ramp's sum f^2 inv_c, in f64) combined as the per-block code
+/// combines them, and the lumped fast arms, each lane the per-block code's
+/// operations in its order; `rows` are the four blocks' rows (`same` if
+/// all are the first). `x` is [ds, the kernel's s ds, its 1/s, the block's
+/// 1/s, the block's s ds] per lane (a link's kernel runs at its scale
+/// times `link_ratio`). Returns (dissipation J, history sum a f' N, [the
+/// rows' history coefficients of the new stretch N/m, their half reduced
+/// steps s], their slow arms' [`SlowStep`](super::arm::SlowStep)
+/// coefficients) per lane; adds the ramp's softening (`weights`) to `soft`
+/// block by block, and stores the new fast factors in `w`.
+///
+/// # Safety
+/// The CPU must have AVX and FMA, and blocks j..j + 4 must be in `w` and
+/// `weights` (`RAMP`).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn four_after<const RAMP: bool, const LINK: bool>(
+    (rows, same): ([&super::arm::ArmRow; 4], bool),
+    j: usize,
     x: [std::arch::x86_64::__m256d; 5],
+    sums: [std::arch::x86_64::__m256d; 4],
+    (w, weights): (&mut [f64], &[f64]),
     soft: &mut f64,
 ) -> (
     std::arch::x86_64::__m256d,
@@ -732,46 +816,9 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
 ) {
     use std::arch::x86_64::*;
     let [ds, sds, inv_k, inv_s, s_ds] = x;
+    let [s_db, s_dc, s_h, s_e] = sums;
     // SAFETY: passed on from the caller.
     unsafe {
-        let mut rows = [*row; 4];
-        // Most groups lie in the last group's bin: one compare of the four
-        // in a register (the four u32 are in `bins`: j + 4 <= its length).
-        let in_bin = _mm_movemask_epi8(_mm_cmpeq_epi32(
-            _mm_loadu_si128(b.bins.as_ptr().add(j) as *const __m128i),
-            _mm_set1_epi32(*bin as i32),
-        )) == 0xFFFF;
-        let same = if in_bin {
-            true
-        } else {
-            let four = &b.bins[j..j + 4];
-            for c in 0..4 {
-                if four[c] != *bin {
-                    *bin = four[c];
-                    *row = b.table.row(*bin);
-                }
-                rows[c] = *row;
-            }
-            std::ptr::eq(rows[0], rows[1])
-                && std::ptr::eq(rows[0], rows[2])
-                && std::ptr::eq(rows[0], rows[3])
-        };
-        let r = if RAMP {
-            _mm256_loadu_pd(b.ramp.0.as_ptr().add(j))
-        } else {
-            _mm256_set1_pd(1.0)
-        };
-        // The caller checked that every group's forces are in `f`.
-        let group = std::slice::from_raw_parts_mut(
-            b.f.as_mut_ptr().add(arm::block_at(b.stride, j)),
-            arm::half_len(b.stride),
-        );
-        let passes = rows.map(|r| &r.column);
-        let [kd, kh, ke] = if same {
-            arm::group_avx::<RAMP, true>(passes, group, ds, sds, inv_k, r, b.inv_c_wide)
-        } else {
-            arm::group_avx::<RAMP, false>(passes, group, ds, sds, inv_k, r, b.inv_c_wide)
-        };
         // Each row's scalars in its lane, built in registers (scalar stores
         // read back as one vector would wait for the stores to retire); one
         // broadcast where the four blocks share their row.
@@ -820,14 +867,13 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
         } else {
             slow_lanes!(column_slow)
         };
-        // The kernel's s ds^2 sum c da + the arms' sums.
+        // s ds^2 sum c da + (ds sum db f + (1/s) sum (dc/c) f^2).
+        let kd = _mm256_add_pd(_mm256_mul_pd(ds, s_db), _mm256_mul_pd(inv_k, s_dc));
         let d = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(sds, ds), ca), kd);
-        let h = kh;
         if RAMP {
             // The four products in one multiply (each rounds as the
             // per-block one), added to the sum block by block in order.
-            // The weights hold blocks j..j + 4 (the caller's contract).
-            let we = _mm256_mul_pd(_mm256_loadu_pd(b.ramp.1.as_ptr().add(j)), ke);
+            let we = _mm256_mul_pd(_mm256_loadu_pd(weights.as_ptr().add(j)), s_e);
             let (lo, hi) = (_mm256_castpd256_pd128(we), _mm256_extractf128_pd::<1>(we));
             let mut acc = _mm_set_sd(*soft);
             acc = _mm_add_sd(acc, lo);
@@ -837,7 +883,7 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
             *soft = _mm_cvtsd_f64(acc);
         }
         // The fast arms: old forces c_i tau_i W, new ones c_i tau_i W'.
-        let pw = b.w.as_mut_ptr().add(j);
+        let pw = w.as_mut_ptr().add(j);
         let w_old = _mm256_loadu_pd(pw);
         let fast_d = _mm256_add_pd(
             _mm256_mul_pd(_mm256_mul_pd(ds, w_old), q_db),
@@ -845,210 +891,6 @@ unsafe fn four_blocks<'t, const RAMP: bool, const LINK: bool>(
         );
         let w_new = _mm256_mul_pd(rate, s_ds);
         _mm256_storeu_pd(pw, w_new);
-        (_mm256_add_pd(d, fast_d), h, [memory, half_h], slow)
-    }
-}
-
-/// The temperature bins of blocks j..j + 8 when there are at most two:
-/// the first block's, the other one (the first's again if none) and the
-/// lanes in it (bit l for block j + l), from two compares of the eight in
-/// a register; `None` for three or more (the four-lane code takes them).
-///
-/// # Safety
-/// The CPU must have AVX2, and `bins` must hold j + 8 values.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-unsafe fn two_bins(bins: &[u32], j: usize) -> Option<(u32, u32, u8)> {
-    use std::arch::x86_64::*;
-    debug_assert!(j + GROUP <= bins.len());
-    // SAFETY: passed on from the caller.
-    unsafe {
-        let eight = _mm256_loadu_si256(bins.as_ptr().add(j) as *const __m256i);
-        // (A macro, not a closure: a closure would not inherit the
-        // caller's target features.)
-        macro_rules! lanes {
-            ($b:expr) => {{
-                let eq = _mm256_cmpeq_epi32(eight, _mm256_set1_epi32($b as i32));
-                _mm256_movemask_ps(_mm256_castsi256_ps(eq)) as u8
-            }};
-        }
-        let b0 = *bins.get_unchecked(j);
-        let first = lanes!(b0);
-        if first == 0xFF {
-            return Some((b0, b0, 0));
-        }
-        let b1 = *bins.get_unchecked(j + (!first).trailing_zeros() as usize);
-        let second = lanes!(b1);
-        (first | second == 0xFF).then_some((b0, b1, second))
-    }
-}
-
-/// The rows of bins `b0` and `b1` (the pass's row cache `(bin, row)`
-/// serving the first, then left at the second: the next group's most
-/// likely bin).
-#[inline(always)]
-fn eight_rows<'t>(
-    table: &'t ArmTable,
-    (bin, row): (&mut u32, &mut &'t super::arm::ArmRow),
-    b0: u32,
-    b1: u32,
-) -> [&'t super::arm::ArmRow; 2] {
-    if b0 != *bin {
-        *bin = b0;
-        *row = table.row(b0);
-    }
-    let first = *row;
-    if b1 != b0 {
-        *bin = b1;
-        *row = table.row(b1);
-    }
-    [first, *row]
-}
-
-/// Counts a group of eight the AVX-512 code ran, in one row (`second`
-/// 0) or in two, in [`EIGHT`] (tests only).
-#[cfg(test)]
-fn count_eight(second: u8) {
-    EIGHT.with(|e| {
-        let mut c = e.get();
-        c[usize::from(second != 0)] += 1;
-        e.set(c);
-    });
-}
-
-/// `acc` plus the first four lanes of `x`, then plus its last four: the
-/// four-lane partial sums of a whole group in the order the four-lane code
-/// adds its two halves.
-///
-/// # Safety
-/// The CPU must have AVX-512F.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-unsafe fn add_halves(
-    acc: std::arch::x86_64::__m256d,
-    x: std::arch::x86_64::__m512d,
-) -> std::arch::x86_64::__m256d {
-    use std::arch::x86_64::*;
-    // SAFETY: passed on from the caller.
-    unsafe {
-        let lo = _mm512_castpd512_pd256(x);
-        let hi = _mm512_extractf64x4_pd::<1>(x);
-        _mm256_add_pd(_mm256_add_pd(acc, lo), hi)
-    }
-}
-
-/// [`four_blocks`] for the eight blocks j..j + 8 of one whole group (j a
-/// multiple of eight) in the eight lanes of AVX-512 registers
-/// ([`arm::group_avx512`]), their rows `rows[0]` and `rows[1]` in the
-/// lanes whose bit of `second` is set, each lane the per-block code's
-/// operations in its order: the same arguments and results, eight lanes
-/// wide (the row cache is the caller's; the ramp's eight products are
-/// added to `soft` block by block).
-///
-/// # Safety
-/// The CPU must have AVX-512F, and blocks j..j + 8 must be in the arrays
-/// (their forces in `f`, which is not checked here).
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-unsafe fn eight_blocks<const RAMP: bool, const LINK: bool>(
-    b: Four<'_, '_>,
-    (rows, second): ([&super::arm::ArmRow; 2], u8),
-    j: usize,
-    x: [std::arch::x86_64::__m512d; 5],
-    soft: &mut f64,
-) -> (
-    std::arch::x86_64::__m512d,
-    std::arch::x86_64::__m512d,
-    [std::arch::x86_64::__m512d; 2],
-    [std::arch::x86_64::__m512d; 6],
-) {
-    use std::arch::x86_64::*;
-    let [ds, sds, inv_k, inv_s, s_ds] = x;
-    // SAFETY: passed on from the caller.
-    unsafe {
-        let r = if RAMP {
-            _mm512_loadu_pd(b.ramp.0.as_ptr().add(j))
-        } else {
-            _mm512_set1_pd(1.0)
-        };
-        // The caller checked that every group's forces are in `f`.
-        let group = std::slice::from_raw_parts_mut(
-            b.f.as_mut_ptr().add(arm::block_at(b.stride, j)),
-            GROUP * b.stride,
-        );
-        let passes = [&rows[0].column, &rows[1].column];
-        let [kd, kh, ke] = if second == 0 {
-            arm::group_avx512::<RAMP, false>(passes, 0, group, ds, sds, inv_k, r, b.inv_c_wide)
-        } else {
-            arm::group_avx512::<RAMP, true>(passes, second, group, ds, sds, inv_k, r, b.inv_c_wide)
-        };
-        // Each row's scalars in its lanes: one broadcast, or two blended.
-        macro_rules! per_lane {
-            ($($field:tt)+) => {
-                if second == 0 {
-                    _mm512_set1_pd(rows[0].$($field)+)
-                } else {
-                    _mm512_mask_blend_pd(
-                        second,
-                        _mm512_set1_pd(rows[0].$($field)+),
-                        _mm512_set1_pd(rows[1].$($field)+),
-                    )
-                }
-            };
-        }
-        let ca = per_lane!(column.ca_sum);
-        let (q_db, q_dc, memory) = if LINK {
-            (
-                per_lane!(link_fast.q_db),
-                per_lane!(link_fast.q_dc),
-                per_lane!(link_memory),
-            )
-        } else {
-            (
-                per_lane!(column_fast.q_db),
-                per_lane!(column_fast.q_dc),
-                per_lane!(column_memory),
-            )
-        };
-        let (rate, half_h) = (per_lane!(fast_rate), per_lane!(slow_half_h));
-        macro_rules! slow_lanes {
-            ($step:ident) => {
-                [
-                    per_lane!($step.k[0]),
-                    per_lane!($step.k[1]),
-                    per_lane!($step.k[2]),
-                    per_lane!($step.k[3]),
-                    per_lane!($step.k[4]),
-                    per_lane!($step.k[5]),
-                ]
-            };
-        }
-        let slow = if LINK {
-            slow_lanes!(link_slow)
-        } else {
-            slow_lanes!(column_slow)
-        };
-        // The kernel's s ds^2 sum c da + the arms' sums.
-        let d = _mm512_add_pd(_mm512_mul_pd(_mm512_mul_pd(sds, ds), ca), kd);
-        if RAMP {
-            // The eight products in one multiply, added block by block.
-            let we = _mm512_mul_pd(_mm512_loadu_pd(b.ramp.1.as_ptr().add(j)), ke);
-            let mut lanes = [0.0f64; GROUP];
-            _mm512_storeu_pd(lanes.as_mut_ptr(), we);
-            let mut acc = *soft;
-            for v in lanes {
-                acc += v;
-            }
-            *soft = acc;
-        }
-        // The fast arms: old forces c_i tau_i W, new ones c_i tau_i W'.
-        let pw = b.w.as_mut_ptr().add(j);
-        let w_old = _mm512_loadu_pd(pw);
-        let fast_d = _mm512_add_pd(
-            _mm512_mul_pd(_mm512_mul_pd(ds, w_old), q_db),
-            _mm512_mul_pd(_mm512_mul_pd(_mm512_mul_pd(inv_s, w_old), w_old), q_dc),
-        );
-        _mm512_storeu_pd(pw, _mm512_mul_pd(rate, s_ds));
-        (_mm512_add_pd(d, fast_d), kh, [memory, half_h], slow)
+        (_mm256_add_pd(d, fast_d), s_h, [memory, half_h], slow)
     }
 }

@@ -6,7 +6,9 @@
 // The chain's arrays are index-parallel.
 #![allow(clippy::needless_range_loop)]
 
-use super::arm::{block_at, group_times, slot, state_len, ArmForce, SlowSums, GROUP};
+use super::arm::{
+    block_at, group_times, single, slot, state_len, ArmCoef, ArmForce, SlowSums, GROUP,
+};
 use super::model::ChainModel;
 use super::table::ArmTable;
 use super::tridiag::{Windows, SUM_BLOCK};
@@ -111,9 +113,12 @@ pub struct Chain {
     /// 1 / c_i of the stateful column arms, 1/(N/m): the energy weights of
     /// a pending ramp's scaling in the passes (`ArmPass::block`).
     pub(super) inv_c: Vec<f64>,
-    /// `inv_c` with each value eight times over (`GROUP`): the vector passes' operands,
-    /// one per lane of a group (no broadcast per arm).
-    pub(super) inv_c_wide: Vec<f64>,
+    /// `inv_c` in the precision the passes update the arms in.
+    pub(super) inv_c_single: Vec<ArmCoef>,
+    /// `inv_c_single` with each value eight times over (`GROUP`): the
+    /// vector passes' operands, one per lane of a group (no broadcast per
+    /// arm).
+    pub(super) inv_c_wide: Vec<ArmCoef>,
     /// Each column's total force after the last step (or rescale), N:
     /// what a ramp scales the rim force from without reading the arms.
     pub(super) col_total: Vec<f64>,
@@ -305,6 +310,7 @@ impl Chain {
             },
             stiffness_changed: true,
             inv_c: model.inv_c_arm.clone(),
+            inv_c_single: single(&model.inv_c_arm),
             inv_c_wide: group_times(&model.inv_c_arm),
             col_total: vec![0.0; n],
             col_total_valid: false,
@@ -411,6 +417,7 @@ impl Chain {
         self.fast_sums = model.fast_sums(fast);
         self.slow_sums = model.slow_sums(slow).map(SlowSums::new);
         self.inv_c = model.inv_c_arm[fast..na - slow].to_vec();
+        self.inv_c_single = single(&self.inv_c);
         self.inv_c_wide = group_times(&self.inv_c);
         self.col_total_valid = false;
     }
@@ -561,7 +568,10 @@ impl Chain {
     }
 
     /// Scales column j's arm forces and lumped factor by `r` at fixed
-    /// displacements (its scale was `old`); returns the softening work
+    /// displacements (its scale was `old`; the arm forces times r in the
+    /// arms' precision, [`ArmCoef`], as the passes scale a pending ramp's,
+    /// so a ramp settled, left to the step or made at once stores the same
+    /// forces); returns the softening work
     /// (1 - r) E_s of its springs, J (E_s: equilibrium spring, arms and
     /// lumped arms, the energy that becomes r E_s).
     #[inline]
@@ -572,7 +582,7 @@ impl Chain {
         for (f, ic) in block_mut(&mut self.f_col, lanes, j).zip(inv_c) {
             let stored = f64::from(*f);
             arms += stored * stored * ic;
-            *f = (stored * r) as ArmForce;
+            *f *= r as ArmCoef;
         }
         let w = self.w_col[j];
         let e = 0.5 * old * model.c0 * self.u[j] * self.u[j]
@@ -600,7 +610,7 @@ impl Chain {
         for (g, ic) in block_mut(&mut self.f_link, lanes, l).zip(inv_c) {
             let stored = f64::from(*g);
             arms += stored * stored * ic;
-            *g = (stored * r) as ArmForce;
+            *g *= r as ArmCoef;
         }
         let soft = if model.has_links() {
             let (d, w) = (self.stretch(l), self.w_link[l]);
@@ -960,10 +970,11 @@ impl Chain {
     }
 
     /// Applies a pending ramp's scaling to the arm forces now, as the next
-    /// step's arm passes would, but stored: each r f rounded to the kept
-    /// precision ([`ArmForce`]), where the passes use r f in f64 (the
-    /// history terms, which the ramp scaled by r, then differ from a
-    /// refresh by at most that rounding of the forces they sum). Returns
+    /// step's arm passes would, but stored: each f times r rounded to the
+    /// arms' precision ([`ArmCoef`]), the product rounded to it, as the
+    /// passes make it (the history terms, which the ramp scaled by r in
+    /// f64, then differ from a refresh by at most that rounding of the
+    /// forces they sum). Returns
     /// the arm springs' softening work, J (the part [`Chain::ramp_rescale`]
     /// left to the step). 0 and no change without a pending ramp.
     pub fn settle_ramp(&mut self) -> f64 {
@@ -979,7 +990,7 @@ impl Chain {
             for (f, ic) in block_mut(&mut self.f_col, lanes, j).zip(inv_c) {
                 let stored = f64::from(*f);
                 e += stored * stored * ic;
-                *f = (stored * r) as ArmForce;
+                *f *= r as ArmCoef;
             }
             soft += k * e;
         }
@@ -989,7 +1000,7 @@ impl Chain {
             for (g, ic) in block_mut(&mut self.f_link, lanes, l).zip(inv_c) {
                 let stored = f64::from(*g);
                 e += stored * stored * ic;
-                *g = (stored * r) as ArmForce;
+                *g *= r as ArmCoef;
             }
             soft += k * e;
         }

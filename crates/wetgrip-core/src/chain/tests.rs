@@ -201,12 +201,24 @@ fn assert_close(name: &str, a: &[f64], b: &[f64], rel: f64) {
     assert_close_each(name, a, b, rel, 0.0);
 }
 
-/// [`assert_close`] for arm forces the chain keeps in single precision
-/// ([`super::arm::ArmForce`]): each may differ from the f64 update by its
-/// rounding, at most [`super::arm::ARM_FORCE_ROUNDING`] of itself, besides
-/// `rel` of the largest magnitude.
-fn assert_close_kept(name: &str, kept: &[f64], exact: &[f64], rel: f64) {
-    assert_close_each(name, kept, exact, rel, super::arm::ARM_FORCE_ROUNDING);
+/// [`assert_close`] for arm forces the chain updates and keeps in single
+/// precision ([`super::arm::ArmCoef`]): each may differ from the f64 update
+/// by the update's rounding ([`super::arm::ARM_UPDATE_ROUNDING`] of itself
+/// and of the force `before` it), besides `rel` of the largest magnitude.
+fn assert_close_kept(name: &str, kept: &[f64], exact: &[f64], before: &[f64], rel: f64) {
+    assert_eq!(before.len(), exact.len(), "{name}: lengths");
+    let [k_new, k_old] = super::arm::ARM_UPDATE_ROUNDING;
+    let scale = kept
+        .iter()
+        .chain(exact)
+        .fold(0.0f64, |m, v| m.max(v.abs()))
+        .max(1e-300);
+    for (i, ((x, y), b)) in kept.iter().zip(exact).zip(before).enumerate() {
+        assert!(
+            (x - y).abs() <= k_new * y.abs() + k_old * b.abs() + rel * scale,
+            "{name}[{i}]: {x} vs {y}, {b} before (scale {scale})"
+        );
+    }
 }
 
 /// `|a_i - b_i| <= each |b_i| + rel max(|a|, |b|)` for every i.
@@ -284,6 +296,11 @@ fn structured_matches_full(inertia: bool) {
     let mut compared = 0;
     let mut contacts = 0;
     for k in 1..=60 {
+        // The history terms from the stored forces in f64, as the general
+        // method makes them: the step's own sums run in single precision
+        // (`the_single_precision_update_is_within_its_bound` bounds them),
+        // and this compares the steps from one state.
+        chain.refresh_history(&model, &table);
         let before = chain.clone();
         let drive = if k <= 40 {
             RimDrive::Load(f_n * k as f64 / 40.0)
@@ -314,8 +331,14 @@ fn structured_matches_full(inertia: bool) {
         assert_eq!(active, chain.active, "the contact sets at step {k}");
         contacts += active.iter().filter(|&&a| a).count();
         assert_close("y", &chain.y, &sol.y, 1e-9);
-        assert_close_kept("f_col", &chain.column_arm_forces(&model), &sol.f_col, 1e-9);
-        assert_close_kept("f_link", &chain.link_arm_forces(&model), &sol.f_link, 1e-9);
+        let (col, link) = (
+            before.column_arm_forces(&model),
+            before.link_arm_forces(&model),
+        );
+        let kept = chain.column_arm_forces(&model);
+        assert_close_kept("f_col", &kept, &sol.f_col, &col, 1e-9);
+        let kept = chain.link_arm_forces(&model);
+        assert_close_kept("f_link", &kept, &sol.f_link, &link, 1e-9);
         assert!(
             (chain.rim - sol.rim).abs() <= 1e-9 * chain.rim.abs(),
             "rim {} vs {}",
@@ -365,24 +388,35 @@ fn start_force(chain: &Chain, model: &ChainModel, j: usize, i: usize, link: bool
 
 /// Checks one step of a run arm by arm: each column and link arm's exact
 /// dissipation over the step (MODEL.md 3, from its force before and its
-/// stretch's change, at the step's strain scale and temperature bin) is
-/// >= 0, and they sum to what the step's fused kernel reported.
+/// stretch's change, at the step's strain scale and temperature bin) is at
+/// least 0, and they sum to what the step's fused kernel reported (to 1e-9
+/// and the bound of its sums in single precision).
 fn every_arm_dissipates(before: &Chain, after: &Chain, model: &ChainModel, table: &ArmTable) {
     let na = model.arms();
     let first_slow = na - before.slow();
     SLOW_SEEN.with(|c| c.set(c.get().max(before.slow())));
     // A slow arm's dissipation is the lump's (arm::SlowSums), of it alone.
     let slow_arm = |c: f64, tau: f64| super::arm::SlowSums::of_arms(&[c], &[tau]);
-    let close = |sum: f64, got: f64, what: &str| {
+    // The stateful arms' sums run in single precision: within gamma of
+    // their terms' magnitudes `mag` (n fused steps, the rounded
+    // coefficients, a ramp's rounded r f: gamma_(n+6)).
+    let stateful = before.stride;
+    let k = super::arm::single_sum_bound(stateful + 6);
+    let close = |sum: f64, got: f64, mag: f64, what: &str| {
         assert!(
-            (sum - got).abs() <= 1e-9 * sum.abs() + 1e-30,
+            (sum - got).abs() <= 1e-9 * sum.abs() + k * mag + 1e-30,
             "{what}: arms sum to {sum:e} J, the kernel said {got:e} J"
         );
+    };
+    let stateful = before.fast..first_slow;
+    // An arm's terms f ds db and f^2 dc / c in magnitude.
+    let mag = |st: &super::arm::ArmStep, c: f64, f: f64, ds: f64| {
+        (f * ds * st.db).abs() + f * f * st.dc / c
     };
     for j in 0..model.n {
         let row = table.row(before.bin_col[j]);
         let du = after.u[j] - before.u[j];
-        let mut sum = 0.0;
+        let (mut sum, mut m) = (0.0, 0.0);
         for i in 0..na {
             let c = model.c_arm[i] * before.scale[j];
             let d = if i >= first_slow {
@@ -394,12 +428,16 @@ fn every_arm_dissipates(before: &Chain, after: &Chain, model: &ChainModel, table
                     before.g_col[j],
                 )
             } else {
-                row.arms[i].dissipation(c, start_force(before, model, j, i, false), du)
+                let f = start_force(before, model, j, i, false);
+                if stateful.contains(&i) {
+                    m += mag(&row.arms[i], c, f, du);
+                }
+                row.arms[i].dissipation(c, f, du)
             };
             assert!(d >= 0.0, "column {j} arm {i}: D = {d:e} J");
             sum += d;
         }
-        close(sum, after.diss_col[j], &format!("column {j}"));
+        close(sum, after.diss_col[j], m, &format!("column {j}"));
     }
     if !model.has_links() {
         return;
@@ -408,7 +446,7 @@ fn every_arm_dissipates(before: &Chain, after: &Chain, model: &ChainModel, table
         let row = table.row(before.bin_link[l]);
         let dd = after.stretch(l) - before.stretch(l);
         let s = 0.5 * (before.scale[l] + before.scale[l + 1]);
-        let mut sum = 0.0;
+        let (mut sum, mut m) = (0.0, 0.0);
         for i in 0..na {
             let c = model.ck_arm[i] * s;
             let d = if i >= first_slow {
@@ -420,12 +458,16 @@ fn every_arm_dissipates(before: &Chain, after: &Chain, model: &ChainModel, table
                     before.g_link[l],
                 )
             } else {
-                row.arms[i].dissipation(c, start_force(before, model, l, i, true), dd)
+                let f = start_force(before, model, l, i, true);
+                if stateful.contains(&i) {
+                    m += mag(&row.arms[i], c, f, dd);
+                }
+                row.arms[i].dissipation(c, f, dd)
             };
             assert!(d >= 0.0, "link {l} arm {i}: D = {d:e} J");
             sum += d;
         }
-        close(sum, after.diss_link[l], &format!("link {l}"));
+        close(sum, after.diss_link[l], m, &format!("link {l}"));
     }
 }
 

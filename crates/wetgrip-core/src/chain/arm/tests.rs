@@ -45,44 +45,80 @@ fn dissipation_matches_quadrature_of_the_exact_path() {
     assert!((f_end / f - 1.0).abs() < 1e-10);
 }
 
+/// The pass kernel in single precision ([`ArmCoef`]) against the exact
+/// update in f64, arm by arm, within the bounds its roundings give (u =
+/// 2^-24, n arms, gamma_k = k u / (1 - k u)):
+/// - each new force f' = (f + cg sds) - (1 - a) f, with cg, sds and 1 - a
+///   rounded once each and two roundings of the fused operations, is off
+///   by at most 4 u |cg s ds| + 3 u |f| (first order);
+/// - the dissipation's sums, n fused steps over products of rounded
+///   coefficients, by gamma_(n+2) of the sums of their terms' magnitudes;
+/// - the history sum a f' over the kept forces by gamma_(n+1) of sum |a f'|.
+///
+/// An arm with tau >> dt (x = 1e-7 here, a rounded to single precision
+/// would be 1) relaxes by its 1 - a, not by a's rounding.
 #[test]
-fn pass_kernel_equals_the_arm_by_arm_update() {
+fn the_single_precision_update_is_within_its_bound() {
     let material = crate::material::Material::builtin();
     let model =
         crate::chain::model::ChainModel::new(&material, &crate::chain::ChainSettings::default());
     let mut rng = crate::texture::synth::SplitMix64::new(8);
+    let u = f64::from(ArmCoef::EPSILON) / 2.0;
+    let gamma = |k: usize| k as f64 * u / (1.0 - k as f64 * u);
     let row = model.arm_row(300.0, 1.65e-6, 0, 0);
     // Links: the column coefficients at strain scale s times the ratio.
     let pass = &row.column;
+    let n = pass.arms();
     for (c, k) in [(&model.c_arm, 1.0), (&model.ck_arm, model.link_ratio)] {
         for _ in 0..200 {
-            let f: Vec<ArmForce> = (0..pass.arms())
+            let f: Vec<ArmForce> = (0..n)
                 .map(|_| ((rng.next_f64() - 0.5) * 100.0) as ArmForce)
                 .collect();
             let (ds, s) = ((rng.next_f64() - 0.5) * 1e-6, 0.5 + rng.next_f64());
             let mut g = f.clone();
             let (d, h) = pass.update(&mut g, ds, s * k, 1.0 / (s * k));
-            let (mut d_ref, mut h_ref) = (0.0, 0.0);
+            let (mut d_ref, mut h_ref, mut d_mag, mut h_mag) = (0.0, 0.0, 0.0, 0.0);
             for (i, st) in row.arms.iter().enumerate() {
                 let (fo, kept) = (f64::from(f[i]), f64::from(g[i]));
                 d_ref += st.dissipation(s * c[i], fo, ds);
-                let f_new = st.a * fo + s * c[i] * st.g * ds;
-                // Kept in single precision: rounded to nearest, at most
-                // 2^-24 relative (and the two f64 sums' last bits).
+                d_mag += (fo * ds * st.db).abs() + fo * fo * st.dc / (s * c[i]);
+                let cgsds = s * c[i] * st.g * ds;
+                let f_new = st.a * fo + cgsds;
+                let bound = 4.0 * u * cgsds.abs() + 3.0 * u * fo.abs();
                 assert!(
-                    (kept - f_new).abs() <= (ARM_FORCE_ROUNDING + 1e-12) * f_new.abs().max(1e-9),
-                    "{kept} vs {f_new}"
+                    (kept - f_new).abs() <= bound * (1.0 + 1e-6) + 1e-30,
+                    "arm {i}: {kept} vs {f_new}, bound {bound}"
                 );
                 // The history sum is made of what is kept.
                 h_ref += st.a * kept;
+                h_mag += (st.a * kept).abs();
             }
-            assert!((d / d_ref - 1.0).abs() < 1e-10, "{d} vs {d_ref}");
+            let d_bound = gamma(n + 2) * d_mag + 1e-12 * d_ref.abs();
             assert!(
-                (h - h_ref).abs() < 1e-10 * h_ref.abs().max(1e-6),
-                "{h} vs {h_ref}"
+                (d - d_ref).abs() <= d_bound,
+                "{d} vs {d_ref}, bound {d_bound}"
+            );
+            let h_bound = gamma(n + 1) * h_mag + 1e-12 * h_ref.abs();
+            assert!(
+                (h - h_ref).abs() <= h_bound,
+                "{h} vs {h_ref}, bound {h_bound}"
             );
         }
     }
+    // A slow arm: x = dt / tau = 1e-7, where 1 - a from a in single
+    // precision would be off by a fifth (its spacing below 1 is 6e-8); the
+    // pass keeps 1 - a itself, to its rounding.
+    let x = 1e-7;
+    let st = ArmStep::new(1.0, x);
+    let exact = -(-x).exp_m1();
+    let slow = ArmPass::new(&[st], &[2.0e5], 0.0);
+    let kept = f64::from(slow.coef[0][0]);
+    assert!(
+        (kept - exact).abs() <= 1.01 * u * exact,
+        "{kept} vs {exact}"
+    );
+    let from_a = 1.0 - f64::from(st.a as ArmCoef);
+    assert!((from_a - exact).abs() > 0.1 * exact, "{from_a} vs {exact}");
 }
 
 /// Arm i of block c of a group at `8 i + c` ([`slot`]), every value in
@@ -139,7 +175,7 @@ fn portable_blocks<'p, const N: usize>(
     first: usize,
     (ds, s): ([f64; N], [f64; N]),
     r: Option<[f64; N]>,
-    inv_c: &[f64],
+    inv_c: &[ArmCoef],
 ) -> (Vec<ArmForce>, [[f64; N]; 3]) {
     let mut forces = f.to_vec();
     let mut sums = [[0.0f64; N]; 3];
@@ -165,14 +201,16 @@ fn portable_blocks<'p, const N: usize>(
     (forces, sums)
 }
 
-/// Asserts that a vector kernel's forces and per-lane sums `got` are
-/// bitwise the portable ones `want` ([`portable_blocks`]), and that it moved
-/// the forces `before` (when there are arms); the kernel leaves the
-/// s ds^2 ca term to its caller, which adds it as the portable block does.
+/// Asserts that a vector kernel's forces and per-lane sums `got` (sum db
+/// f, sum (dc/c) f^2, sum a f', sum f^2 inv_c) are bitwise the portable
+/// ones `want` ([`portable_blocks`]) once combined as the passes combine
+/// them (the s ds^2 ca term and the scaled sums, in f64, the portable
+/// block's order), and that it moved the forces `before` (when there are
+/// arms).
 fn assert_kernel_is_portable<'p, const N: usize>(
     what: &str,
     before: &[ArmForce],
-    got: (&[ArmForce], [[f64; N]; 3]),
+    got: (&[ArmForce], [[f64; N]; 4]),
     want: (&[ArmForce], [[f64; N]; 3]),
     pass_of: &dyn Fn(usize) -> &'p ArmPass,
     (ds, s): ([f64; N], [f64; N]),
@@ -185,23 +223,36 @@ fn assert_kernel_is_portable<'p, const N: usize>(
     for c in 0..N {
         let ca = s[c] * ds[c] * ds[c] * pass_of(c).ca_sum;
         let (g, w) = (got.1, want.1);
-        assert_eq!(
-            (ca + g[0][c]).to_bits(),
-            w[0][c].to_bits(),
-            "d, lane {c}, {what}"
-        );
-        assert_eq!(g[1][c].to_bits(), w[1][c].to_bits(), "h, lane {c}, {what}");
-        assert_eq!(g[2][c].to_bits(), w[2][c].to_bits(), "e, lane {c}, {what}");
+        let d = ca + (ds[c] * g[0][c] + (1.0 / s[c]) * g[1][c]);
+        assert_eq!(d.to_bits(), w[0][c].to_bits(), "d, lane {c}, {what}");
+        assert_eq!(g[2][c].to_bits(), w[1][c].to_bits(), "h, lane {c}, {what}");
+        assert_eq!(g[3][c].to_bits(), w[2][c].to_bits(), "e, lane {c}, {what}");
     }
 }
 
-/// The AVX group kernel is, lane by lane, the portable block kernel on the
-/// half group's blocks (bitwise: arrays, sums), either half of a group,
-/// with four blocks of one row (coefficients broadcast) and of four rows
-/// (transposed), with and without a ramp, at several step sizes,
-/// temperatures and lumps.
+/// The rows, the stateful arms' 1 / c in the kernels' precision and the
+/// same eight times over, for the vector kernels' tests: at step `dt`
+/// with `fast` and `slow` arms lumped, one row per temperature of `t_k`.
+fn kernel_rows(
+    model: &crate::chain::model::ChainModel,
+    (dt, fast, slow): (f64, usize, usize),
+    t_k: &[f64],
+) -> (Vec<ArmRow>, Vec<ArmCoef>, Vec<ArmCoef>) {
+    let rows = t_k
+        .iter()
+        .map(|&t| model.arm_row(t, dt, fast, slow))
+        .collect();
+    let inv_c = &model.inv_c_arm[fast..model.arms() - slow];
+    (rows, single(inv_c), group_times(inv_c))
+}
+
+/// The four-lane group kernel is, lane by lane, the portable block kernel
+/// on the half group's blocks (bitwise: arrays, sums), either half of a
+/// group, with four blocks of one row (coefficients read eight times over)
+/// and of four rows (transposed), with and without a ramp, at several step
+/// sizes, temperatures and lumps.
 #[test]
-fn avx_kernel_is_bitwise_the_portable_kernel() {
+fn the_four_lane_kernel_is_bitwise_the_portable_kernel() {
     if !simd_available() {
         eprintln!("no AVX and FMA on this CPU: nothing to compare");
         return;
@@ -210,15 +261,9 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
     let model =
         crate::chain::model::ChainModel::new(&material, &crate::chain::ChainSettings::default());
     let mut rng = crate::texture::synth::SplitMix64::new(3);
-    for (dt, fast, slow) in [(1.65e-6, 0, 0), (5.5e-8, 3, 2), (5e-4, 5, 6)] {
-        let rows: Vec<ArmRow> = [293.15, 310.0, 280.0, 330.0]
-            .iter()
-            .map(|&t| model.arm_row(t, dt, fast, slow))
-            .collect();
+    for lumps in [(1.65e-6, 0, 0), (5.5e-8, 3, 2), (5e-4, 5, 6)] {
+        let (rows, inv_c, inv_c_wide) = kernel_rows(&model, lumps, &[293.15, 310.0, 280.0, 330.0]);
         let arms = rows[0].column.arms();
-        let inv_c = &model.inv_c_arm[fast..model.arms() - slow];
-        // The vector kernels' weights: each eight times over.
-        let inv_c_wide = super::group_times(inv_c);
         for k in 0..400 {
             let mixed = k % 2 == 1;
             // The group's first half, or its second (the slice from its
@@ -234,25 +279,18 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
             let pass_of = |c: usize| passes[c];
             for ramp in [false, true] {
                 let (portable, want) =
-                    portable_blocks(&pass_of, &f, half, (ds, s), ramp.then_some(r), inv_c);
+                    portable_blocks(&pass_of, &f, half, (ds, s), ramp.then_some(r), &inv_c);
                 let mut avx = f.clone();
-                // SAFETY: AVX and FMA were detected above; the group holds four values per arm.
+                // SAFETY: AVX and FMA were detected above; the group holds
+                // four values per arm.
                 let got = unsafe {
                     use std::arch::x86_64::*;
-                    let v = |x: [f64; 4]| _mm256_loadu_pd(x.as_ptr());
-                    let sds = [0, 1, 2, 3].map(|c| s[c] * ds[c]);
-                    let (inv, rv) = (v(s.map(|x| 1.0 / x)), v(if ramp { r } else { [1.0; 4] }));
+                    let v = |x: [f64; 4]| _mm256_cvtpd_ps(_mm256_loadu_pd(x.as_ptr()));
+                    let sds = v([0, 1, 2, 3].map(|c| s[c] * ds[c]));
+                    let rv = v(if ramp { r } else { [1.0; 4] });
                     macro_rules! group {
                         ($ramp:literal, $same:literal) => {
-                            group_avx::<$ramp, $same>(
-                                passes,
-                                &mut avx[half..],
-                                v(ds),
-                                v(sds),
-                                inv,
-                                rv,
-                                &inv_c_wide,
-                            )
+                            group4::<$ramp, $same>(passes, &mut avx[half..], sds, rv, &inv_c_wide)
                         };
                     }
                     let out = match (ramp, mixed) {
@@ -262,9 +300,9 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
                         (true, true) => group!(true, false),
                     };
                     out.map(|x| {
-                        let mut a = [0.0f64; 4];
-                        _mm256_storeu_pd(a.as_mut_ptr(), x);
-                        a
+                        let mut a = [0.0f32; 4];
+                        _mm_storeu_ps(a.as_mut_ptr(), x);
+                        a.map(f64::from)
                     })
                 };
                 assert_kernel_is_portable(
@@ -280,82 +318,59 @@ fn avx_kernel_is_bitwise_the_portable_kernel() {
     }
 }
 
-/// The AVX-512 group kernel is, lane by lane, the portable block kernel on
-/// the whole group's eight blocks (bitwise: arrays, sums), in one row and
-/// in two (the second's lanes chosen at random), with and without a ramp,
-/// at several step sizes, temperatures and lumps.
+/// The eight-lane group kernel is, lane by lane, the portable block kernel
+/// on the whole group's eight blocks in one row (bitwise: arrays, sums),
+/// with and without a ramp, at several step sizes, temperatures and lumps.
 #[test]
-fn avx512_kernel_is_bitwise_the_portable_kernel() {
-    if !wide_available() {
-        eprintln!("no AVX-512 on this CPU: nothing to compare");
+fn the_eight_lane_kernel_is_bitwise_the_portable_kernel() {
+    if !simd_available() {
+        eprintln!("no AVX and FMA on this CPU: nothing to compare");
         return;
     }
     let material = crate::material::Material::builtin();
     let model =
         crate::chain::model::ChainModel::new(&material, &crate::chain::ChainSettings::default());
     let mut rng = crate::texture::synth::SplitMix64::new(5);
-    for (dt, fast, slow) in [(1.65e-6, 0, 0), (5.5e-8, 3, 2), (5e-4, 5, 6)] {
-        let rows: Vec<ArmRow> = [293.15, 330.0]
-            .iter()
-            .map(|&t| model.arm_row(t, dt, fast, slow))
-            .collect();
+    for lumps in [(1.65e-6, 0, 0), (5.5e-8, 3, 2), (5e-4, 5, 6)] {
+        let (rows, inv_c, inv_c_wide) = kernel_rows(&model, lumps, &[293.15, 330.0]);
         let arms = rows[0].column.arms();
-        let inv_c = &model.inv_c_arm[fast..model.arms() - slow];
-        let inv_c_wide = super::group_times(inv_c);
         for k in 0..400 {
-            // Half the groups in one row (either), half in two.
-            let second = if k % 2 == 0 {
-                0
-            } else {
-                (rng.next_f64() * 256.0) as u8
-            };
-            let first = (k / 2) % 2;
-            let passes = [&rows[first].column, &rows[1 - first].column];
-            let pass_of = |c: usize| passes[usize::from(second >> c & 1 == 1)];
+            let pass = &rows[k % 2].column;
+            let pass_of = |_: usize| pass;
             let link = if k % 3 == 1 { model.link_ratio } else { 1.0 };
             let (f, ds, s, r) = kernel_inputs::<GROUP>(&mut rng, arms, link);
             for ramp in [false, true] {
                 let (portable, want) =
-                    portable_blocks(&pass_of, &f, 0, (ds, s), ramp.then_some(r), inv_c);
-                let mut wide = f.clone();
-                // SAFETY: AVX-512F was detected above; the group holds
+                    portable_blocks(&pass_of, &f, 0, (ds, s), ramp.then_some(r), &inv_c);
+                let mut avx = f.clone();
+                // SAFETY: AVX and FMA were detected above; the group holds
                 // eight values per arm.
                 let got = unsafe {
                     use std::arch::x86_64::*;
-                    let v = |x: [f64; GROUP]| _mm512_loadu_pd(x.as_ptr());
-                    let sds = std::array::from_fn(|c| s[c] * ds[c]);
-                    let inv = v(s.map(|x| 1.0 / x));
+                    let v = |x: [f64; GROUP]| {
+                        let (lo, hi) = (
+                            _mm256_loadu_pd(x.as_ptr()),
+                            _mm256_loadu_pd(x[4..].as_ptr()),
+                        );
+                        _mm256_set_m128(_mm256_cvtpd_ps(hi), _mm256_cvtpd_ps(lo))
+                    };
+                    let sds = v(std::array::from_fn(|c| s[c] * ds[c]));
                     let rv = v(if ramp { r } else { [1.0; GROUP] });
-                    macro_rules! group {
-                        ($ramp:literal, $two:literal) => {
-                            group_avx512::<$ramp, $two>(
-                                passes,
-                                second,
-                                &mut wide,
-                                v(ds),
-                                v(sds),
-                                inv,
-                                rv,
-                                &inv_c_wide,
-                            )
-                        };
-                    }
-                    let out = match (ramp, second != 0) {
-                        (false, false) => group!(false, false),
-                        (false, true) => group!(false, true),
-                        (true, false) => group!(true, false),
-                        (true, true) => group!(true, true),
+                    let out = if ramp {
+                        group8::<true>(pass, &mut avx, sds, rv, &inv_c_wide)
+                    } else {
+                        group8::<false>(pass, &mut avx, sds, rv, &inv_c_wide)
                     };
                     out.map(|x| {
-                        let mut a = [0.0f64; GROUP];
-                        _mm512_storeu_pd(a.as_mut_ptr(), x);
-                        a
+                        let mut a = [0.0f32; GROUP];
+                        _mm256_storeu_ps(a.as_mut_ptr(), x);
+                        a.map(f64::from)
                     })
                 };
                 assert_kernel_is_portable(
-                    &format!("ramp {ramp}, second {second:#x}"),
+                    &format!("ramp {ramp}, row {}", k % 2),
                     if arms > 0 { &f } else { &[] },
-                    (&wide, got),
+                    (&avx, got),
                     (&portable, want),
                     &pass_of,
                     (ds, s),
@@ -381,6 +396,7 @@ fn the_ramp_kernel_is_the_kernel_on_the_scaled_forces() {
         let row = model.arm_row(t_k, dt, fast, 0);
         let pass = &row.column;
         let inv_c = &model.inv_c_arm[fast..];
+        let inv_c_single = single(inv_c);
         for _ in 0..300 {
             // One block in a group's layout: arm i at 4 i, the other
             // blocks' values between, which it must leave alone.
@@ -402,7 +418,8 @@ fn the_ramp_kernel_is_the_kernel_on_the_scaled_forces() {
             let mut plain = scaled.clone();
             let (d0, h0, _) = pass.block::<false>(&mut plain, GROUP, ds, s, 1.0 / s, 1.0, &[]);
             let mut ramped = f.clone();
-            let (d1, h1, e1) = pass.block::<true>(&mut ramped, GROUP, ds, s, 1.0 / s, r, inv_c);
+            let (d1, h1, e1) =
+                pass.block::<true>(&mut ramped, GROUP, ds, s, 1.0 / s, r, &inv_c_single);
             let own = |v: &[ArmForce]| bits(&v.iter().step_by(GROUP).copied().collect::<Vec<_>>());
             let others = |v: &[ArmForce]| {
                 bits(
@@ -422,7 +439,10 @@ fn the_ramp_kernel_is_the_kernel_on_the_scaled_forces() {
                 .zip(inv_c)
                 .map(|(&f, ic)| f64::from(f) * f64::from(f) * ic)
                 .sum();
-            assert!((e1 - e).abs() <= 1e-13 * e, "{e1} vs {e}");
+            // Summed in single precision: n fused steps over products of
+            // a rounded 1 / c (gamma_(n+2), u = 2^-24).
+            let k = (pass.arms() + 2) as f64 * f64::from(ArmCoef::EPSILON) / 2.0;
+            assert!((e1 - e).abs() <= k / (1.0 - k) * e, "{e1} vs {e}");
         }
     }
 }

@@ -126,8 +126,9 @@ fn rescale_scales_every_force_by_its_springs_ratio_with(slow: usize) {
         for j in 0..n {
             for i in 0..lanes {
                 let k = crate::chain::arm::slot(lanes, j, i);
-                // Kept in single precision: the nearest value.
-                let tol = crate::chain::arm::ARM_FORCE_ROUNDING + tol;
+                // Scaled in single precision: r rounded to it, then the
+                // product (each to the nearest value).
+                let tol = 2.0 * crate::chain::arm::ARM_FORCE_ROUNDING + tol;
                 let want = f64::from(f_col[k]) * col_ratio[j];
                 let a = f64::from(chain.f_col[k]);
                 assert!((a - want).abs() <= tol * want.abs(), "column {j} force {i}");
@@ -171,9 +172,10 @@ fn rescale_scales_every_force_by_its_springs_ratio_with(slow: usize) {
 /// history terms and rim force of a refresh from scratch
 /// ([`Chain::refresh_history`]) to 1e-12 and the rounding of the stored
 /// forces they sum: the ramp scales the history terms by r in f64, the
-/// refresh sums the scaled forces as stored, each within
-/// [`ARM_FORCE_ROUNDING`] of r f (every a_i is at most 1); with slow arms
-/// lumped and without.
+/// refresh sums the scaled forces as stored, each within twice
+/// [`ARM_FORCE_ROUNDING`] of r f (r rounded to the arms' precision, then
+/// the product; every a_i is at most 1); with slow arms lumped and
+/// without.
 #[test]
 fn ramp_rescale_equals_rescale_and_refresh() {
     for slow in [0, 6] {
@@ -208,7 +210,7 @@ fn ramp_rescale_equals_rescale_and_refresh_with(slow: usize) {
                         c.column_arm_force(&model, j, i)
                     }
                 };
-                crate::chain::arm::ARM_FORCE_ROUNDING * arms.map(|i| f(i).abs()).sum::<f64>()
+                2.0 * crate::chain::arm::ARM_FORCE_ROUNDING * arms.map(|i| f(i).abs()).sum::<f64>()
             })
             .collect()
     };
@@ -256,8 +258,9 @@ fn ramp_rescale_equals_rescale_and_refresh_with(slow: usize) {
 /// A ramp left to the next step (the friction module's path) and a ramp
 /// made before it give the same step: forces, heights, history terms,
 /// rim force and dissipation to 1e-11, and the softening work (the ramp's
-/// part plus the step's) to 1e-12; on one thread and two alike, bitwise;
-/// with slow arms lumped and without.
+/// part plus the step's) to 1e-12 and the bound of the step's energy sums
+/// in single precision (the settled ramp sums them in f64); on one thread
+/// and two alike, bitwise; with slow arms lumped and without.
 #[test]
 fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it() {
     for slow in [0, 6] {
@@ -295,7 +298,31 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow: usize) {
     let (lazy2, soft_l2, out_l2) = run(chain.clone(), true, true);
     assert_eq!(out_s.softening, 0.0);
     assert!(out_l.softening != 0.0);
-    close(&[soft_l], &[soft_s], 1e-12, "softening");
+    // The step's part, sum_j k_j sum_i f_i^2 / c_i, in magnitude: each
+    // block's sum in single precision is within gamma_(n+2) of it.
+    let pending = {
+        let mut c = chain.clone();
+        c.ramp_rescale(&model, RampScales::fixed(&scales));
+        c
+    };
+    let lanes = pending.stride;
+    let energy = |f: &[ArmForce], j: usize| {
+        (0..lanes)
+            .map(|i| {
+                let x = f64::from(f[crate::chain::arm::slot(lanes, j, i)]);
+                x * x * pending.inv_c[i]
+            })
+            .sum::<f64>()
+    };
+    let mag = (0..n)
+        .map(|j| pending.ramp.k_col[j].abs() * energy(&pending.f_col, j))
+        .chain((0..n - 1).map(|l| pending.ramp.k_link[l].abs() * energy(&pending.f_link, l)))
+        .sum::<f64>();
+    let bound = crate::chain::arm::single_sum_bound(lanes + 2) * mag;
+    assert!(
+        (soft_l - soft_s).abs() <= 1e-12 * soft_s.abs() + bound,
+        "softening: {soft_l} vs {soft_s}, bound {bound}"
+    );
     close(
         &[out_l.dissipation],
         &[out_s.dissipation],
@@ -321,9 +348,8 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow: usize) {
     assert_eq!(out_l2.dissipation.to_bits(), out_l.dissipation.to_bits());
 }
 
-/// The arm passes' AVX code (four EREs at a time where the CPU has AVX and
-/// FMA, eight where it has AVX-512 too and a group shares its row; both
-/// ways where it does), and the ramp's (`Chain::ramp_rescale`), give
+/// The arm passes' AVX code (the arms of eight EREs at a time where a
+/// group shares its row, of four otherwise), and the ramp's (`Chain::ramp_rescale`), give
 /// bitwise the numbers of their portable per-ERE code: every
 /// force, lumped factor, compression and its range, history term, total
 /// and dissipation, the rim force and the softening work, and the step's
@@ -339,8 +365,6 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow: usize) {
 fn the_passes_avx_code_is_bitwise_their_portable_code() {
     if !crate::chain::arm::simd_available() {
         eprintln!("no AVX and FMA here: both runs take the portable code");
-    } else if !crate::chain::arm::wide_available() {
-        eprintln!("no AVX-512 here: the wide run takes the AVX code");
     }
     // 302 EREs leave a tail of two; 304 end on a whole group of columns,
     // 297 on a whole group of links.
@@ -354,15 +378,15 @@ fn the_passes_avx_code_is_bitwise_their_portable_code() {
 }
 
 fn the_passes_avx_code_is_bitwise_their_portable_code_with(n: usize, slow: usize, range: bool) {
-    use crate::chain::passes::{EIGHT, NARROW, PORTABLE};
+    use crate::chain::passes::{EIGHT, PORTABLE};
     use crate::chain::step::RimDrive;
     let (model, mut table, mut chain, mut rng) = random_chain_of(n, 13, slow);
     assert_eq!(model.n, n);
     // The first hundred EREs in one bin: their groups take the
     // coefficients' broadcast path, the rest the transposed one; then
     // groups of eight in two bins, the second from lane g + 1 of group g
-    // on (the AVX-512 code's blend; the AVX code's halves in one row, in
-    // two or, at g = 3, each in one).
+    // on (the AVX code's halves in one row, in two or, at g = 3, each in
+    // one).
     table.ensure(3, &model);
     table.ensure(4, &model);
     for j in 0..100 {
@@ -426,13 +450,11 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(n: usize, slow: usize
     let drive = RimDrive::Position(chain.rim - 1e-5);
     let params = step_params(&model, &table, None);
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-    // The AVX code with its AVX-512 groups (where the CPU has it), the AVX
-    // code alone, and the portable code.
-    let run = |ramp: bool, portable: bool, narrow: bool| {
+    // The AVX code and the portable code.
+    let run = |ramp: bool, portable: bool| {
         let mut c = chain.clone();
         PORTABLE.with(|p| p.set(portable));
-        NARROW.with(|p| p.set(narrow));
-        EIGHT.with(|e| e.set([0, 0]));
+        EIGHT.with(|e| e.set(0));
         let soft = if ramp {
             c.ramp_rescale(&model, ramped)
         } else {
@@ -440,20 +462,18 @@ fn the_passes_avx_code_is_bitwise_their_portable_code_with(n: usize, slow: usize
         };
         let out = c.step(&params, &w, drive);
         PORTABLE.with(|p| p.set(false));
-        NARROW.with(|p| p.set(false));
         (c, soft, out.unwrap())
     };
-    for (ramp, narrow) in [(false, false), (true, false), (false, true), (true, true)] {
-        let (a, soft_a, out_a) = run(ramp, false, narrow);
-        // The AVX-512 code ran groups in one row and in two, where it ran.
+    for ramp in [false, true] {
+        let (a, soft_a, out_a) = run(ramp, false);
+        // The AVX code ran whole groups in one kernel call, where it ran.
         let eight = EIGHT.with(|e| e.get());
-        if crate::chain::arm::wide_available() && !narrow {
-            assert!(eight[0] > 0 && eight[1] > 0, "groups of eight: {eight:?}");
-        } else {
-            assert_eq!(eight, [0, 0], "no AVX-512 code");
+        if crate::chain::arm::simd_available() {
+            assert!(eight > 0, "groups of eight: {eight}");
         }
-        let (b, soft_b, out_b) = run(ramp, true, false);
-        let label = format!("ramp {ramp}, AVX alone {narrow}");
+        let (b, soft_b, out_b) = run(ramp, true);
+        assert_eq!(EIGHT.with(|e| e.get()), 0, "the portable code ran");
+        let label = format!("ramp {ramp}");
         let bits32 = |v: &[ArmForce]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for (x, y, what) in [
             (&a.f_col, &b.f_col, "column forces"),
