@@ -18,6 +18,55 @@ macro_rules! lanes_of {
     }};
 }
 
+/// The passes' loop over their blocks j = `start`, `start` + 4, ... below
+/// `n`: a whole group's arms in one kernel call where its eight blocks
+/// share a bin ([`eight_arms`]), each half group's otherwise
+/// ([`four_arms`]), the row cache `(bin, row)` kept through `table` and
+/// `bins`. `before!(j)` and `after!(j, x, rows, same, sums)` are the
+/// calling pass's own work on blocks j..j + 4 before and after their arms
+/// (a macro, not a function: they are the pass's macros over its local
+/// slices, and a closure would not inherit its target features).
+#[cfg(target_arch = "x86_64")]
+macro_rules! group_loop {
+    (
+        ($start:ident, $n:expr),
+        ($table:expr, $bins:expr, $bin:ident, $row:ident),
+        ($f:expr, $stride:expr, $ratios:expr, $inv_c_wide:expr)
+    ) => {
+        while $start + 4 <= $n {
+            let j = $start;
+            if j % GROUP == 0
+                && j + GROUP <= $n
+                && one_bin($table, $bins, j, (&mut $bin, &mut $row))
+            {
+                let (x0, x1) = (before!(j), before!(j + HALF));
+                let sums = eight_arms::<RAMP>(
+                    &$row.column,
+                    (&mut *$f, $stride, j),
+                    (x0[4], x1[4]),
+                    $ratios,
+                    $inv_c_wide,
+                );
+                after!(j, x0, [$row; 4], true, sums[0]);
+                after!(j + HALF, x1, [$row; 4], true, sums[1]);
+                $start += GROUP;
+                continue;
+            }
+            let x = before!(j);
+            let (rows, same) = four_rows($table, $bins, (&mut $bin, &mut $row), j);
+            let sums = four_arms::<RAMP>(
+                (rows, same),
+                (&mut *$f, $stride, j),
+                x[4],
+                $ratios,
+                $inv_c_wide,
+            );
+            after!(j, x, rows, same, sums);
+            $start += 4;
+        }
+    };
+}
+
 /// Whether the step's kernels run their AVX and FMA code: the arm passes,
 /// the ramp's O(1) loop (`Chain::ramp_rescale`) and the tridiagonal
 /// sweeps (the tests can ask for the portable code, to compare the two).
@@ -259,37 +308,11 @@ impl ColumnPass<'_> {
                         _mm256_storeu_pd(hist, hist_new);
                     }};
                 }
-                while start + 4 <= n {
-                    let j = start;
-                    if j % GROUP == 0
-                        && j + GROUP <= n
-                        && one_bin(self.table, bins, j, (&mut bin, &mut row))
-                    {
-                        let (x0, x1) = (before!(j), before!(j + HALF));
-                        let sums = eight_arms::<RAMP>(
-                            &row.column,
-                            (&mut *f, stride, j),
-                            (x0[4], x1[4]),
-                            ratios,
-                            self.inv_c_wide,
-                        );
-                        after!(j, x0, [row; 4], true, sums[0]);
-                        after!(j + HALF, x1, [row; 4], true, sums[1]);
-                        start += GROUP;
-                        continue;
-                    }
-                    let x = before!(j);
-                    let (rows, same) = four_rows(self.table, bins, (&mut bin, &mut row), j);
-                    let sums = four_arms::<RAMP>(
-                        (rows, same),
-                        (&mut *f, stride, j),
-                        x[4],
-                        ratios,
-                        self.inv_c_wide,
-                    );
-                    after!(j, x, rows, same, sums);
-                    start += 4;
-                }
+                group_loop!(
+                    (start, n),
+                    (self.table, bins, bin, row),
+                    (f, stride, ratios, self.inv_c_wide)
+                );
                 (diss, force) = (lanes_of!(vdiss), lanes_of!(vforce));
             }
         }
@@ -523,37 +546,11 @@ impl LinkPass<'_> {
                         _mm256_storeu_pd(history.as_mut_ptr().add(j), hist_new);
                     }};
                 }
-                while start + 4 <= nl {
-                    let j = start;
-                    if j % GROUP == 0
-                        && j + GROUP <= nl
-                        && one_bin(self.table, bins, j, (&mut bin, &mut row))
-                    {
-                        let (x0, x1) = (before!(j), before!(j + HALF));
-                        let sums = eight_arms::<RAMP>(
-                            &row.column,
-                            (&mut *f, stride, j),
-                            (x0[4], x1[4]),
-                            ratios,
-                            self.inv_c_wide,
-                        );
-                        after!(j, x0, [row; 4], true, sums[0]);
-                        after!(j + HALF, x1, [row; 4], true, sums[1]);
-                        start += GROUP;
-                        continue;
-                    }
-                    let x = before!(j);
-                    let (rows, same) = four_rows(self.table, bins, (&mut bin, &mut row), j);
-                    let sums = four_arms::<RAMP>(
-                        (rows, same),
-                        (&mut *f, stride, j),
-                        x[4],
-                        ratios,
-                        self.inv_c_wide,
-                    );
-                    after!(j, x, rows, same, sums);
-                    start += 4;
-                }
+                group_loop!(
+                    (start, nl),
+                    (self.table, bins, bin, row),
+                    (f, stride, ratios, self.inv_c_wide)
+                );
                 diss = lanes_of!(vdiss);
             }
         }
