@@ -541,9 +541,9 @@ pub struct ArmPass {
 
 /// The precision the stateful arms are updated in: single, as they are
 /// kept ([`ArmForce`]). A vector register then holds the arm of eight
-/// blocks, where in f64 it held four: the update's instruction count, which
-/// bounds the passes on a CPU without AVX-512 (README, Performance, the
-/// fourteenth round), falls by a third. Each block's sums (dissipation,
+/// blocks, where in f64 it held four: the passes, bound by their
+/// instruction count on a CPU without AVX-512, count about a quarter fewer
+/// (README, Performance, the fourteenth round). Each block's sums (dissipation,
 /// history, a ramp's energy) run over its arms in this precision too, and
 /// the block adds them in f64. The update keeps 1 - a, not a: an arm with
 /// tau >> dt relaxes by 1 - a per step, which a in single precision would
