@@ -619,7 +619,9 @@ impl ArmPass {
     /// scaling the ramp would otherwise make in a pass of its own over the
     /// arm state, and the third value returned is `sum_i f_i^2 inv_c_i` of
     /// the stored forces (N^2 m/N = J x 2: the energy of the springs the
-    /// ramp scaled, for its softening work). `inv_c` is 1 / c_i per arm.
+    /// ramp scaled, for its softening work). `inv_c` is 1 / c_i per arm,
+    /// each [`GROUP`] times over ([`group_times`], as the vector kernels
+    /// read it).
     /// Without `RAMP`, `r` and `inv_c` are not read and the third value is
     /// 0.
     ///
@@ -644,13 +646,17 @@ impl ArmPass {
         let (sds1, r1) = (sds as ArmCoef, r as ArmCoef);
         let zero: ArmCoef = 0.0;
         let (mut s_db, mut s_dc, mut s_h, mut s_e) = (zero, zero, zero, zero);
-        let inv_c = if RAMP { &inv_c[..self.coef.len()] } else { &[] };
+        let inv_c = if RAMP {
+            &inv_c[..GROUP * self.coef.len()]
+        } else {
+            &[]
+        };
         for (i, co) in self.coef.iter().enumerate() {
             let [oma, a, cg, db, dc, ..] = *co;
             let k = i * step;
             let stored = f[k];
             let fo = if RAMP {
-                s_e = (stored * inv_c[i]).mul_add(stored, s_e);
+                s_e = (stored * inv_c[GROUP * i]).mul_add(stored, s_e);
                 r1 * stored
             } else {
                 stored
@@ -822,11 +828,6 @@ pub(crate) unsafe fn group8<const RAMP: bool>(
         }
         [s_db, s_dc, s_h, s_e]
     }
-}
-
-/// `x` in [`ArmCoef`] precision (each value rounded to nearest).
-pub(crate) fn single(x: &[f64]) -> Vec<ArmCoef> {
-    x.iter().map(|&v| v as ArmCoef).collect()
 }
 
 /// Each value of `x` [`GROUP`] times over, in order and in [`ArmCoef`]

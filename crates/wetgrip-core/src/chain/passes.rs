@@ -117,9 +117,8 @@ pub(super) struct ColumnPass<'a> {
     pub(super) totals: &'a mut [f64],
     /// A pending ramp's ratios and softening weights per column.
     pub(super) ramp: Option<(&'a [f64], &'a [f64])>,
-    /// 1 / c_i per arm in state (the ramp's energy weights).
-    pub(super) inv_c: &'a [arm::ArmCoef],
-    /// The same, each eight times over (the AVX code's).
+    /// 1 / c_i per arm in state (the ramp's energy weights), each eight
+    /// times over (`arm::group_times`).
     pub(super) inv_c_wide: &'a [arm::ArmCoef],
     /// Each column's slow-arm integral G, m s.
     pub(super) g: &'a mut [f64],
@@ -333,7 +332,7 @@ impl ColumnPass<'_> {
                 s,
                 inv_s,
                 r,
-                self.inv_c,
+                self.inv_c_wide,
             );
             if RAMP {
                 soft += weights[j] * e;
@@ -394,9 +393,8 @@ pub(super) struct LinkPass<'a> {
     pub(super) history: &'a mut [f64],
     /// A pending ramp's ratios and softening weights per link.
     pub(super) ramp: Option<(&'a [f64], &'a [f64])>,
-    /// 1 / c_i per arm in state of the column springs (the ramp's energy weights).
-    pub(super) inv_c: &'a [arm::ArmCoef],
-    /// The same, each eight times over (the AVX code's).
+    /// 1 / c_i per arm in state of the column springs (the ramp's energy
+    /// weights), each eight times over (`arm::group_times`).
     pub(super) inv_c_wide: &'a [arm::ArmCoef],
     /// Each link's slow-arm integral G, m s.
     pub(super) g: &'a mut [f64],
@@ -573,7 +571,7 @@ impl LinkPass<'_> {
                 s * ratio,
                 inv_s * inv_ratio,
                 r,
-                self.inv_c,
+                self.inv_c_wide,
             );
             if RAMP {
                 soft += weights[j] * e;

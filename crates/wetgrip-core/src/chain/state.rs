@@ -6,9 +6,7 @@
 // The chain's arrays are index-parallel.
 #![allow(clippy::needless_range_loop)]
 
-use super::arm::{
-    block_at, group_times, single, slot, state_len, ArmCoef, ArmForce, SlowSums, GROUP,
-};
+use super::arm::{block_at, group_times, slot, state_len, ArmCoef, ArmForce, SlowSums, GROUP};
 use super::model::ChainModel;
 use super::table::ArmTable;
 use super::tridiag::{Windows, SUM_BLOCK};
@@ -113,11 +111,9 @@ pub struct Chain {
     /// 1 / c_i of the stateful column arms, 1/(N/m): the energy weights of
     /// a pending ramp's scaling in the passes (`ArmPass::block`).
     pub(super) inv_c: Vec<f64>,
-    /// `inv_c` in the precision the passes update the arms in.
-    pub(super) inv_c_single: Vec<ArmCoef>,
-    /// `inv_c_single` with each value eight times over (`GROUP`): the
-    /// vector passes' operands, one per lane of a group (no broadcast per
-    /// arm).
+    /// `inv_c` in the precision the passes update the arms in, each value
+    /// eight times over (`GROUP`): the passes' operands, one per lane of a
+    /// group (no broadcast per arm).
     pub(super) inv_c_wide: Vec<ArmCoef>,
     /// Each column's total force after the last step (or rescale), N:
     /// what a ramp scales the rim force from without reading the arms.
@@ -310,7 +306,6 @@ impl Chain {
             },
             stiffness_changed: true,
             inv_c: model.inv_c_arm.clone(),
-            inv_c_single: single(&model.inv_c_arm),
             inv_c_wide: group_times(&model.inv_c_arm),
             col_total: vec![0.0; n],
             col_total_valid: false,
@@ -417,7 +412,6 @@ impl Chain {
         self.fast_sums = model.fast_sums(fast);
         self.slow_sums = model.slow_sums(slow).map(SlowSums::new);
         self.inv_c = model.inv_c_arm[fast..na - slow].to_vec();
-        self.inv_c_single = single(&self.inv_c);
         self.inv_c_wide = group_times(&self.inv_c);
         self.col_total_valid = false;
     }

@@ -432,7 +432,6 @@ impl Chain {
                 .ramp
                 .pending
                 .then_some((&self.ramp.r_col[..], &self.ramp.k_col[..])),
-            inv_c: &self.inv_c_single,
             inv_c_wide: &self.inv_c_wide,
             g: &mut self.g_col,
             slow: (self.slow > 0).then_some(self.slow_sums[0]),
@@ -453,7 +452,6 @@ impl Chain {
                 .ramp
                 .pending
                 .then_some((&self.ramp.r_link[..], &self.ramp.k_link[..])),
-            inv_c: &self.inv_c_single,
             inv_c_wide: &self.inv_c_wide,
             g: &mut self.g_link,
             slow: (self.slow > 0).then_some(self.slow_sums[1]),

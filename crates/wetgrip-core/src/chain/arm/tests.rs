@@ -230,20 +230,20 @@ fn assert_kernel_is_portable<'p, const N: usize>(
     }
 }
 
-/// The rows, the stateful arms' 1 / c in the kernels' precision and the
-/// same eight times over, for the vector kernels' tests: at step `dt`
-/// with `fast` and `slow` arms lumped, one row per temperature of `t_k`.
+/// The rows and the stateful arms' 1 / c in the kernels' precision, each
+/// eight times over, for the vector kernels' tests: at step `dt` with
+/// `fast` and `slow` arms lumped, one row per temperature of `t_k`.
 fn kernel_rows(
     model: &crate::chain::model::ChainModel,
     (dt, fast, slow): (f64, usize, usize),
     t_k: &[f64],
-) -> (Vec<ArmRow>, Vec<ArmCoef>, Vec<ArmCoef>) {
+) -> (Vec<ArmRow>, Vec<ArmCoef>) {
     let rows = t_k
         .iter()
         .map(|&t| model.arm_row(t, dt, fast, slow))
         .collect();
     let inv_c = &model.inv_c_arm[fast..model.arms() - slow];
-    (rows, single(inv_c), group_times(inv_c))
+    (rows, group_times(inv_c))
 }
 
 /// The four-lane group kernel is, lane by lane, the portable block kernel
@@ -262,7 +262,7 @@ fn the_four_lane_kernel_is_bitwise_the_portable_kernel() {
         crate::chain::model::ChainModel::new(&material, &crate::chain::ChainSettings::default());
     let mut rng = crate::texture::synth::SplitMix64::new(3);
     for lumps in [(1.65e-6, 0, 0), (5.5e-8, 3, 2), (5e-4, 5, 6)] {
-        let (rows, inv_c, inv_c_wide) = kernel_rows(&model, lumps, &[293.15, 310.0, 280.0, 330.0]);
+        let (rows, inv_c_wide) = kernel_rows(&model, lumps, &[293.15, 310.0, 280.0, 330.0]);
         let arms = rows[0].column.arms();
         for k in 0..400 {
             let mixed = k % 2 == 1;
@@ -279,7 +279,7 @@ fn the_four_lane_kernel_is_bitwise_the_portable_kernel() {
             let pass_of = |c: usize| passes[c];
             for ramp in [false, true] {
                 let (portable, want) =
-                    portable_blocks(&pass_of, &f, half, (ds, s), ramp.then_some(r), &inv_c);
+                    portable_blocks(&pass_of, &f, half, (ds, s), ramp.then_some(r), &inv_c_wide);
                 let mut avx = f.clone();
                 // SAFETY: AVX and FMA were detected above; the group holds
                 // four values per arm.
@@ -332,7 +332,7 @@ fn the_eight_lane_kernel_is_bitwise_the_portable_kernel() {
         crate::chain::model::ChainModel::new(&material, &crate::chain::ChainSettings::default());
     let mut rng = crate::texture::synth::SplitMix64::new(5);
     for lumps in [(1.65e-6, 0, 0), (5.5e-8, 3, 2), (5e-4, 5, 6)] {
-        let (rows, inv_c, inv_c_wide) = kernel_rows(&model, lumps, &[293.15, 330.0]);
+        let (rows, inv_c_wide) = kernel_rows(&model, lumps, &[293.15, 330.0]);
         let arms = rows[0].column.arms();
         for k in 0..400 {
             let pass = &rows[k % 2].column;
@@ -341,7 +341,7 @@ fn the_eight_lane_kernel_is_bitwise_the_portable_kernel() {
             let (f, ds, s, r) = kernel_inputs::<GROUP>(&mut rng, arms, link);
             for ramp in [false, true] {
                 let (portable, want) =
-                    portable_blocks(&pass_of, &f, 0, (ds, s), ramp.then_some(r), &inv_c);
+                    portable_blocks(&pass_of, &f, 0, (ds, s), ramp.then_some(r), &inv_c_wide);
                 let mut avx = f.clone();
                 // SAFETY: AVX and FMA were detected above; the group holds
                 // eight values per arm.
@@ -396,7 +396,7 @@ fn the_ramp_kernel_is_the_kernel_on_the_scaled_forces() {
         let row = model.arm_row(t_k, dt, fast, 0);
         let pass = &row.column;
         let inv_c = &model.inv_c_arm[fast..];
-        let inv_c_single = single(inv_c);
+        let inv_c_wide = group_times(inv_c);
         for _ in 0..300 {
             // One block in a group's layout: arm i at 4 i, the other
             // blocks' values between, which it must leave alone.
@@ -419,7 +419,7 @@ fn the_ramp_kernel_is_the_kernel_on_the_scaled_forces() {
             let (d0, h0, _) = pass.block::<false>(&mut plain, GROUP, ds, s, 1.0 / s, 1.0, &[]);
             let mut ramped = f.clone();
             let (d1, h1, e1) =
-                pass.block::<true>(&mut ramped, GROUP, ds, s, 1.0 / s, r, &inv_c_single);
+                pass.block::<true>(&mut ramped, GROUP, ds, s, 1.0 / s, r, &inv_c_wide);
             let own = |v: &[ArmForce]| bits(&v.iter().step_by(GROUP).copied().collect::<Vec<_>>());
             let others = |v: &[ArmForce]| {
                 bits(
