@@ -296,11 +296,33 @@ fn structured_matches_full(inertia: bool) {
     let mut compared = 0;
     let mut contacts = 0;
     for k in 1..=60 {
-        // The history terms from the stored forces in f64, as the general
-        // method makes them: the step's own sums run in single precision
-        // (`the_single_precision_update_is_within_its_bound` bounds them),
-        // and this compares the steps from one state.
+        // The history terms the last step's passes left, in single
+        // precision, against a refresh from the stored forces in f64 (as
+        // the general method makes them): within gamma_(n+1) of the sum of
+        // their arms' |f| (a <= 1) and the f64 terms' last bits. Then the
+        // steps are compared from the refreshed state.
+        let (hc, hl) = (chain.hc.clone(), chain.hl.clone());
         chain.refresh_history(&model, &table);
+        let stride = chain.stride;
+        let gamma = super::arm::single_sum_bound(stride + 1);
+        let arms_abs = |f: &[super::arm::ArmForce], j: usize| {
+            (0..stride)
+                .map(|i| f64::from(f[super::arm::slot(stride, j, i)]).abs())
+                .sum::<f64>()
+        };
+        for (carried, fresh, f, what) in [
+            (&hc, &chain.hc, &chain.f_col, "hc"),
+            (&hl, &chain.hl, &chain.f_link, "hl"),
+        ] {
+            let h_scale = fresh.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            for (j, (a, b)) in carried.iter().zip(fresh.iter()).enumerate() {
+                let bound = gamma * arms_abs(f, j) + 1e-12 * h_scale;
+                assert!(
+                    (a - b).abs() <= bound,
+                    "{what}[{j}] at step {k}: carried {a} vs refreshed {b}, bound {bound}"
+                );
+            }
+        }
         let before = chain.clone();
         let drive = if k <= 40 {
             RimDrive::Load(f_n * k as f64 / 40.0)
@@ -400,8 +422,7 @@ fn every_arm_dissipates(before: &Chain, after: &Chain, model: &ChainModel, table
     // The stateful arms' sums run in single precision: within gamma of
     // their terms' magnitudes `mag` (n fused steps, the rounded
     // coefficients, a ramp's rounded r f: gamma_(n+6)).
-    let stateful = before.stride;
-    let k = super::arm::single_sum_bound(stateful + 6);
+    let k = super::arm::single_sum_bound(before.stride + 6);
     let close = |sum: f64, got: f64, mag: f64, what: &str| {
         assert!(
             (sum - got).abs() <= 1e-9 * sum.abs() + k * mag + 1e-30,
