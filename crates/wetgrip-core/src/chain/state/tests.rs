@@ -256,8 +256,8 @@ fn ramp_rescale_equals_rescale_and_refresh_with(slow: usize) {
 }
 
 /// A ramp left to the next step (the friction module's path) and a ramp
-/// made before it give the same step: forces, heights, history terms,
-/// rim force and dissipation to 1e-11, and the softening work (the ramp's
+/// made before it give the same step: the arm forces bitwise, heights,
+/// history terms, rim force and dissipation to 1e-11, and the softening work (the ramp's
 /// part plus the step's) to 1e-12 and the bound of the step's energy sums
 /// in single precision (the settled ramp sums them in f64); on one thread
 /// and two alike, bitwise; with slow arms lumped and without.
@@ -342,6 +342,10 @@ fn a_ramp_left_to_the_step_equals_the_ramp_made_before_it_with(slow: usize) {
         close(a, b, 1e-11, what);
     }
     let bits = |v: &[ArmForce]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    // Both ways scale each stored force by r in the arms' precision, so the
+    // step updates the same forces: bitwise the same.
+    assert_eq!(bits(&lazy.f_col), bits(&settled.f_col), "column forces");
+    assert_eq!(bits(&lazy.f_link), bits(&settled.f_link), "link forces");
     assert_eq!(bits(&lazy2.f_col), bits(&lazy.f_col));
     assert_eq!(bits(&lazy2.f_link), bits(&lazy.f_link));
     assert_eq!(soft_l2.to_bits(), soft_l.to_bits());
